@@ -1,0 +1,71 @@
+"""The umbrella command line: ``companion <subcommand> ...``.
+
+Each subcommand lives in its own module exposing::
+
+    def build_parser(parser: argparse.ArgumentParser) -> None   # add the flags
+    def run(args: argparse.Namespace) -> int                     # do it, return exit code
+
+and is imported only when it is invoked, so ``companion run`` (the flight path) never imports
+training or simulation code. To add a subcommand, add one row to ``SUBCOMMANDS``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from companion import __version__
+
+# name -> (module, one-line help)
+SUBCOMMANDS: dict[str, tuple[str, str]] = {
+    "demo": ("companion.demo", "run the best end-to-end job that exists (the README's main job)"),
+}
+
+
+class UsageError(Exception):
+    """Bad input from the user: printed as 'companion: error: ...' with exit code 2."""
+
+
+def _top_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="companion",
+        description="UAV active target search: planners, benchmark, training and the mission daemon.",
+    )
+    parser.add_argument("--version", action="version", version=f"companion {__version__}")
+    lines = [f"  {name:<12} {help_}" for name, (_, help_) in SUBCOMMANDS.items()]
+    parser.epilog = "subcommands:\n" + "\n".join(lines)
+    parser.formatter_class = argparse.RawDescriptionHelpFormatter
+    parser.add_argument("subcommand", choices=sorted(SUBCOMMANDS), metavar="SUBCOMMAND")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    top = _top_parser()
+    if not argv or argv[0].startswith("-"):
+        top.parse_args(argv)  # handles --help / --version, errors on anything else
+        top.print_help()
+        return 2
+    name = argv[0]
+    if name not in SUBCOMMANDS:
+        top.parse_args(argv[:1])  # argparse prints the choices and exits 2
+        return 2
+    module_name, help_ = SUBCOMMANDS[name]
+    module = importlib.import_module(module_name)
+    parser = argparse.ArgumentParser(prog=f"companion {name}", description=help_)
+    module.build_parser(parser)
+    args = parser.parse_args(argv[1:])
+    try:
+        return int(module.run(args))
+    except UsageError as exc:
+        print(f"companion {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"companion {name}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

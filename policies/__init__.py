@@ -1,0 +1,1 @@
+"""The search environment, baselines benchmark, A3C training and exported policies."""

@@ -1,0 +1,1 @@
+"""Offline dispersion-minimizing motion primitive lattices for a quadrotor (LQMT edges)."""
