@@ -21,6 +21,7 @@ from companion import __version__
 # name -> (module, one-line help)
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("companion.demo", "run the best end-to-end job that exists (the README's main job)"),
+    "worlds": ("companion.worlds_cli", "generate seeded world suites (KL histogram) and inspect world files"),
 }
 
 

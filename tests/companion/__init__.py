@@ -1,0 +1,1 @@
+"""Tests of the belief map, sensor model, worlds and metrics."""
