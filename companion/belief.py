@@ -121,18 +121,22 @@ def apply_readings(log_odds: npt.NDArray[np.floating[Any]], flat_idx: npt.ArrayL
         )
     d = np.broadcast_to(np.asarray(delta, dtype=lo.dtype), idx.shape)
     n_cells = lo.shape[-2] * lo.shape[-1]
-    if idx.size and int(idx.max()) >= n_cells:
-        raise ValueError(f"flat_idx {int(idx.max())} is outside the map's {n_cells} cells")
+    if idx.size == 0:
+        return lo if inplace else lo.copy()
+    lo_idx, hi_idx = int(idx.min()), int(idx.max())
+    if hi_idx >= n_cells:
+        raise ValueError(f"flat_idx {hi_idx} is outside the map's {n_cells} cells")
     out = lo if inplace else lo.copy()
     flat = out.reshape(-1)
+    g = idx.astype(np.int64, copy=False)
     if lo.ndim == 3:
-        offsets = (np.arange(lo.shape[0], dtype=np.int64) * n_cells)[:, None]
-        gidx = idx.astype(np.int64) + offsets
+        g = g + (np.arange(lo.shape[0], dtype=np.int64) * n_cells)[:, None]
+    if lo_idx < 0:  # drop the -1 padding
+        valid = idx >= 0
+        g, d = g[valid], d[valid]
     else:
-        gidx = idx.astype(np.int64)
-    valid = idx >= 0
-    g = gidx[valid]
-    np.add.at(flat, g, d[valid])
+        g, d = g.ravel(), d.ravel()
+    np.add.at(flat, g, d)
     flat[g] = np.clip(flat[g], -limit, limit)
     return out
 
@@ -251,8 +255,15 @@ class BeliefMap:
         self._apply(c, d)
 
     def _apply(self, cells: IntArray, delta: FloatArray) -> None:
+        """Fuse validated cells (K, 2) and increments (K,) (the apply_readings math, inlined)."""
+        if cells.shape[0] == 0:
+            return
         flat = cells[:, 0] * self._grid.shape[1] + cells[:, 1]
-        apply_readings(self._log_odds, flat, delta, limit=self._limit, inplace=True)
+        lo = self._log_odds.reshape(-1)
+        np.add.at(lo, flat, delta)
+        touched = lo[flat]
+        np.clip(touched, -self._limit, self._limit, out=touched)
+        lo[flat] = touched
         np.add.at(self._coverage.reshape(-1), flat, 1)
 
     def _check_cells(self, cells: npt.ArrayLike) -> IntArray:
@@ -263,13 +274,12 @@ class BeliefMap:
             raise ValueError(f"cells must have shape (K, 2), got {c.shape}")
         if not np.issubdtype(c.dtype, np.integer):
             raise ValueError(f"cells must be integer (row, col) indices, got dtype {c.dtype}")
-        outside = ~self._grid.contains_cells(c)
-        if outside.any():
-            k = int(np.flatnonzero(outside)[0])
-            rows, cols = self._grid.shape
-            cell = tuple(int(v) for v in c[k])
-            raise ValueError(f"cells[{k}] = {cell} is outside the {rows} x {cols} grid")
-        return c.astype(np.int64)
+        rows, cols = self._grid.shape
+        if c.shape[0] == 0 or (c.min() >= 0 and c[:, 0].max() < rows and c[:, 1].max() < cols):
+            return c.astype(np.int64, copy=False)
+        k = int(np.flatnonzero(~self._grid.contains_cells(c))[0])
+        cell = tuple(int(v) for v in c[k])
+        raise ValueError(f"cells[{k}] = {cell} is outside the {rows} x {cols} grid")
 
     # --- copies and checkpoints ------------------------------------------------------------
     def copy(self) -> BeliefMap:

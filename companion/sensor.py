@@ -309,12 +309,15 @@ def _check_error_rate(error_rate: npt.ArrayLike, k: int, closed: bool) -> FloatA
     u = np.asarray(error_rate, dtype=np.float64)
     if u.shape != (k,):
         raise ValueError(f"error_rate must have shape ({k},) like the readings, got {u.shape}")
+    if k == 0:
+        return u
+    lo, hi = u.min(), u.max()  # NaN propagates into both and fails the test below
+    if (lo >= 0 and hi <= 1) if closed else (lo > 0 and hi < 1):
+        return u
     bad = ~np.isfinite(u) | ((u < 0) | (u > 1) if closed else (u <= 0) | (u >= 1))
-    if bad.any():
-        idx = int(np.flatnonzero(bad)[0])
-        span = "[0, 1]" if closed else "(0, 1)"
-        raise ValueError(f"error_rate[{idx}] = {u[idx]!r} must be a finite number in {span}")
-    return u
+    idx = int(np.flatnonzero(bad)[0])
+    span = "[0, 1]" if closed else "(0, 1)"
+    raise ValueError(f"error_rate[{idx}] = {u[idx]!r} must be a finite number in {span}")
 
 
 def sample_readings(truth_occupied: npt.ArrayLike, error_rate: npt.ArrayLike,
@@ -336,10 +339,11 @@ def log_odds_delta(z: npt.ArrayLike, error_rate: npt.ArrayLike) -> FloatArray:
     zf = np.asarray(z, dtype=np.float64)
     if zf.ndim != 1:
         raise ValueError(f"z must be a 1-D array of readings, got shape {zf.shape}")
-    bad = ~((zf == 0) | (zf == 1))
-    if bad.any():
-        idx = int(np.flatnonzero(bad)[0])
-        raise ValueError(f"z[{idx}] = {zf[idx]!r}: readings must be 0 or 1")
+    sign = 2.0 * zf - 1.0  # +1 / -1 for valid readings
+    if zf.size:
+        mag = np.abs(sign)
+        if not (mag.min() == 1.0 and mag.max() == 1.0):  # NaN fails both
+            idx = int(np.flatnonzero((zf != 0) & (zf != 1))[0])
+            raise ValueError(f"z[{idx}] = {zf[idx]!r}: readings must be 0 or 1")
     u = _check_error_rate(error_rate, zf.shape[0], closed=False)
-    magnitude = np.log1p(-u) - np.log(u)
-    return np.where(zf == 1, magnitude, -magnitude)
+    return np.asarray(sign * (np.log1p(-u) - np.log(u)))

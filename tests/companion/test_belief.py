@@ -232,3 +232,22 @@ def test_checkpoint_errors_name_the_field(field: str, value: np.ndarray | None, 
         arrays[field] = value
     with pytest.raises(ValueError, match=match):
         BeliefMap.from_arrays(arrays)
+
+
+def test_belief_map_and_batch_functions_agree() -> None:
+    rng = np.random.default_rng(5)
+    prior = rng.uniform(0.05, 0.95, size=GRID.shape)
+    b = BeliefMap(GRID, prior)
+    batch = np.stack([log_odds_from_prob(prior)] * 2)
+    sensor = SensorModel()
+    for _ in range(30):
+        obs = sensor.observe(GRID, rng.integers(0, 10, size=2))
+        z = rng.integers(0, 2, size=len(obs.cells)).astype(np.uint8)
+        b.update(obs.cells, z, obs.error_rate)
+        flat = obs.cells[:, 0] * GRID.shape[1] + obs.cells[:, 1]
+        delta = sensor.log_odds_delta(z, obs.error_rate)
+        idx = np.stack([flat, np.full_like(flat, -1)])
+        apply_readings(batch, idx, np.stack([delta, delta]), inplace=True)
+    np.testing.assert_allclose(b.log_odds, batch[0], rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(batch[1], log_odds_from_prob(prior))  # all padding: untouched
+    assert b.entropy_bits() == pytest.approx(entropy_bits(prob_from_log_odds(batch[0])))
