@@ -41,7 +41,7 @@ import math
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import numpy.typing as npt
@@ -49,6 +49,9 @@ import numpy.typing as npt
 from companion.configs import config_from_dict, load_yaml_mapping
 from companion.frames import GridSpec
 from companion.metrics import KL_BIN_EDGES, KLHistogram, kl_histogram, symmetric_kl
+
+if TYPE_CHECKING:
+    from companion.belief import BeliefMap
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -233,6 +236,12 @@ class World:
     @property
     def n_targets(self) -> int:
         return int(self.targets.shape[0])
+
+    def new_belief(self, found_threshold: float = 0.95) -> BeliefMap:
+        """A fresh belief map for an episode in this world: its prior and its no-fly cells."""
+        from companion.belief import BeliefMap
+
+        return BeliefMap(self.grid, self.prior, found_threshold, self.no_fly)
 
 
 def gmm_density(means: FloatArray, covs: FloatArray, shape: tuple[int, int]) -> FloatArray:

@@ -147,16 +147,7 @@ def load_world(path: Path) -> World:
     except ValueError as exc:
         raise WorldFileError(str(exc)) from None
     targets = arrays["targets"]
-    if targets.ndim != 2 or targets.shape[1:] != (2,):
-        raise WorldFileError(f"{path}: field 'targets' must have shape (K, 2), got {targets.shape}")
-    for name in ("truth_density", "prior", "no_fly"):
-        if arrays[name].shape != grid.shape:
-            raise WorldFileError(
-                f"{path}: field {name!r} must have shape {grid.shape}, got {arrays[name].shape}"
-            )
-    target_mask = np.zeros(grid.shape, dtype=bool)
-    inside = grid.contains_cells(targets)
-    target_mask[targets[inside, 0], targets[inside, 1]] = True
+    target_mask = _target_mask(arrays, grid, path)
     start = _field(header, "start_cell", list, path)
     if len(start) != 2 or not all(isinstance(v, int) for v in start):
         raise WorldFileError(f"{path}: field 'start_cell' must be two integers, got {start!r}")
@@ -171,6 +162,22 @@ def load_world(path: Path) -> World:
     if not math.isclose(recomputed, kl, rel_tol=_KL_RTOL, abs_tol=1e-12):
         raise WorldFileError(f"{path}: field 'kl' = {kl!r} does not match the maps' KL {recomputed!r}")
     return world
+
+
+def _target_mask(arrays: dict[str, np.ndarray], grid: GridSpec, path: Path) -> np.ndarray:
+    """Check the array shapes against the grid; the (H, W) mask of the in-grid targets."""
+    targets = arrays["targets"]
+    if targets.ndim != 2 or targets.shape[1:] != (2,):
+        raise WorldFileError(f"{path}: field 'targets' must have shape (K, 2), got {targets.shape}")
+    for name in ("truth_density", "prior", "no_fly"):
+        if arrays[name].shape != grid.shape:
+            raise WorldFileError(
+                f"{path}: field {name!r} must have shape {grid.shape}, got {arrays[name].shape}"
+            )
+    mask = np.zeros(grid.shape, dtype=bool)
+    inside = grid.contains_cells(targets)
+    mask[targets[inside, 0], targets[inside, 1]] = True
+    return mask
 
 
 def _read_header(zf: zipfile.ZipFile, names: set[str], path: Path) -> dict[str, Any]:

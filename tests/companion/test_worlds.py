@@ -90,6 +90,9 @@ def test_no_fly_rectangles_and_start_cell() -> None:
         assert w.no_fly[:, :10].all() and w.no_fly.sum() > 300
         assert not w.no_fly[w.start_cell]
         assert not (w.target_mask & w.no_fly).any()
+    belief = w.new_belief()
+    np.testing.assert_array_equal(belief.obstacles, w.no_fly)
+    np.testing.assert_allclose(belief.prob, w.prior)
     with pytest.raises(ValueError, match="no start cell"):
         generate_world(0, WorldConfig(no_fly_rects=((0, 0, 30, 30),)))
 
