@@ -26,9 +26,9 @@ same ground truth and targets whatever the prior or no-fly knobs.
 normalised to sum 1 (``prior_truth_kl``). By default (``kl_truth_map="clipped"``) the ground
 truth enters on the prior's scale, ``clip(GT/max(GT), prior_min, prior_max)``: that is the form
 that reproduces the reference implementation's published figures (mean ~0.7, range ~0.1-1.5 at
-the defaults). ``kl_truth_map="density"`` uses the raw GT density instead; its values are about
-three times larger with a long tail (GMM tails far from every component are tiny, and the
-prior's 0.1 floor makes ``Q log(Q/P)`` large there).
+the defaults). ``kl_truth_map="density"`` uses the raw GT density instead: mean ~1.3 with a long
+tail to ~4.7 over seeds 0-99 (GMM tails far from every component are tiny, and the prior's 0.1
+floor makes ``Q log(Q/P)`` large there).
 
 World files (``save_world`` / ``load_world``, format in ``companion.worlds_io``) are read by the
 benchmark, the training environment and the SITL camera.
