@@ -1,0 +1,362 @@
+"""The autopilot's mode, arming and failsafe logic as a state machine with time passed in.
+
+Pure: no sockets, no clocks. The protocol layer feeds it commands and setpoints with the
+current simulation time and vehicle state; the simulator calls :meth:`Autopilot.update` once
+per physics step and flies the :class:`~sitl_stub.dynamics.Setpoint` it returns (``None``:
+motors off). Results of commands are MAV_RESULT codes; what a real autopilot would say in a
+STATUSTEXT is queued in :attr:`Autopilot.events`.
+
+Failsafes (each announced with a STATUSTEXT, each clears when the operator selects a mode):
+
+* offboard loss: in the offboard mode (PX4 OFFBOARD; ArduPilot GUIDED once a setpoint stream
+  has started), no accepted setpoint for ``offboard_loss_timeout_s`` -> hold, land or return;
+* battery: the first time the charge falls to LOW / CRITICAL / EMERGENCY while flying ->
+  ``battery_low_action`` (warn, return or land) / ``battery_critical_action`` (return or land)
+  / land. From CRITICAL on, only landing, returning and disarming are accepted.
+"""
+
+from __future__ import annotations
+
+import collections
+import math
+
+from sitl_stub.autopilot_types import (
+    ACCEPTED,
+    DENIED,
+    FAILED,
+    FORCE_MAGIC,
+    SEV_CRITICAL,
+    SEV_INFO,
+    SEV_NOTICE,
+    SEV_WARNING,
+    TEMPORARILY_REJECTED,
+    UNSUPPORTED,
+    AutopilotConfig,
+    BatteryAction,
+    CommandResult,
+    Failsafe,
+    LandedState,
+    LossAction,
+    StatusText,
+)
+from sitl_stub.battery import BatteryLevel, BatteryState
+from sitl_stub.dynamics import Setpoint, Vec3, VehicleState
+from sitl_stub.modes import Behaviour, Flavour, FlightMode
+from sitl_stub.pilot_tasks import TaskTargets
+
+__all__ = [
+    "ACCEPTED",
+    "DENIED",
+    "FAILED",
+    "FORCE_MAGIC",
+    "SEV_CRITICAL",
+    "SEV_INFO",
+    "SEV_NOTICE",
+    "SEV_WARNING",
+    "TEMPORARILY_REJECTED",
+    "UNSUPPORTED",
+    "Autopilot",
+    "AutopilotConfig",
+    "BatteryAction",
+    "CommandResult",
+    "Failsafe",
+    "LandedState",
+    "LossAction",
+    "StatusText",
+]
+
+
+class Autopilot:
+    """Modes, arming, takeoff/land/return and failsafes of one vehicle (see module docstring)."""
+
+    def __init__(self, config: AutopilotConfig, flavour: Flavour, now_s: float = 0.0) -> None:
+        self.config = config
+        self.flavour = flavour
+        self.armed = False
+        self.mode: FlightMode = flavour.mode(flavour.boot_mode)
+        self.failsafe = Failsafe.NONE
+        self.home_ned_m: Vec3 = (0.0, 0.0, 0.0)
+        self.events: collections.deque[StatusText] = collections.deque(maxlen=64)
+        self.boot_s = now_s
+        self.tasks = TaskTargets(config)
+        self._ground_since_s: float | None = now_s - config.land_detect_s
+        self._landed = True
+        self._armed_at_s = now_s
+        self._took_off = False
+        self._offboard_sp: Setpoint | None = None
+        self._last_sp_s = -math.inf
+        self._stream_started = False
+        self._battery_handled = BatteryLevel.OK
+
+    # ----------------------------------------------------------------- queries
+    @property
+    def landed(self) -> bool:
+        return self._landed
+
+    def landed_state(self) -> LandedState:
+        if self._landed:
+            return LandedState.ON_GROUND
+        if self.tasks.taking_off:
+            return LandedState.TAKEOFF
+        if self.mode.behaviour is Behaviour.LAND or self.tasks.landing:
+            return LandedState.LANDING
+        return LandedState.IN_AIR
+
+    def gps_ready(self, now_s: float) -> bool:
+        return now_s - self.boot_s >= self.config.gps_ready_after_s
+
+    def setpoint_fresh(self, now_s: float) -> bool:
+        return now_s - self._last_sp_s <= self.config.offboard_loss_timeout_s
+
+    def _say(self, severity: int, text: str) -> None:
+        self.events.append(StatusText(severity, text))
+
+    # ----------------------------------------------------------------- inputs
+    def offer_setpoint(self, setpoint: Setpoint, now_s: float) -> CommandResult:
+        """An external setpoint (already validated by sitl_stub.setpoints)."""
+        if self.flavour.name == "ardupilot" and self.mode.behaviour is not Behaviour.OFFBOARD:
+            return CommandResult(DENIED, "setpoints are ignored outside GUIDED")
+        if self.mode.behaviour is Behaviour.OFFBOARD and self.tasks.taking_off:
+            return CommandResult(TEMPORARILY_REJECTED, "takeoff in progress")
+        self._offboard_sp = setpoint
+        self._last_sp_s = now_s
+        if self.mode.behaviour is Behaviour.OFFBOARD:
+            self._stream_started = True
+        return CommandResult(ACCEPTED)
+
+    def request_mode(self, custom_mode: int, now_s: float, vehicle: VehicleState) -> CommandResult:
+        """An operator's mode change (DO_SET_MODE or SET_MODE)."""
+        mode = self.flavour.by_custom_mode(custom_mode)
+        if mode is None:
+            return CommandResult(DENIED, f"unknown {self.flavour.name} custom_mode {custom_mode:#x}")
+        if mode.behaviour is Behaviour.NEEDS_RC:
+            return CommandResult(DENIED, f"mode {mode.name} needs an RC transmitter (none simulated)")
+        if mode == self.mode:  # re-selecting the current mode acknowledges a failsafe
+            self.failsafe = Failsafe.NONE
+            return CommandResult(ACCEPTED)
+        if (
+            self._battery_handled.value >= BatteryLevel.CRITICAL.value
+            and mode.behaviour in (Behaviour.OFFBOARD, Behaviour.TAKEOFF, Behaviour.HOLD)
+            and self.armed
+        ):
+            return CommandResult(DENIED, f"battery {self._battery_handled.name.lower()}: only land or return")
+        if (
+            mode.behaviour is Behaviour.OFFBOARD
+            and self.flavour.name == "px4"
+            and not self.setpoint_fresh(now_s)
+        ):
+            return CommandResult(TEMPORARILY_REJECTED, "no offboard setpoint stream")
+        if mode.behaviour is Behaviour.TAKEOFF and not self.armed:
+            return CommandResult(DENIED, "takeoff needs the vehicle armed")
+        self.failsafe = Failsafe.NONE
+        self._enter(mode, now_s, vehicle)
+        return CommandResult(ACCEPTED)
+
+    def arm(
+        self, arm: bool, force: bool, now_s: float, vehicle: VehicleState, battery: BatteryState
+    ) -> CommandResult:
+        """MAV_CMD_COMPONENT_ARM_DISARM."""
+        if arm == self.armed:
+            return CommandResult(ACCEPTED)
+        if not arm:
+            if not self._landed and not force:
+                return CommandResult(DENIED, "disarm refused: vehicle is flying")
+            self._disarm("operator")
+            return CommandResult(ACCEPTED)
+        reason = "" if force else self.arming_check(now_s, battery)
+        if reason:
+            self._say(SEV_CRITICAL, f"Arming denied: {reason}")
+            return CommandResult(DENIED, reason)
+        self.armed, self._armed_at_s, self._took_off = True, now_s, False
+        self._say(SEV_INFO, "Armed")
+        if self.mode.behaviour is Behaviour.HOLD:
+            self.tasks.hold_here(vehicle)
+        return CommandResult(ACCEPTED)
+
+    def arming_check(self, now_s: float, battery: BatteryState) -> str:
+        """Why arming would be refused now (empty: it would be allowed)."""
+        if not self._landed:
+            return "vehicle is not on the ground"
+        if not self.gps_ready(now_s):
+            return "no GPS fix yet"
+        if not self.mode.armable:
+            return f"mode {self.mode.name} is not armable"
+        if (
+            self.mode.behaviour is Behaviour.OFFBOARD
+            and self.flavour.name == "px4"
+            and not self.setpoint_fresh(now_s)
+        ):
+            return "no offboard setpoint stream"
+        if battery.level.value >= BatteryLevel.CRITICAL.value:
+            return f"battery {battery.level.name.lower()} ({battery.remaining_pct:.0f} %)"
+        return ""
+
+    def takeoff(self, altitude_m: float, now_s: float, vehicle: VehicleState) -> CommandResult:
+        """MAV_CMD_NAV_TAKEOFF to altitude_m above home (NaN: the configured default)."""
+        alt = self.config.takeoff_alt_m if math.isnan(altitude_m) else altitude_m
+        if not (math.isfinite(alt) and 0.5 <= alt <= 1000.0):
+            return CommandResult(DENIED, f"param7: takeoff altitude {alt!r} m is outside [0.5, 1000]")
+        if not self.armed:
+            return CommandResult(DENIED, "takeoff needs the vehicle armed")
+        if not self._landed:
+            return CommandResult(DENIED, "already flying")
+        if self._battery_handled.value >= BatteryLevel.CRITICAL.value:
+            return CommandResult(DENIED, "battery critical")
+        if self.flavour.name == "ardupilot" and self.mode.behaviour is not Behaviour.OFFBOARD:
+            return CommandResult(DENIED, "takeoff needs GUIDED")
+        if self.mode.name != self.flavour.takeoff_mode:
+            self._enter(self.flavour.mode(self.flavour.takeoff_mode), now_s, vehicle)
+        self.tasks.start_takeoff(vehicle, self.home_ned_m[2] - alt, now_s)
+        self.failsafe = Failsafe.NONE
+        return CommandResult(ACCEPTED)
+
+    def land(self, now_s: float, vehicle: VehicleState) -> CommandResult:
+        """MAV_CMD_NAV_LAND at the current position."""
+        self.failsafe = Failsafe.NONE
+        self._enter(self.flavour.mode(self.flavour.land_mode), now_s, vehicle)
+        return CommandResult(ACCEPTED)
+
+    def return_to_launch(self, now_s: float, vehicle: VehicleState) -> CommandResult:
+        """MAV_CMD_NAV_RETURN_TO_LAUNCH."""
+        self.failsafe = Failsafe.NONE
+        self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
+        return CommandResult(ACCEPTED)
+
+    def set_home(self, home_ned_m: Vec3) -> CommandResult:
+        if not all(math.isfinite(v) for v in home_ned_m):
+            return CommandResult(DENIED, "home position must be finite")
+        self.home_ned_m = home_ned_m
+        self._say(SEV_INFO, "Home position set")
+        return CommandResult(ACCEPTED)
+
+    # ----------------------------------------------------------------- the step
+    def update(self, now_s: float, vehicle: VehicleState, battery: BatteryState) -> Setpoint | None:
+        """Advance the mode logic to now_s; the setpoint to fly (None: motors off)."""
+        self._update_landed(now_s, vehicle)
+        if self.armed and not self._landed:
+            self._took_off = True
+        self._check_battery(now_s, vehicle, battery)
+        self._check_offboard_loss(now_s, vehicle)
+        self._check_auto_disarm(now_s)
+        if not self.armed:
+            return None
+        return self._behaviour_setpoint(now_s, vehicle)
+
+    def _update_landed(self, now_s: float, vehicle: VehicleState) -> None:
+        if not vehicle.on_ground:
+            self._ground_since_s = None
+        elif self._ground_since_s is None:
+            self._ground_since_s = now_s
+        was = self._landed
+        self._landed = self._ground_since_s is not None and (
+            now_s - self._ground_since_s >= self.config.land_detect_s
+        )
+        if self._landed and not was and self.armed:
+            self._say(SEV_INFO, "Landing detected")
+
+    def _check_auto_disarm(self, now_s: float) -> None:
+        if not self.armed or not self._landed:
+            return
+        since_landed = now_s - (self._ground_since_s if self._ground_since_s is not None else now_s)
+        if self._took_off and since_landed >= self.config.disarm_after_land_s + self.config.land_detect_s:
+            self._disarm("landed")
+            if self.flavour.name == "px4":
+                self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, None)
+        elif (
+            not self._took_off
+            and self.config.disarm_preflight_s > 0
+            and now_s - self._armed_at_s >= self.config.disarm_preflight_s
+            and not self.tasks.taking_off
+        ):
+            self._disarm("no takeoff")
+
+    def _disarm(self, why: str) -> None:
+        self.armed = False
+        self.tasks.clear()
+        self._say(SEV_INFO, f"Disarmed ({why})")
+
+    def _check_offboard_loss(self, now_s: float, vehicle: VehicleState) -> None:
+        if not self.armed or self.mode.behaviour is not Behaviour.OFFBOARD or self.tasks.taking_off:
+            return
+        if self.flavour.name == "ardupilot" and not self._stream_started:
+            return
+        if self.setpoint_fresh(now_s):
+            return
+        action = self.config.offboard_loss_action
+        target = {
+            LossAction.HOLD: self.flavour.hold_mode,
+            LossAction.LAND: self.flavour.land_mode,
+            LossAction.RETURN: self.flavour.return_mode,
+        }[action]
+        self._say(
+            SEV_CRITICAL,
+            f"Failsafe: offboard setpoints lost for > "
+            f"{self.config.offboard_loss_timeout_s:g} s, {action.value}",
+        )
+        self._enter(self.flavour.mode(target), now_s, vehicle)
+        self.failsafe = Failsafe.OFFBOARD_LOSS
+
+    def _check_battery(self, now_s: float, vehicle: VehicleState, battery: BatteryState) -> None:
+        level = battery.level
+        if level.value <= self._battery_handled.value:
+            return
+        self._battery_handled = level
+        action = {
+            BatteryLevel.LOW: self.config.battery_low_action,
+            BatteryLevel.CRITICAL: self.config.battery_critical_action,
+            BatteryLevel.EMERGENCY: BatteryAction.LAND,
+        }.get(level, BatteryAction.WARN)
+        sev = SEV_WARNING if level is BatteryLevel.LOW else SEV_CRITICAL
+        self._say(
+            sev, f"Battery {level.name.lower()}: {battery.remaining_pct:.0f} % remaining, {action.value}"
+        )
+        if not self.armed or self._landed or action is BatteryAction.WARN:
+            return
+        self.failsafe = Failsafe["BATTERY_" + level.name]
+        if action is BatteryAction.LAND or self.mode.behaviour is Behaviour.LAND or self.tasks.landing:
+            if self.mode.behaviour is not Behaviour.LAND:
+                self._enter(self.flavour.mode(self.flavour.land_mode), now_s, vehicle)
+        elif self.mode.behaviour is not Behaviour.RETURN:
+            self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
+
+    def _enter(self, mode: FlightMode, now_s: float, vehicle: VehicleState | None) -> None:
+        """Switch to mode and set up what its behaviour flies."""
+        previous = self.mode
+        self.mode = mode
+        if mode != previous:
+            self._say(SEV_INFO, f"Mode {mode.name}")
+        self.tasks.clear()
+        self._stream_started = False
+        if vehicle is None:
+            return
+        if mode.behaviour is Behaviour.HOLD:
+            self.tasks.hold_here(vehicle)
+        elif mode.behaviour is Behaviour.LAND:
+            self.tasks.start_land(vehicle)
+        elif mode.behaviour is Behaviour.RETURN:
+            self.tasks.start_return(vehicle, self.home_ned_m)
+        elif mode.behaviour is Behaviour.TAKEOFF:
+            self.tasks.start_takeoff(vehicle, self.home_ned_m[2] - self.config.takeoff_alt_m, now_s)
+        elif mode.behaviour is Behaviour.OFFBOARD and self.flavour.name == "ardupilot":
+            self.tasks.hold_here(vehicle)  # GUIDED holds position until a target arrives
+            self._offboard_sp = None
+
+    def _behaviour_setpoint(self, now_s: float, vehicle: VehicleState) -> Setpoint:
+        behaviour = self.mode.behaviour
+        if self.tasks.taking_off:
+            sp, done = self.tasks.takeoff_setpoint(now_s, vehicle)
+            if done:
+                self._say(SEV_INFO, "Takeoff complete")
+                if self.flavour.name == "px4":
+                    self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, None)
+                self.tasks.hold_at(sp.pos_ned_m, sp.yaw_rad)
+            return sp
+        if behaviour is Behaviour.OFFBOARD and self._offboard_sp is not None:
+            return self._offboard_sp
+        if self._landed and behaviour is not Behaviour.OFFBOARD:
+            return self.tasks.ground_idle()
+        if behaviour is Behaviour.RETURN or self.tasks.returning:
+            return self.tasks.return_setpoint(vehicle, self.home_ned_m)
+        if behaviour is Behaviour.LAND or self.tasks.landing:
+            return self.tasks.land_setpoint(vehicle)
+        return self.tasks.hold_setpoint()

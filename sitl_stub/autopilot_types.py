@@ -1,0 +1,118 @@
+"""Types of the autopilot state machine: its config, result codes, failsafes and events."""
+
+from __future__ import annotations
+
+import enum
+import math
+from dataclasses import dataclass
+from typing import NamedTuple
+
+# MAV_RESULT
+ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
+# MAV_SEVERITY
+SEV_CRITICAL, SEV_WARNING, SEV_NOTICE, SEV_INFO = 2, 4, 5, 6
+FORCE_MAGIC = 21196
+
+
+class LossAction(enum.Enum):
+    """What the offboard-loss failsafe does."""
+
+    HOLD = "hold"
+    LAND = "land"
+    RETURN = "return"
+
+
+class BatteryAction(enum.Enum):
+    """What a battery failsafe does (WARN: STATUSTEXT only)."""
+
+    WARN = "warn"
+    RETURN = "return"
+    LAND = "land"
+
+
+class Failsafe(enum.Enum):
+    NONE = "none"
+    OFFBOARD_LOSS = "offboard_loss"
+    BATTERY_LOW = "battery_low"
+    BATTERY_CRITICAL = "battery_critical"
+    BATTERY_EMERGENCY = "battery_emergency"
+
+
+class LandedState(enum.IntEnum):
+    """MAV_LANDED_STATE."""
+
+    UNDEFINED = 0
+    ON_GROUND = 1
+    IN_AIR = 2
+    TAKEOFF = 3
+    LANDING = 4
+
+
+@dataclass(frozen=True)
+class AutopilotConfig:
+    """Parameters of the mode logic (PX4 parameter names in brackets).
+
+    Attributes:
+        takeoff_alt_m: default takeoff altitude above home, m [MIS_TAKEOFF_ALT].
+        takeoff_speed_m_s: climb speed of a takeoff, m/s [MPC_TKO_SPEED].
+        land_speed_m_s: descent speed below land_slow_alt_m, m/s [MPC_LAND_SPEED].
+        land_fast_speed_m_s: descent speed above land_slow_alt_m, m/s [MPC_Z_V_AUTO_DN].
+        land_slow_alt_m: altitude below which the landing slows down, m [MPC_LAND_ALT1].
+        return_alt_m: minimum altitude of the return flight, m [RTL_RETURN_ALT].
+        return_speed_m_s: horizontal speed of the return flight, m/s [MPC_XY_CRUISE].
+        offboard_loss_timeout_s: setpoint silence that triggers the failsafe, s [COM_OF_LOSS_T].
+        offboard_loss_action: hold, land or return [COM_OBL_RC_ACT].
+        battery_low_action / battery_critical_action: see the module docstring [COM_LOW_BAT_ACT].
+        disarm_after_land_s: disarm this long after touchdown, s [COM_DISARM_LAND].
+        disarm_preflight_s: disarm if armed this long without taking off, s; 0 = never
+            [COM_DISARM_PRFLT].
+        gps_ready_after_s: time after boot until the GPS has a fix (health bits, arming), s.
+        land_detect_s: time on the ground before the vehicle counts as landed, s.
+    """
+
+    takeoff_alt_m: float = 2.5
+    takeoff_speed_m_s: float = 1.5
+    land_speed_m_s: float = 0.7
+    land_fast_speed_m_s: float = 1.5
+    land_slow_alt_m: float = 5.0
+    return_alt_m: float = 30.0
+    return_speed_m_s: float = 5.0
+    offboard_loss_timeout_s: float = 1.0
+    offboard_loss_action: LossAction = LossAction.HOLD
+    battery_low_action: BatteryAction = BatteryAction.RETURN
+    battery_critical_action: BatteryAction = BatteryAction.LAND
+    disarm_after_land_s: float = 2.0
+    disarm_preflight_s: float = 10.0
+    gps_ready_after_s: float = 0.0
+    land_detect_s: float = 0.5
+
+    def __post_init__(self) -> None:
+        for name, value in vars(self).items():
+            if isinstance(value, enum.Enum):
+                continue
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"AutopilotConfig.{name} must be a finite number >= 0, got {value!r}")
+        for name in (
+            "takeoff_alt_m",
+            "takeoff_speed_m_s",
+            "land_speed_m_s",
+            "land_fast_speed_m_s",
+            "return_speed_m_s",
+            "offboard_loss_timeout_s",
+        ):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"AutopilotConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.battery_critical_action is BatteryAction.WARN:
+            raise ValueError("AutopilotConfig.battery_critical_action must be return or land, got warn")
+
+
+class CommandResult(NamedTuple):
+    """A MAV_RESULT code and the reason (empty when accepted)."""
+
+    result: int
+    text: str = ""
+
+
+class StatusText(NamedTuple):
+    severity: int
+    text: str

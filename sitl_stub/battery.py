@@ -1,0 +1,209 @@
+"""A LiPo battery pack drained by the point-mass power model (pure, time passed in).
+
+The electrical power comes from :class:`companion.energy.PowerModel` (the same model the
+companion's energy monitor predicts with), so predicted and simulated energy agree when the
+vehicle tracks its setpoints. The pack voltage is the open-circuit voltage of the state of
+charge (a typical LiPo discharge curve, per cell) minus the sag over the internal
+resistance at the drawn current: ``V = (OCV + sqrt(OCV^2 - 4 R P)) / 2`` (from ``V = OCV - R P / V``).
+
+Levels follow PX4's thresholds on remaining charge (``BAT_LOW_THR``, ``BAT_CRIT_THR``,
+``BAT_EMERGEN_THR``): the autopilot maps them to failsafe actions.
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from dataclasses import dataclass, field, replace
+
+from companion.energy import PowerModel
+
+# Normalized open-circuit voltage (0 = empty cell voltage, 1 = full) against state of charge.
+_SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.30, 0.50, 0.70, 0.90, 1.0)
+_OCV_POINTS = (0.0, 0.25, 0.40, 0.50, 0.55, 0.65, 0.77, 0.90, 1.0)
+
+
+class BatteryLevel(enum.Enum):
+    """Charge level against the configured thresholds (values = MAV_BATTERY_CHARGE_STATE)."""
+
+    OK = 1
+    LOW = 2
+    CRITICAL = 3
+    EMERGENCY = 4
+
+
+@dataclass(frozen=True)
+class BatteryConfig:
+    """The pack and its thresholds.
+
+    Attributes:
+        capacity_wh: usable energy of a full pack, Wh (> 0).
+        cells: cells in series (1..10).
+        cell_full_v / cell_empty_v: open-circuit cell voltage at 100 % and 0 %, V.
+        internal_resistance_ohm: pack resistance, ohm (>= 0).
+        start_pct: charge at power-on, % (0, 100].
+        low_pct / critical_pct / emergency_pct: level thresholds on remaining charge, %,
+            with 0 <= emergency <= critical <= low < 100.
+        power: the power model that turns kinematics into electrical power.
+    """
+
+    capacity_wh: float = 75.0
+    cells: int = 4
+    cell_full_v: float = 4.2
+    cell_empty_v: float = 3.5
+    internal_resistance_ohm: float = 0.02
+    start_pct: float = 100.0
+    low_pct: float = 15.0
+    critical_pct: float = 7.0
+    emergency_pct: float = 5.0
+    power: PowerModel = field(default_factory=PowerModel)
+
+    def __post_init__(self) -> None:
+        for name in (
+            "capacity_wh",
+            "cell_full_v",
+            "cell_empty_v",
+            "internal_resistance_ohm",
+            "start_pct",
+            "low_pct",
+            "critical_pct",
+            "emergency_pct",
+        ):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"BatteryConfig.{name} must be a finite number >= 0, got {value!r}")
+        if self.capacity_wh <= 0:
+            raise ValueError(f"BatteryConfig.capacity_wh must be > 0, got {self.capacity_wh!r}")
+        if not (isinstance(self.cells, int) and 1 <= self.cells <= 10):
+            raise ValueError(f"BatteryConfig.cells must be an integer in 1..10, got {self.cells!r}")
+        if not self.cell_full_v > self.cell_empty_v > 0:
+            raise ValueError(
+                f"BatteryConfig needs cell_full_v > cell_empty_v > 0, got "
+                f"{self.cell_full_v!r} and {self.cell_empty_v!r}"
+            )
+        if not 0 < self.start_pct <= 100:
+            raise ValueError(f"BatteryConfig.start_pct must be in (0, 100], got {self.start_pct!r}")
+        if not self.emergency_pct <= self.critical_pct <= self.low_pct < 100:
+            raise ValueError(
+                "BatteryConfig thresholds need emergency_pct <= critical_pct <= low_pct < 100, "
+                f"got {self.emergency_pct!r}, {self.critical_pct!r}, {self.low_pct!r}"
+            )
+
+    @property
+    def capacity_j(self) -> float:
+        return self.capacity_wh * 3600.0
+
+    def ocv_v(self, soc: float) -> float:
+        """Open-circuit pack voltage, V, at a state of charge in [0, 1]."""
+        soc = min(max(soc, 0.0), 1.0)
+        k = min(bisect.bisect_right(_SOC_POINTS, soc), len(_SOC_POINTS) - 1)
+        s0, s1 = _SOC_POINTS[k - 1], _SOC_POINTS[k]
+        o0, o1 = _OCV_POINTS[k - 1], _OCV_POINTS[k]
+        frac = o0 + (o1 - o0) * (soc - s0) / (s1 - s0)
+        return self.cells * (self.cell_empty_v + frac * (self.cell_full_v - self.cell_empty_v))
+
+    def level_of(self, remaining_pct: float) -> BatteryLevel:
+        if remaining_pct <= self.emergency_pct:
+            return BatteryLevel.EMERGENCY
+        if remaining_pct <= self.critical_pct:
+            return BatteryLevel.CRITICAL
+        if remaining_pct <= self.low_pct:
+            return BatteryLevel.LOW
+        return BatteryLevel.OK
+
+
+@dataclass(frozen=True, slots=True)
+class BatteryState:
+    """Pack state.
+
+    Attributes:
+        energy_used_j: energy drawn since power-on, J (from start_pct).
+        charge_used_mah: charge drawn since power-on, mAh.
+        remaining_pct: remaining charge, % of a full pack.
+        voltage_v / current_a / power_w: last terminal voltage, current and power.
+        level: charge level against the thresholds.
+    """
+
+    energy_used_j: float
+    charge_used_mah: float
+    remaining_pct: float
+    voltage_v: float
+    current_a: float
+    power_w: float
+    level: BatteryLevel
+
+    @property
+    def depleted(self) -> bool:
+        return self.remaining_pct <= 0.0
+
+
+def initial_state(config: BatteryConfig) -> BatteryState:
+    """The pack at power-on: start_pct charge, no load."""
+    return BatteryState(
+        0.0,
+        0.0,
+        config.start_pct,
+        config.ocv_v(config.start_pct / 100.0),
+        0.0,
+        0.0,
+        config.level_of(config.start_pct),
+    )
+
+
+def terminal_voltage_v(ocv_v: float, power_w: float, resistance_ohm: float) -> float:
+    """Terminal voltage under a constant-power load, V (clamped at OCV / 2, the power limit)."""
+    disc = ocv_v * ocv_v - 4.0 * resistance_ohm * power_w
+    return 0.5 * (ocv_v + math.sqrt(max(disc, 0.0)))
+
+
+def step(state: BatteryState, power_w: float, dt_s: float, config: BatteryConfig) -> BatteryState:
+    """Drain the pack at power_w watts for dt_s seconds (charge never goes below 0 %)."""
+    if not (math.isfinite(power_w) and power_w >= 0):
+        raise ValueError(f"power_w must be finite and >= 0, got {power_w!r}")
+    if not dt_s >= 0:
+        raise ValueError(f"dt_s must be >= 0, got {dt_s!r}")
+    soc_start = config.start_pct / 100.0
+    used = state.energy_used_j + power_w * dt_s
+    soc = max(soc_start - used / config.capacity_j, 0.0)
+    ocv = config.ocv_v(soc)
+    volts = terminal_voltage_v(ocv, power_w, config.internal_resistance_ohm)
+    amps = power_w / volts if volts > 0 else 0.0
+    pct = 100.0 * soc
+    return replace(
+        state,
+        energy_used_j=used,
+        charge_used_mah=state.charge_used_mah + amps * dt_s / 3.6,
+        remaining_pct=pct,
+        voltage_v=volts,
+        current_a=amps,
+        power_w=power_w,
+        level=config.level_of(pct),
+    )
+
+
+def power_of(
+    vel_ned_m_s: tuple[float, float, float],
+    acc_ned_m_s2: tuple[float, float, float],
+    model: PowerModel,
+    motors_on: bool,
+    on_ground: bool,
+    avionics_w: float = 5.0,
+) -> float:
+    """Electrical power, W, of the point mass.
+
+    Flying: the power model of its velocity and kinematic acceleration. Armed on the ground:
+    motors at idle, avionics_w + 10 % of hover power. Disarmed: avionics_w only.
+    """
+    if not motors_on:
+        return avionics_w
+    if on_ground:
+        return avionics_w + 0.1 * model.hover_w
+    return float(model.power_w(vel_ned_m_s, acc_ned_m_s2))
+
+
+def time_remaining_s(state: BatteryState, config: BatteryConfig) -> float:
+    """Time to empty at the current power draw, s (inf with no load)."""
+    if state.power_w <= 0:
+        return math.inf
+    return state.remaining_pct / 100.0 * config.capacity_j / state.power_w
