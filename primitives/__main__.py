@@ -1,0 +1,5 @@
+"""Entry point of `python -m primitives` (see primitives.cli)."""
+
+from primitives.cli import main
+
+raise SystemExit(main())
