@@ -27,8 +27,6 @@ from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
-from scipy.sparse import coo_matrix
-from scipy.sparse.csgraph import connected_components
 
 from primitives import fileformat, poly, validate
 from primitives.dispersion import edge_displacement
@@ -146,6 +144,9 @@ class Lattice:
 
     def strongly_connected(self) -> bool:
         """Whether every vertex can reach every other one (ignoring tiles)."""
+        from scipy.sparse import coo_matrix  # lazily: the flight path never needs scipy.sparse
+        from scipy.sparse.csgraph import connected_components
+
         V = self.n_vertices
         graph = coo_matrix((np.ones(self.n_edges), (self.edge_from, self.edge_to)), shape=(V, V))
         n, _ = connected_components(graph, directed=True, connection="strong")
