@@ -1,0 +1,153 @@
+"""MAVLink 2 encode/decode for one link, with optional signing, over bytes in memory (no I/O).
+
+pymavlink's generated ``ardupilotmega`` dialect (a superset of ``common``, so it speaks to
+PX4 and ArduPilot alike) does the framing, CRC and signatures; :class:`MavlinkCodec` adds
+what a link needs around it:
+
+* datagram mode (UDP): each datagram is parsed on its own, so a truncated or corrupt
+  datagram never disturbs the next one; stream mode (TCP, serial): bytes accumulate and
+  frames are cut out as they complete;
+* every rejected frame is counted in :class:`~companion.mission.mav_types.LinkCounters`
+  (``bad_data``, ``bad_signature``, ``unsigned_rejected``) and dropped, nothing raises;
+* signing (MAVLink 2, 32-byte key): outgoing frames are signed with a timestamp taken from
+  the wall clock (10 us units since 2015-01-01) so it keeps increasing across restarts;
+  incoming frames must carry a valid signature unless ``accept_unsigned`` (RADIO_STATUS,
+  which radios inject unsigned, is always let through, as ArduPilot does).
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MAVLINK20", "1")
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.mission.mav_types import LinkCounters
+
+SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
+ALWAYS_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+
+def load_signing_key(path: Path) -> bytes:
+    """The 32-byte secret in a key file: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored).
+
+    Raises ValueError naming the file and what is wrong with it.
+    """
+    try:
+        data = Path(path).read_bytes()
+    except OSError as exc:
+        raise ValueError(f"signing key file {path}: cannot read it ({exc.strerror or exc})") from None
+    if len(data) == 32:
+        return data
+    text = data.decode("ascii", errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex digits, "
+                     f"got {len(data)} bytes")
+
+
+def signing_timestamp_now() -> int:
+    """The MAVLink signing timestamp of the current wall time (10 us units since 2015-01-01)."""
+    return int((max(time.time(), SIGNING_EPOCH_UNIX_S) - SIGNING_EPOCH_UNIX_S) * 100_000)
+
+
+class MavlinkCodec:
+    """Encoder/decoder of one link (see the module docstring).
+
+    Args:
+        source_system / source_component: our MAVLink ids (1..255 / 0..255).
+        counters: where rejections and traffic are counted (shared with the link).
+        signing_key: 32-byte secret, or None for no signing.
+        accept_unsigned: with a key, still accept unsigned incoming frames.
+        link_id: the signing link id of outgoing frames (0..255).
+    """
+
+    def __init__(self, source_system: int, source_component: int, counters: LinkCounters,
+                 signing_key: bytes | None = None, accept_unsigned: bool = False, link_id: int = 0) -> None:
+        if not (1 <= source_system <= 255):
+            raise ValueError(f"source_system must be 1..255, got {source_system!r}")
+        if not (0 <= source_component <= 255):
+            raise ValueError(f"source_component must be 0..255, got {source_component!r}")
+        if not (0 <= link_id <= 255):
+            raise ValueError(f"signing link_id must be 0..255, got {link_id!r}")
+        self.counters = counters
+        self.accept_unsigned = accept_unsigned
+        self._mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
+        self._mav.robust_parsing = True
+        if signing_key is not None:
+            if len(signing_key) != 32:
+                raise ValueError(f"signing key must be 32 bytes, got {len(signing_key)}")
+            sig = self._mav.signing
+            sig.secret_key = bytes(signing_key)
+            sig.sign_outgoing = True
+            sig.link_id = link_id
+            sig.timestamp = signing_timestamp_now()
+            sig.allow_unsigned_callback = self._allow_unsigned
+
+    @property
+    def signing(self) -> bool:
+        """Whether a signing key is set."""
+        return self._mav.signing.secret_key is not None
+
+    @property
+    def source_system(self) -> int:
+        return int(self._mav.srcSystem)
+
+    def _allow_unsigned(self, _mav: Any, msg_id: int) -> bool:
+        return self.accept_unsigned or msg_id in ALWAYS_UNSIGNED_OK
+
+    def reset_parser(self) -> None:
+        """Drop any partial frame (start of a new datagram, or a reopened stream)."""
+        mav = self._mav
+        mav.buf = bytearray()
+        mav.buf_index = 0
+        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        mav.have_prefix_error = False
+
+    def decode(self, data: bytes, datagram: bool = True) -> list[Any]:
+        """The messages in data (one UDP datagram, or the next chunk of a stream); rejects counted."""
+        if datagram:
+            self.reset_parser()
+        sig = self._mav.signing
+        badsig_before, reject_before = sig.badsig_count, sig.reject_count
+        try:
+            msgs = self._mav.parse_buffer(data) or []
+        except Exception:  # pymavlink raises more than MAVError on hostile bytes
+            msgs = []
+            self.counters.bad_data += 1
+            self.reset_parser()
+        out = []
+        for m in msgs:
+            kind = m.get_type()
+            if kind == "BAD_DATA":
+                if "signature" not in str(getattr(m, "reason", "")).lower():
+                    self.counters.bad_data += 1
+            elif kind.startswith("UNKNOWN_"):
+                continue  # a valid frame of a message this dialect does not know: not an error
+            else:
+                out.append(m)
+        if datagram and self._mav.buf_len() > 0:
+            self.counters.bad_data += 1  # datagram ended inside a frame
+        badsig = sig.badsig_count - badsig_before
+        self.counters.bad_signature += badsig
+        self.counters.unsigned_rejected += max(sig.reject_count - reject_before - badsig, 0)
+        self.counters.received += len(out)
+        return out
+
+    def encode(self, msg: Any) -> bytes:
+        """The (signed, when a key is set) frame of one message; ValueError naming the message if a
+        field does not fit its type."""
+        try:
+            buf = msg.pack(self._mav)
+        except Exception as exc:
+            raise ValueError(f"cannot encode {msg.get_type()}: {exc}") from None
+        self._mav.seq = (self._mav.seq + 1) % 256
+        self.counters.sent += 1
+        return bytes(buf)
