@@ -144,6 +144,7 @@ class LinkIO:
 
     def _transport_lost(self, reason: str) -> None:
         log.warning("%s: transport lost (%s); reopening every %g s", self.url, reason, REOPEN_PERIOD_S)
+        self.counters.transport_losses += 1
         self._detach()
         if not self._closed:
             self._spawn_task(self._reopen(), "reopen transport")
@@ -247,6 +248,7 @@ class LinkIO:
     def _emit(self, event: LinkEvent) -> None:
         if event is LinkEvent.LOST:
             self.counters.link_losses += 1
+            self._clock.expect_discontinuity()
             log.warning("%s: vehicle heartbeat lost (> %g s)", self.url, self._monitor.timeout_s)
         elif event is LinkEvent.RECONNECTED:
             self.counters.reconnections += 1

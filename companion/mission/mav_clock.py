@@ -12,8 +12,9 @@ local monotonic time it arrived -- and estimates ``vehicle_s = rate * wall_s + o
   clock stalls (a loaded SITL falling behind its speedup).
 
 Between messages the time is extrapolated at the measured rate. :meth:`VehicleClock.now_s`
-never goes backwards, except after :meth:`reset` -- done automatically when a stamp jumps back
-by more than ``reboot_jump_s``, i.e. the vehicle restarted and its clock began again at 0.
+never goes backwards, except after :meth:`reset` -- done automatically when the vehicle
+restarted and its clock began again at 0: a stamp more than ``reboot_jump_s`` behind the newest,
+or, after :meth:`expect_discontinuity` (the link was lost), the first stamp that is behind.
 Time passed in as arguments: no clocks are read here.
 """
 
@@ -24,14 +25,22 @@ import math
 
 # time_usec values at or above this are UNIX-epoch stamps (after 2001), not time since boot.
 EPOCH_USEC_THRESHOLD = 1_000_000_000_000_000
+# Messages stamped with the time they describe *now*. Others carry older times (HOME_POSITION:
+# when home was set; GPS_RAW_INT: the fix time, UNIX time on some autopilots) and would
+# mislead the clock.
+CLOCK_MESSAGES = frozenset({"ATTITUDE", "ATTITUDE_QUATERNION", "LOCAL_POSITION_NED", "GLOBAL_POSITION_INT",
+                            "SYSTEM_TIME", "SCALED_IMU", "HIGHRES_IMU", "SCALED_PRESSURE", "ODOMETRY"})
 
 
 def stamp_of(msg: object) -> float | None:
-    """Vehicle boot time (s) carried by a decoded MAVLink message, None when it carries none.
+    """Vehicle boot time (s) of a decoded message of a ``CLOCK_MESSAGES`` type, else None.
 
     Uses ``time_boot_ms``, else ``time_usec`` when it counts from boot (below
     ``EPOCH_USEC_THRESHOLD``; several messages may carry UNIX time there instead).
     """
+    get_type = getattr(msg, "get_type", None)
+    if get_type is None or get_type() not in CLOCK_MESSAGES:
+        return None
     ms = getattr(msg, "time_boot_ms", None)
     if isinstance(ms, int):
         return ms * 1e-3
@@ -78,6 +87,7 @@ class VehicleClock:
         self._offset = 0.0
         self._newest_v = -math.inf
         self._last_out = 0.0
+        self._gap = False
 
     @property
     def synced(self) -> bool:
@@ -92,7 +102,13 @@ class VehicleClock:
         self._offset = 0.0
         self._newest_v = -math.inf
         self._last_out = 0.0
+        self._gap = False
         self.resets += 1
+
+    def expect_discontinuity(self) -> None:
+        """The link was lost: the vehicle may restart meanwhile, so the next stamp that is behind
+        the newest one (by any amount) resets the clock."""
+        self._gap = True
 
     def observe(self, vehicle_s: float, wall_s: float) -> bool:
         """Fold in one stamp (vehicle s) that arrived at wall_s; True when it caused a reset (reboot).
@@ -102,9 +118,11 @@ class VehicleClock:
         if not (math.isfinite(vehicle_s) and vehicle_s >= 0 and math.isfinite(wall_s)):
             return False
         rebooted = False
-        if self.synced and vehicle_s < self._newest_v - self.reboot_jump_s:
+        behind_s = self._newest_v - vehicle_s
+        if self.synced and (behind_s > self.reboot_jump_s or (self._gap and behind_s > 0)):
             self.reset()
             rebooted = True
+        self._gap = False
         self._newest_v = max(self._newest_v, vehicle_s)
         if self._pending is None or wall_s - self._bucket_start_s >= self.bucket_s:
             if self._pending is not None:

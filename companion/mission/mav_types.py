@@ -152,6 +152,7 @@ class LinkCounters:
         setpoints: SET_POSITION_TARGET_LOCAL_NED messages sent.
         link_losses / reconnections: LOST / RECONNECTED events.
         vehicle_reboots: the vehicle's clock went backwards (it restarted).
+        transport_losses: times the TCP connection closed or the serial device went away.
         transport_reopens: times the serial device / TCP connection was opened again.
         tlog_records: messages written to the telemetry log.
         events_dropped: link events a slow subscriber did not read in time.
@@ -172,6 +173,7 @@ class LinkCounters:
     link_losses: int = 0
     reconnections: int = 0
     vehicle_reboots: int = 0
+    transport_losses: int = 0
     transport_reopens: int = 0
     tlog_records: int = 0
     events_dropped: int = 0

@@ -130,11 +130,23 @@ def test_clock_ignores_bad_stamps_and_rejects_bad_parameters() -> None:
 
 def test_stamps_come_from_time_boot_ms_or_boot_relative_time_usec() -> None:
     assert stamp_of(mavlink2.MAVLink_attitude_message(1500, 0, 0, 0, 0, 0, 0)) == 1.5
-    gps = mavlink2.MAVLink_gps_raw_int_message(2_000_000, 3, 0, 0, 0, 0, 0, 0, 0, 0)
-    assert stamp_of(gps) == 2.0
-    gps.time_usec = 1_700_000_000_000_000  # UNIX epoch, not boot time
-    assert stamp_of(gps) is None
+    imu = mavlink2.MAVLink_highres_imu_message(2_000_000, *([0.0] * 13), 0, 0)
+    assert stamp_of(imu) == 2.0
+    imu.time_usec = 1_700_000_000_000_000  # UNIX epoch, not boot time
+    assert stamp_of(imu) is None
     assert stamp_of(_heartbeat()) is None
+    old = mavlink2.MAVLink_home_position_message(0, 0, 0, 0, 0, 0, [1, 0, 0, 0], 0, 0, 0, 5_000_000)
+    assert stamp_of(old) is None  # stamped when home was set, not now: never fed to the clock
+
+
+def test_after_a_link_gap_any_step_back_is_a_restart() -> None:
+    clock = VehicleClock()
+    for i in range(20):
+        clock.observe(0.1 + i * 0.04, i * 0.04)  # the vehicle had been up < 1 s
+    clock.expect_discontinuity()
+    assert clock.observe(0.9, 5.0) is False  # ahead: the same vehicle, link back
+    clock.expect_discontinuity()
+    assert clock.observe(0.3, 9.0) is True and clock.now_s(9.0) == pytest.approx(0.3)
 
 
 # ---------------------------------------------------------------------- health
