@@ -76,6 +76,18 @@ def _vec3(name: str, value: Sequence[float] | Any) -> tuple[float, float, float]
     return x, y, z
 
 
+def _check_open_args(target_system: int | None, target_component: int, tlog_path: Path | None,
+                     connect_timeout_s: float) -> None:
+    if target_system is not None and not 1 <= target_system <= 255:
+        raise ValueError(f"target_system must be 1..255, got {target_system!r}")
+    if not 0 <= target_component <= 255:
+        raise ValueError(f"target_component must be 0..255, got {target_component!r}")
+    if tlog_path is not None and not Path(tlog_path).parent.is_dir():
+        raise ValueError(f"tlog {tlog_path}: folder {Path(tlog_path).parent} does not exist")
+    if not (math.isfinite(connect_timeout_s) and connect_timeout_s > 0):
+        raise ValueError(f"connect_timeout_s must be a positive number of seconds, got {connect_timeout_s!r}")
+
+
 class MavlinkLink(LinkIO):
     """One MAVLink connection to one vehicle (see the module docstring). Create with :meth:`open`."""
 
@@ -106,12 +118,7 @@ class MavlinkLink(LinkIO):
         """
         parsed = parse_url(url)
         monitor = LinkMonitor(heartbeat_timeout_s)
-        if target_system is not None and not 1 <= target_system <= 255:
-            raise ValueError(f"target_system must be 1..255, got {target_system!r}")
-        if not 0 <= target_component <= 255:
-            raise ValueError(f"target_component must be 0..255, got {target_component!r}")
-        if tlog_path is not None and not Path(tlog_path).parent.is_dir():
-            raise ValueError(f"tlog {tlog_path}: folder {Path(tlog_path).parent} does not exist")
+        _check_open_args(target_system, target_component, tlog_path, connect_timeout_s)
         counters = LinkCounters()
         key = load_signing_key(Path(signing_key_path)) if signing_key_path is not None else None
         codec = MavlinkCodec(source_system, source_component, counters, key, accept_unsigned)
@@ -172,9 +179,11 @@ class MavlinkLink(LinkIO):
     async def wait_vehicle(self, timeout_s: float) -> None:
         """Wait (wall s) for the first HEARTBEAT of an autopilot; sets autopilot and target ids.
 
-        Raises TimeoutError naming the URL and what did arrive (bad frames, other senders...).
+        Raises TimeoutError naming the URL and what did arrive (bad frames, other senders...),
+        ConnectionError when the link is closed.
         """
         if self._discovered.done():
+            self._discovered.result()  # ConnectionError once the link is closed
             return
         try:
             await asyncio.wait_for(asyncio.shield(self._discovered), timeout_s)
@@ -188,15 +197,20 @@ class MavlinkLink(LinkIO):
 
     async def wait_until(self, predicate: Callable[[VehicleState], bool], timeout_s: float,
                          what: str = "condition") -> VehicleState:
-        """The first snapshot (now or later) satisfying predicate; TimeoutError after timeout_s (wall)."""
+        """The first snapshot (now or later) satisfying predicate; TimeoutError after timeout_s (wall).
+
+        what names the condition in the error; ConnectionError if the link closes meanwhile.
+        """
         loop = asyncio.get_running_loop()
         deadline = loop.time() + timeout_s
         while True:
             s = self.state
             if predicate(s):
                 return s
+            if self._closed:
+                raise ConnectionError(f"{self.url}: link closed while waiting for {what}")
             remaining = deadline - loop.time()
-            if remaining <= 0 or self._closed:
+            if remaining <= 0:
                 raise TimeoutError(f"{self.url}: {what} not met within {timeout_s:g} s "
                                    f"(mode {s.mode_name!r}, armed {s.armed}, in_air {s.in_air}, "
                                    f"link {self.link_status.value})")
@@ -225,6 +239,8 @@ class MavlinkLink(LinkIO):
         vehicle is known.
         """
         target = self._require_target()
+        if self._closed:
+            raise ConnectionError(f"{self.url}: link closed")
         return await self._commands.command_long(target, command, params, retries=retries,
                                                  timeout_s=timeout_s, check=check)
 
@@ -256,7 +272,13 @@ class MavlinkLink(LinkIO):
         await self.command_long(mavlink2.MAV_CMD_DO_SET_MODE, *params)
 
     async def arm(self) -> None:
-        """Arm the motors (MAV_CMD_COMPONENT_ARM_DISARM 1); CommandError if the vehicle refuses."""
+        """Arm the motors (MAV_CMD_COMPONENT_ARM_DISARM 1); CommandError if the vehicle refuses.
+
+        ArduPilot is switched to GUIDED first (the companion-computer flow: without an RC
+        transmitter, arming in STABILIZE fails its throttle checks, and takeoff needs GUIDED).
+        """
+        if self._require_autopilot() is Autopilot.ARDUPILOT and self.state.mode_name != "GUIDED":
+            await self.set_mode("GUIDED")
         await self.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
     async def disarm(self, force: bool = False) -> None:
@@ -268,8 +290,8 @@ class MavlinkLink(LinkIO):
 
         PX4: param7 is an altitude above mean sea level, so home's altitude is needed (asked
         for with REQUEST_MESSAGE when no HOME_POSITION has arrived yet); PX4 then climbs in
-        AUTO.TAKEOFF and switches to AUTO.LOITER. ArduPilot: switches to GUIDED first (takeoff
-        is refused elsewhere); param7 is relative to home.
+        AUTO.TAKEOFF and switches to AUTO.LOITER. ArduPilot: takes off in GUIDED (switched to if
+        needed; takeoff is refused elsewhere), param7 relative to home.
         """
         if not (math.isfinite(altitude_m) and 0 < altitude_m <= 10_000):
             raise ValueError(f"takeoff: altitude_m must be in (0, 10000] m above home, got {altitude_m!r}")

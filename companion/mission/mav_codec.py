@@ -9,8 +9,10 @@ what a link needs around it:
   frames are cut out as they complete;
 * every rejected frame is counted in :class:`~companion.mission.mav_types.LinkCounters`
   (``bad_data``, ``bad_signature``, ``unsigned_rejected``) and dropped, nothing raises;
-* signing (MAVLink 2, 32-byte key): outgoing frames are signed with a timestamp taken from
-  the wall clock (10 us units since 2015-01-01) so it keeps increasing across restarts;
+* signing (MAVLink 2, 32-byte key): outgoing frames are signed with a timestamp that follows
+  the wall clock (10 us units since 2015-01-01; pymavlink alone only counts up by one per
+  frame, which falls behind real time and gets a long-running link refused by a vehicle that
+  restarted), so it keeps increasing across our restarts and is current after the vehicle's;
   incoming frames must carry a valid signature unless ``accept_unsigned`` (RADIO_STATUS,
   which radios inject unsigned, is always let through, as ArduPilot does).
 """
@@ -144,6 +146,9 @@ class MavlinkCodec:
     def encode(self, msg: Any) -> bytes:
         """The (signed, when a key is set) frame of one message; ValueError naming the message if a
         field does not fit its type."""
+        sig = self._mav.signing
+        if sig.sign_outgoing:
+            sig.timestamp = max(sig.timestamp, signing_timestamp_now())
         try:
             buf = msg.pack(self._mav)
         except Exception as exc:

@@ -115,7 +115,8 @@ def test_arm_takeoff_offboard_land_disarm_against_the_sitl(autopilot: str, tmp_p
                 await link.start_offboard()
             assert info.value.result == MAV_RESULT_TEMPORARILY_REJECTED
         await link.arm()
-        await link.wait_until(lambda s: s.armed, 5.0, "armed")
+        s = await link.wait_until(lambda s: s.armed, 5.0, "armed")
+        assert s.mode_name == ("AUTO.LOITER" if autopilot == "px4" else "GUIDED")  # ArduPilot arms in GUIDED
         await link.takeoff(3.0)
         await link.wait_until(lambda s: bool(s.in_air) and s.position_ned_m[2] < -2.9
                               and abs(s.velocity_ned_m_s[2]) < 0.05, 10.0, "climbed to 3 m")
@@ -347,5 +348,13 @@ def test_bad_urls_and_unopenable_links_are_clear_errors(tmp_path: Path) -> None:
                 link.send_setpoint((0, 0, 0), (0, 0, 0), (0, 0, 0), 0.0)
             with pytest.raises(TimeoutError, match=f"udpin:127.0.0.1:{port}"):
                 await link.wait_vehicle(timeout_s=0.2)
+        with pytest.raises(ConnectionError, match="link closed"):
+            await link.wait_vehicle(timeout_s=0.2)
+        with pytest.raises(ConnectionError, match="link closed"):
+            await link.wait_until(lambda s: s.armed, 1.0, "armed")
+        pinned = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", target_system=1)
+        await pinned.close()
+        with pytest.raises(ConnectionError, match="link closed"):
+            await pinned.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1.0)
 
     run(go())

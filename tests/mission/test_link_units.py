@@ -16,7 +16,7 @@ from companion.mission import Autopilot, CommandError, LinkCounters, LinkEvent, 
 from companion.mission.link_commands import CommandChannel
 from companion.mission.link_health import LinkMonitor, LinkStatus
 from companion.mission.mav_clock import VehicleClock, stamp_of
-from companion.mission.mav_codec import MavlinkCodec, load_signing_key, mavlink2
+from companion.mission.mav_codec import MavlinkCodec, load_signing_key, mavlink2, signing_timestamp_now
 from companion.mission.mav_modes import custom_mode_of, mode_name, mode_params, px4_custom_mode
 from companion.mission.mav_telemetry import TelemetryTracker
 from companion.mission.mav_tlog import TlogWriter
@@ -228,6 +228,19 @@ def test_signing_accepts_the_right_key_and_counts_the_rest(tmp_path: Path) -> No
     assert len(lenient.decode(_vehicle_codec().encode(_heartbeat()))) == 1
     out = ours.encode(_heartbeat())
     assert out[2] & 0x01  # MAVLINK_IFLAG_SIGNED
+
+
+def test_signing_timestamps_follow_the_wall_clock_and_keep_increasing() -> None:
+    codec = MavlinkCodec(245, 191, LinkCounters(), os.urandom(32))
+    codec._mav.signing.timestamp -= 360_000_000  # as if an hour of sending had let it fall behind
+
+    def stamp(frame: bytes) -> int:
+        return int.from_bytes(frame[-12:-6], "little")
+
+    first = stamp(codec.encode(_heartbeat()))
+    assert abs(first - signing_timestamp_now()) < 100_000  # within 1 s of now
+    stamps = [stamp(codec.encode(_heartbeat())) for _ in range(50)]
+    assert all(b > a for a, b in zip([first, *stamps], stamps, strict=False))
 
 
 @pytest.mark.parametrize(("content", "why"), [(b"short", "expected 32 raw bytes"),
