@@ -1,0 +1,212 @@
+"""The observation builder: windows against a per-cell reference, layout, encodings, bad input."""
+
+from __future__ import annotations
+
+import json
+from typing import Any
+
+import numpy as np
+import pytest
+
+from companion.frames import GridSpec
+from companion.observation import (
+    ObservationConfig,
+    build_observation,
+    observation_from_context,
+    observation_layout,
+)
+from companion.planners.base import PlanningContext
+from companion.search import EdgeTable
+from companion.sensor import SensorModel
+
+GRID = GridSpec((30, 30))
+OUTSIDE = {"belief": 0.0, "obstacle": 1.0, "coverage": 0.0}
+
+
+def reference_maps(cfg: ObservationConfig, belief: np.ndarray, obst: np.ndarray, cov: np.ndarray,
+                   cell: tuple[int, int]) -> np.ndarray:
+    """Per-cell loops: for block (bi, bj) of scale s, pool the cells
+    (cell - (w//2)*s + b*s + d) for d in [0, s) on both axes."""
+    w = cfg.window_cells
+    rows, cols = belief.shape
+    if cfg.coverage_mode == "seen":
+        cov_map = (cov > 0).astype(float)
+    else:
+        cov_map = np.minimum(cov, cfg.coverage_count_max) / cfg.coverage_count_max
+    src = {"belief": belief, "obstacle": obst.astype(float), "coverage": cov_map}
+    out = []
+    for s in cfg.scales:
+        for ch in cfg.channels:
+            win = np.zeros((w, w))
+            for bi in range(w):
+                for bj in range(w):
+                    vals = []
+                    for di in range(s):
+                        for dj in range(s):
+                            i = cell[0] - (w // 2) * s + bi * s + di
+                            j = cell[1] - (w // 2) * s + bj * s + dj
+                            inside = 0 <= i < rows and 0 <= j < cols
+                            vals.append(src[ch][i, j] if inside else OUTSIDE[ch])
+                    win[bi, bj] = max(vals) if cfg.pool == "max" else float(np.mean(vals))
+            out.append(win)
+    return np.stack(out).astype(np.float32)
+
+
+def random_state(rng: np.random.Generator, n: int, grid: GridSpec = GRID) -> dict[str, Any]:
+    shape = (n, *grid.shape)
+    return {"belief": rng.random(shape), "obstacles": rng.random(shape) < 0.1,
+            "coverage": rng.integers(0, 7, shape) * (rng.random(shape) < 0.4),
+            "position_ne_m": rng.uniform(0.0, 30.0, (n, 2)), "vertex": rng.integers(0, 20, n),
+            "previous_action": rng.integers(-1, 80, n), "action_mask": rng.random((n, 80)) < 0.5}
+
+
+CONFIGS = [
+    ObservationConfig(),
+    ObservationConfig(window_cells=5, scales=(3, 1), pool="mean"),
+    ObservationConfig(window_cells=8, scales=(2,), channels=("coverage", "belief"), coverage_mode="count",
+                      coverage_count_max=3),
+]
+
+
+@pytest.mark.parametrize("cfg", CONFIGS, ids=["paper", "odd-mean", "count-subset"])
+def test_windows_match_a_per_cell_reference(cfg: ObservationConfig) -> None:
+    rng = np.random.default_rng(4)
+    st = random_state(rng, 4)
+    st["position_ne_m"][0] = (0.2, 0.3)  # corner
+    st["position_ne_m"][1] = (29.9, 15.0)  # north edge
+    st["position_ne_m"][2] = (30.0, 30.0)  # exactly on the far corner: belongs to cell (29, 29)
+    obs = build_observation(cfg, GRID, n_vertices=20, **st)
+    cells = np.clip(np.floor(st["position_ne_m"]).astype(int), 0, 29)
+    for k in range(4):
+        ref = reference_maps(cfg, st["belief"][k], st["obstacles"][k], st["coverage"][k], tuple(cells[k]))
+        np.testing.assert_allclose(obs["maps"][k], ref, rtol=1e-6, atol=1e-7)
+    assert obs["maps"].shape == (4, cfg.n_map_channels, cfg.window_cells, cfg.window_cells)
+
+
+def test_vehicle_cell_is_the_centre_block_and_rows_grow_north() -> None:
+    cfg = ObservationConfig()
+    st = random_state(np.random.default_rng(0), 1)
+    st["belief"][:] = 0.0
+    st["belief"][0, 10, 12] = 1.0  # under the vehicle
+    st["belief"][0, 13, 12] = 0.5  # 3 cells north of it
+    st["position_ne_m"][0] = (10.5, 12.5)
+    maps = build_observation(cfg, GRID, n_vertices=20, **st)["maps"][0]
+    for k in range(3):  # belief channel of each scale
+        assert maps[3 * k, 8, 8] == 1.0
+    assert maps[0, 11, 8] == 0.5 and maps[0, 5, 8] == 0.0  # north = higher row
+    assert maps[3, 9, 8] == 0.5  # scale 2: rows 10 + 2*1 .. +3 -> block 9
+
+
+def test_outside_the_area_counts_as_obstacle_with_no_belief() -> None:
+    cfg = ObservationConfig()
+    st = random_state(np.random.default_rng(1), 1)
+    st["obstacles"][:] = False
+    st["coverage"][:] = 5
+    st["position_ne_m"][0] = (0.5, 0.5)
+    maps = build_observation(cfg, GRID, n_vertices=20, **st)["maps"][0]
+    # scale 1: blocks 0..7 on both axes are cells -8..-1: outside
+    assert np.all(maps[1, :8, :] == 1.0) and np.all(maps[1, :, :8] == 1.0)
+    assert np.all(maps[1, 8:, 8:] == 0.0)
+    assert np.all(maps[0, :8, :] == 0.0) and np.all(maps[2, :8, :] == 0.0)
+    assert np.all(maps[2, 8:, 8:] == 1.0)  # seen everywhere inside
+
+
+def test_vectors_and_dtypes() -> None:
+    st = random_state(np.random.default_rng(2), 3)
+    st["previous_action"] = np.array([-1, 0, 79])
+    st["vertex"] = np.array([0, 5, 19])
+    st["position_ne_m"] = np.array([[0.0, 0.0], [15.0, 7.5], [30.0, 30.0]])
+    obs = build_observation(ObservationConfig(), GRID, n_vertices=20, **st)
+    assert all(v.dtype == np.float32 for v in obs.values())
+    np.testing.assert_array_equal(obs["previous_action"].sum(axis=1), [0, 1, 1])
+    assert obs["previous_action"][1, 0] == 1 and obs["previous_action"][2, 79] == 1
+    np.testing.assert_array_equal(obs["vertex"].argmax(axis=1), [0, 5, 19])
+    np.testing.assert_array_equal(obs["vertex"].sum(axis=1), [1, 1, 1])
+    np.testing.assert_allclose(obs["position"], [[0, 0], [0.5, 0.25], [1, 1]])
+    np.testing.assert_array_equal(obs["action_mask"], st["action_mask"].astype(np.float32))
+    offset = GridSpec((30, 30), 2.0, (100.0, -50.0))  # origin and cell size enter the position
+    st["position_ne_m"] = np.array([[100.0, -50.0], [130.0, -20.0], [160.0, 10.0]])
+    pos = build_observation(ObservationConfig(), offset, n_vertices=20, **st)["position"]
+    np.testing.assert_allclose(pos, [[0, 0], [0.5, 0.5], [1, 1]])
+
+
+def test_batch_rows_equal_single_observations() -> None:
+    st = random_state(np.random.default_rng(3), 5)
+    batch = build_observation(ObservationConfig(), GRID, n_vertices=20, **st)
+    for k in range(5):
+        one = build_observation(ObservationConfig(), GRID, n_vertices=20,
+                                **{name: v[k:k + 1] for name, v in st.items()})
+        for key in batch:
+            np.testing.assert_array_equal(batch[key][k], one[key][0])
+
+
+def test_observation_from_a_planning_context(table: EdgeTable) -> None:
+    st = random_state(np.random.default_rng(5), 1, GRID)
+    st["action_mask"] = np.random.default_rng(6).random((1, table.n_actions)) < 0.5
+    st["vertex"] = np.array([3])
+    ctx = PlanningContext(GRID, st["belief"][0], st["belief"][0], st["coverage"][0], st["obstacles"][0],
+                          3, st["position_ne_m"][0], 1000.0, st["action_mask"][0], table, SensorModel(),
+                          previous_action=int(st["previous_action"][0]))
+    obs = observation_from_context(ctx)
+    ref = build_observation(ObservationConfig(), GRID, n_vertices=table.lattice.n_vertices, **st)
+    for key in ref:
+        np.testing.assert_array_equal(obs[key], ref[key][0])
+
+
+def test_layout_names_shapes_and_order() -> None:
+    cfg = ObservationConfig()
+    layout = observation_layout(cfg, 80, 20)
+    names = [e.name for e in layout.entries]
+    assert names == ["maps", "position", "previous_action", "vertex", "action_mask"]
+    assert layout.shapes() == {"maps": (9, 16, 16), "position": (2,), "previous_action": (80,),
+                               "vertex": (20,), "action_mask": (80,)}
+    assert layout.map_channels[:4] == ("belief@1x", "obstacle@1x", "coverage@1x", "belief@2x")
+    doc = json.loads(json.dumps(layout.to_dict()))
+    assert doc["config"] == cfg.to_dict() and ObservationConfig.from_dict(doc["config"]) == cfg
+    st = random_state(np.random.default_rng(7), 2)
+    obs = build_observation(cfg, GRID, n_vertices=20, **st)
+    assert {k: v.shape[1:] for k, v in obs.items()} == layout.shapes()
+    with pytest.raises(ValueError, match="n_vertices"):
+        observation_layout(cfg, 80, 0)
+
+
+@pytest.mark.parametrize(("kwargs", "field"), [
+    ({"window_cells": 0}, "window_cells"),
+    ({"window_cells": 2.5}, "window_cells"),
+    ({"scales": (1, 1)}, "scales"),
+    ({"scales": ()}, "scales"),
+    ({"scales": (0, 2)}, "scales"),
+    ({"scales": "124"}, "scales"),
+    ({"channels": ("belief", "heat")}, "channels"),
+    ({"channels": ()}, "channels"),
+    ({"coverage_mode": "often"}, "coverage_mode"),
+    ({"coverage_count_max": 0}, "coverage_count_max"),
+    ({"pool": "min"}, "pool"),
+])
+def test_config_rejects_bad_values(kwargs: dict[str, Any], field: str) -> None:
+    with pytest.raises(ValueError, match=f"ObservationConfig.{field}"):
+        ObservationConfig(**kwargs)
+
+
+def test_config_from_dict_rejects_unknown_keys_and_wrong_types() -> None:
+    with pytest.raises(ValueError, match="unknown ObservationConfig key 'scale'"):
+        ObservationConfig.from_dict({"scale": [1, 2]})
+    with pytest.raises(ValueError, match="window_cells must be an integer"):
+        ObservationConfig.from_dict({"window_cells": "16"})
+    assert ObservationConfig.from_dict({"scales": [1, 2]}).scales == (1, 2)
+
+
+@pytest.mark.parametrize(("name", "value", "match"), [
+    ("belief", np.zeros((2, 30, 29)), "belief must have shape"),
+    ("obstacles", np.zeros((2, 30, 30, 1), dtype=bool), "obstacles must have shape"),
+    ("coverage", np.zeros((1, 30, 30)), "coverage must have shape"),
+    ("position_ne_m", np.zeros((2, 3)), "position_ne_m must have shape"),
+    ("action_mask", np.zeros(80, dtype=bool), "action_mask must have shape"),
+    ("vertex", np.array([0, 20]), "vertex must be in"),
+    ("previous_action", np.array([0, -2]), "previous_action must be in"),
+])
+def test_bad_arrays_are_named(name: str, value: np.ndarray, match: str) -> None:
+    st = random_state(np.random.default_rng(8), 2)
+    st[name] = value
+    with pytest.raises(ValueError, match=match):
+        build_observation(ObservationConfig(), GRID, n_vertices=20, **st)
