@@ -1,0 +1,134 @@
+"""Environment speed: env-steps per second, single and batched, observations included.
+
+    .venv/bin/python benchmarks/env.py [--sizes 1 16 64] [--json out/bench/env.json]
+
+Baseline (same run): ``policies.env.SearchEnv``, one world, one ``step`` per call (a primitive
+flown with sensing, belief update, reward, valid-action mask, observation and info) and a
+``reset`` whenever its episode ends, as a training loop does. Candidates:
+``policies.batched_env.BatchedSearchEnv`` with N = 1, 16, 64 worlds, one batched ``step`` per
+call (auto-resets included); its rate is counted per env-step (N per call). Both run the paper's
+setting (30 x 30 worlds, the shipped paper lattice, 60 kJ budget) with uniformly random valid
+actions chosen by one vectorized argmax (negligible next to a step). Also printed: the time of
+one observation build at each N, and of a reset. For scale: the reference implementation's
+training loop (mask + step + observation) ran ~26 steps/s on this kind of machine.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import statistics
+import sys
+import time
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+from _common import Timing, report, time_call
+
+from policies.batched_env import BatchedSearchEnv
+from policies.env import SearchEnv
+from policies.env_config import EnvConfig
+
+
+class SingleLoop:
+    """Baseline: step one SearchEnv with random valid actions, resetting when an episode ends."""
+
+    def __init__(self, config: EnvConfig) -> None:
+        self.env = SearchEnv(config)
+        self.rng = np.random.default_rng(0)
+        _, self.info = self.env.reset(seed=0)
+
+    def __call__(self) -> None:
+        mask = self.info["action_mask"]
+        action = int((self.rng.random(mask.shape) * mask).argmax())
+        _, _, terminated, truncated, self.info = self.env.step(action)
+        if terminated or truncated:
+            _, self.info = self.env.reset()
+
+
+class BatchedLoop:
+    """Candidate: step a BatchedSearchEnv of N worlds (auto-reset) with random valid actions."""
+
+    def __init__(self, config: EnvConfig, n: int) -> None:
+        self.env = BatchedSearchEnv(n, config)
+        self.rng = np.random.default_rng(0)
+        _, self.info = self.env.reset(seed=0)
+
+    def __call__(self) -> None:
+        mask = self.info["action_mask"]
+        actions = (self.rng.random(mask.shape) * mask).argmax(axis=1)
+        *_, self.info = self.env.step(actions)
+
+
+def interleaved(cases: dict[str, Callable[[], None]], rounds: int, round_s: float) -> dict[str, Timing]:
+    """Time every case in turn, ``rounds`` times ~``round_s`` each, and keep each case's median
+    seconds per call: on a shared machine load bursts then hit the baseline and the candidates
+    alike instead of whichever ran during the burst."""
+    per_call: dict[str, list[float]] = {name: [] for name in cases}
+    for fn in cases.values():
+        fn()  # warm-up
+    for _ in range(rounds):
+        for name, fn in cases.items():
+            calls, t0 = 0, time.perf_counter()
+            while True:
+                fn()
+                calls += 1
+                dt = time.perf_counter() - t0
+                if dt >= round_s:
+                    break
+            per_call[name].append(dt / calls)
+    return {name: Timing(name, rounds, statistics.median(v), min(v)) for name, v in per_call.items()}
+
+
+def _ms(t: Timing) -> str:
+    return f"{t.median_s * 1e3:.3f} ms"
+
+
+def _extras(config: EnvConfig, sizes: list[int], min_time_s: float) -> list[str]:
+    """Observation-build and reset timings, printed for context."""
+    lines = []
+    for n in sizes:
+        loop = BatchedLoop(config, n)
+        rows = loop.env.rows
+        prob = rows.batch.prob
+        t = time_call(f"observe N={n}", functools.partial(rows.observe, prob=prob), min_time_s)
+        lines.append(f"observation build, N={n:<3}: {_ms(t)} per call, "
+                     f"{t.median_s / n * 1e6:.1f} us per world")
+    env = SearchEnv(config)
+    seeds = iter(range(10**9))
+    t = time_call("reset", lambda: env.reset(seed=next(seeds)), min_time_s)
+    lines.append(f"single reset (world generation + search state): {_ms(t)}")
+    return lines
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64], help="batch sizes N")
+    parser.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds (default 7)")
+    parser.add_argument("--round-time", type=float, default=0.3, help="seconds per case per round")
+    parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
+    args = parser.parse_args()
+    config = EnvConfig()
+    config.edge_table()  # build the lattice's table once, outside the timings
+    t0 = time.perf_counter()
+    cases: dict[str, Callable[[], None]] = {"single": SingleLoop(config)}
+    cases.update({f"N={n}": BatchedLoop(config, n) for n in args.sizes})
+    timings = interleaved(cases, args.rounds, args.round_time)
+    base = timings["single"]
+    rows = [(f"batched N={n}: env-steps incl. obs", timings[f"N={n}"], base, float(n)) for n in args.sizes]
+    print("paper setting (30 x 30, paper lattice, 60 kJ); baseline: SearchEnv.step (+ reset at episode end); "
+          "rates in env-steps/s\n")
+    report(rows, args.json)
+    print(f"\nsingle env: {base.per_s:.0f} steps/s ({_ms(base)} per step); "
+          "reference implementation's training loop: ~26 steps/s")
+    for line in _extras(config, args.sizes, args.round_time):
+        print(line)
+    print(f"(benchmark wall time {time.perf_counter() - t0:.1f} s)")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
