@@ -105,6 +105,11 @@ class Autopilot:
     def gps_ready(self, now_s: float) -> bool:
         return now_s - self.boot_s >= self.config.gps_ready_after_s
 
+    @property
+    def last_setpoint_s(self) -> float:
+        """Time of the last accepted external setpoint, s (-inf: none yet)."""
+        return self._last_sp_s
+
     def setpoint_fresh(self, now_s: float) -> bool:
         return now_s - self._last_sp_s <= self.config.offboard_loss_timeout_s
 

@@ -243,6 +243,50 @@ def tilt_from_thrust(thrust_ned_m_s2: Vec3, yaw_rad: float) -> tuple[float, floa
     return roll, pitch
 
 
+def _thrust_and_yaw_rate(state: VehicleState, sp: Setpoint | None, cfg: DynamicsConfig) -> tuple[Vec3, float]:
+    """Commanded specific thrust (NED, m/s^2) and yaw rate (rad/s); zero thrust when disarmed."""
+    if sp is None:
+        return ZERO3, 0.0
+    g, k = GRAVITY_M_S2, cfg.drag_per_s
+    v, d_hat = state.vel_ned_m_s, state.disturbance_ned_m_s2
+    a = _accel_command(state, sp, cfg)
+    f = [a[0] + k * v[0] - d_hat[0], a[1] + k * v[1] - d_hat[1], a[2] - g + k * v[2] - d_hat[2]]
+    return _saturate_thrust(f, cfg), _yaw_rate_command(state, sp, cfg)
+
+
+def _observe_disturbance(
+    state: VehicleState, f: Vec3, acc: list[float], dt_s: float, cfg: DynamicsConfig
+) -> Vec3:
+    """Disturbance observer: the measured acceleration minus what the model explains, low-passed."""
+    k, v, d_hat = cfg.drag_per_s, state.vel_ned_m_s, state.disturbance_ned_m_s2
+    beta = 1.0 - math.exp(-dt_s / cfg.disturbance_tau_s)
+    lim = cfg.disturbance_limit_m_s2
+    model = (f[0] - k * v[0], f[1] - k * v[1], f[2] + GRAVITY_M_S2 - k * v[2])
+    return (
+        min(max(d_hat[0] + beta * (acc[0] - model[0] - d_hat[0]), -lim), lim),
+        min(max(d_hat[1] + beta * (acc[1] - model[1] - d_hat[1]), -lim), lim),
+        min(max(d_hat[2] + beta * (acc[2] - model[2] - d_hat[2]), -lim), lim),
+    )
+
+
+def _ground_contact(
+    state: VehicleState, pos: list[float], vel: list[float], acc: list[float]
+) -> tuple[bool, float]:
+    """Apply flat ground at down = 0 in place; (resting on it, touchdown speed m/s)."""
+    touchdown = state.touchdown_speed_m_s
+    if pos[2] < 0.0:
+        return False, touchdown
+    if vel[2] > 0.0 and state.pos_ned_m[2] < 0.0:  # arriving from the air
+        touchdown = vel[2]
+    pos[2], vel[2] = 0.0, min(vel[2], 0.0)  # the ground pushes back
+    if acc[2] < 0.0:  # thrust above weight: lifting off
+        return False, touchdown
+    pos[0], pos[1] = state.pos_ned_m[0], state.pos_ned_m[1]  # resting: the skids hold
+    vel[:] = [0.0, 0.0, 0.0]
+    acc[:] = [0.0, 0.0, 0.0]
+    return True, touchdown
+
+
 def step(
     state: VehicleState,
     setpoint: Setpoint | None,
@@ -261,64 +305,28 @@ def step(
     """
     if not dt_s > 0:
         raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
-    g, k = GRAVITY_M_S2, config.drag_per_s
-    v, d_hat = state.vel_ned_m_s, state.disturbance_ned_m_s2
-    if setpoint is None:
-        f_cmd: Vec3 = ZERO3
-        yaw_rate = 0.0
-    else:
-        a = _accel_command(state, setpoint, config)
-        f_cmd = _saturate_thrust(
-            [a[0] + k * v[0] - d_hat[0], a[1] + k * v[1] - d_hat[1], a[2] - g + k * v[2] - d_hat[2]], config
-        )
-        yaw_rate = _yaw_rate_command(state, setpoint, config)
+    k, v, w, p = config.drag_per_s, state.vel_ned_m_s, wind_ned_m_s, state.pos_ned_m
+    f_cmd, yaw_rate = _thrust_and_yaw_rate(state, setpoint, config)
     alpha = 1.0 - math.exp(-dt_s / config.thrust_tau_s)
-    f = tuple(state.thrust_ned_m_s2[i] + alpha * (f_cmd[i] - state.thrust_ned_m_s2[i]) for i in range(3))
-    acc = [
-        f[0] - k * (v[0] - wind_ned_m_s[0]),
-        f[1] - k * (v[1] - wind_ned_m_s[1]),
-        f[2] + g - k * (v[2] - wind_ned_m_s[2]),
-    ]
-    vel = [v[i] + acc[i] * dt_s for i in range(3)]
-    pos = [state.pos_ned_m[i] + vel[i] * dt_s for i in range(3)]
-    # disturbance observer: measured acceleration minus what the model explains
-    beta = 1.0 - math.exp(-dt_s / config.disturbance_tau_s)
-    lim = config.disturbance_limit_m_s2
-    model = (f[0] - k * v[0], f[1] - k * v[1], f[2] + g - k * v[2])
-    dist = tuple(min(max(d_hat[i] + beta * (acc[i] - model[i] - d_hat[i]), -lim), lim) for i in range(3))
-    on_ground, touchdown = False, state.touchdown_speed_m_s
-    if pos[2] >= 0.0:  # ground contact: the ground pushes back, the skids hold horizontally
-        if vel[2] > 0.0 and state.pos_ned_m[2] < 0.0:  # arriving from the air
-            touchdown = vel[2]
-        pos[2] = 0.0
-        vel[2] = min(vel[2], 0.0)
-        if acc[2] >= 0.0:  # thrust no more than weight: resting
-            on_ground = True
-            pos[0], pos[1] = state.pos_ned_m[0], state.pos_ned_m[1]
-            vel = [0.0, 0.0, 0.0]
-            acc = [0.0, 0.0, 0.0]
-            dist = ZERO3
-    if on_ground:
-        yaw_rate = 0.0
-    yaw = wrap_pi(state.yaw_rad + yaw_rate * dt_s)
-    thrust: Vec3 = (f[0], f[1], f[2])
-    roll, pitch = tilt_from_thrust(thrust, yaw) if not on_ground else (0.0, 0.0)
-    return VehicleState(
-        t_s=state.t_s + dt_s,
-        pos_ned_m=(pos[0], pos[1], pos[2]),
-        vel_ned_m_s=(vel[0], vel[1], vel[2]),
-        acc_ned_m_s2=(acc[0], acc[1], acc[2]),
-        thrust_ned_m_s2=thrust,
-        disturbance_ned_m_s2=(dist[0], dist[1], dist[2]),
-        yaw_rad=yaw,
-        yaw_rate_rad_s=yaw_rate,
-        roll_rad=roll,
-        pitch_rad=pitch,
-        roll_rate_rad_s=(roll - state.roll_rad) / dt_s,
-        pitch_rate_rad_s=(pitch - state.pitch_rad) / dt_s,
-        on_ground=on_ground,
-        touchdown_speed_m_s=touchdown,
+    f0 = state.thrust_ned_m_s2
+    f = (
+        f0[0] + alpha * (f_cmd[0] - f0[0]),
+        f0[1] + alpha * (f_cmd[1] - f0[1]),
+        f0[2] + alpha * (f_cmd[2] - f0[2]),
     )
+    acc = [f[0] - k * (v[0] - w[0]), f[1] - k * (v[1] - w[1]), f[2] + GRAVITY_M_S2 - k * (v[2] - w[2])]
+    vel = [v[0] + acc[0] * dt_s, v[1] + acc[1] * dt_s, v[2] + acc[2] * dt_s]
+    pos = [p[0] + vel[0] * dt_s, p[1] + vel[1] * dt_s, p[2] + vel[2] * dt_s]
+    dist = _observe_disturbance(state, f, acc, dt_s, config)
+    on_ground, touchdown = _ground_contact(state, pos, vel, acc)
+    if on_ground:
+        yaw_rate, dist = 0.0, ZERO3
+    yaw = wrap_pi(state.yaw_rad + yaw_rate * dt_s)
+    roll, pitch = (0.0, 0.0) if on_ground else tilt_from_thrust(f, yaw)
+    rates = ((roll - state.roll_rad) / dt_s, (pitch - state.pitch_rad) / dt_s)
+    p3, v3, a3 = (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2])
+    t = state.t_s + dt_s
+    return VehicleState(t, p3, v3, a3, f, dist, yaw, yaw_rate, roll, pitch, *rates, on_ground, touchdown)
 
 
 def at_rest(position_ned_m: Vec3 = ZERO3, yaw_rad: float = 0.0, t_s: float = 0.0) -> VehicleState:

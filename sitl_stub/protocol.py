@@ -1,0 +1,282 @@
+"""The vehicle side of the MAVLink protocol: incoming messages -> autopilot, replies out (pure).
+
+:meth:`VehicleProtocol.handle` takes one decoded message and a :class:`Snapshot` of the
+simulation and returns the messages to send back; :meth:`VehicleProtocol.outgoing` builds
+the telemetry due now plus queued STATUSTEXTs. Every command
+addressed to this vehicle (COMMAND_LONG, COMMAND_INT, SET_MODE) is answered by a
+COMMAND_ACK; unknown commands get MAV_RESULT_UNSUPPORTED, bad parameters MAV_RESULT_DENIED
+with the parameter named in a STATUSTEXT. Setpoints have no acknowledgement in MAVLink:
+rejected ones are counted (and the reason sent as a STATUSTEXT at most once a second).
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+from companion.frames import geodetic_to_ned
+from sitl_stub import telemetry
+from sitl_stub.autopilot import (
+    ACCEPTED,
+    DENIED,
+    FORCE_MAGIC,
+    SEV_NOTICE,
+    SEV_WARNING,
+    UNSUPPORTED,
+    CommandResult,
+)
+from sitl_stub.setpoints import RawTarget, SetpointError, global_setpoint, local_setpoint
+from sitl_stub.telemetry import Snapshot, TelemetryStreams
+
+# commands whose params 5/6 are latitude/longitude (COMMAND_INT sends them as degE7 integers)
+_LAT_LON_COMMANDS = frozenset(
+    {
+        mavlink2.MAV_CMD_DO_SET_HOME,
+        mavlink2.MAV_CMD_NAV_LAND,
+        mavlink2.MAV_CMD_NAV_TAKEOFF,
+        mavlink2.MAV_CMD_DO_REPOSITION,
+    }
+)
+
+
+@dataclass
+class ProtocolCounters:
+    """Protocol-level outcomes (link-level rejections are in LinkCounters)."""
+
+    messages: int = 0
+    not_for_us: int = 0
+    unhandled_messages: int = 0
+    unhandled_by_type: dict[str, int] = field(default_factory=dict)
+    commands: int = 0
+    commands_by_result: dict[int, int] = field(default_factory=dict)
+    setpoints_accepted: int = 0
+    setpoints_rejected: int = 0
+    out_of_range: int = 0
+    last_rejection: str = ""
+
+
+class VehicleProtocol:
+    """Dispatches incoming MAVLink messages for one vehicle (system_id, component_id)."""
+
+    def __init__(self, streams: TelemetryStreams, system_id: int = 1, component_id: int = 1) -> None:
+        self.streams = streams
+        self.system_id = system_id
+        self.component_id = component_id
+        self.counters = ProtocolCounters()
+        self._requested: list[str] = []
+        self._last_reject_text_s = -math.inf
+        self._handlers: dict[str, Callable[[Any, Snapshot], list[Any]]] = {
+            "COMMAND_LONG": self._on_command_long,
+            "COMMAND_INT": self._on_command_int,
+            "SET_MODE": self._on_set_mode,
+            "SET_POSITION_TARGET_LOCAL_NED": self._on_setpoint,
+            "SET_POSITION_TARGET_GLOBAL_INT": self._on_setpoint,
+            "TIMESYNC": self._on_timesync,
+            "HEARTBEAT": lambda m, s: [],
+            "PING": self._on_ping,
+        }
+        self._commands: dict[int, Callable[[tuple[float, ...], Snapshot], CommandResult]] = {
+            mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
+            mavlink2.MAV_CMD_DO_SET_MODE: self._cmd_set_mode,
+            mavlink2.MAV_CMD_NAV_TAKEOFF: self._cmd_takeoff,
+            mavlink2.MAV_CMD_NAV_LAND: lambda p, s: s.autopilot.land(s.t_s, s.vehicle),
+            mavlink2.MAV_CMD_NAV_RETURN_TO_LAUNCH: lambda p, s: s.autopilot.return_to_launch(
+                s.t_s, s.vehicle
+            ),
+            mavlink2.MAV_CMD_DO_SET_HOME: self._cmd_set_home,
+            mavlink2.MAV_CMD_SET_MESSAGE_INTERVAL: self._cmd_set_interval,
+            mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
+            mavlink2.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
+            mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+        }
+        self._replies: list[Any] = []
+
+    # ------------------------------------------------------------------ dispatch
+    def handle(self, msg: Any, snap: Snapshot) -> list[Any]:
+        """Replies to one incoming message (empty for most)."""
+        self.counters.messages += 1
+        handler = self._handlers.get(msg.get_type())
+        if handler is None:
+            c = self.counters
+            c.unhandled_messages += 1
+            kind = msg.get_type()
+            if kind in c.unhandled_by_type or len(c.unhandled_by_type) < 64:
+                c.unhandled_by_type[kind] = c.unhandled_by_type.get(kind, 0) + 1
+            return []
+        target = getattr(msg, "target_system", None)
+        if target is not None and target not in (0, self.system_id):
+            self.counters.not_for_us += 1
+            return []
+        comp = getattr(msg, "target_component", None)
+        if comp is not None and msg.get_type().startswith("COMMAND") and comp not in (0, self.component_id):
+            self.counters.not_for_us += 1
+            return []
+        return handler(msg, snap)
+
+    def outgoing(self, snap: Snapshot, due: list[str]) -> list[Any]:
+        """The telemetry messages named in due (from TelemetryStreams.due) and queued STATUSTEXTs."""
+        out = [telemetry.build(name, snap) for name in due]
+        events = snap.autopilot.events
+        while events:
+            ev = events.popleft()
+            out.append(mavlink2.MAVLink_statustext_message(ev.severity, ev.text.encode()[:50], 0, 0))
+        return out
+
+    def _ack(self, command: int, result: CommandResult, msg: Any, snap: Snapshot) -> list[Any]:
+        c = self.counters
+        c.commands += 1
+        c.commands_by_result[result.result] = c.commands_by_result.get(result.result, 0) + 1
+        out = [
+            mavlink2.MAVLink_command_ack_message(
+                command, result.result, 0, 0, msg.get_srcSystem(), msg.get_srcComponent()
+            )
+        ]
+        if result.result != ACCEPTED and result.text:
+            sev = SEV_NOTICE if result.result == UNSUPPORTED else SEV_WARNING
+            out.append(
+                mavlink2.MAVLink_statustext_message(sev, f"cmd {command}: {result.text}".encode()[:50], 0, 0)
+            )
+        return out
+
+    def _run_command(self, command: int, params: tuple[float, ...], msg: Any, snap: Snapshot) -> list[Any]:
+        fn = self._commands.get(command)
+        if fn is None:
+            result = CommandResult(UNSUPPORTED, "unsupported command")
+        else:
+            result = fn(params, snap)
+            if result.result == DENIED and result.text.startswith("param"):
+                self.counters.out_of_range += 1
+        out = self._ack(command, result, msg, snap)
+        out.extend(self._replies)
+        out.extend(telemetry.build(name, snap) for name in self._requested)
+        self._replies.clear()
+        self._requested.clear()
+        return out
+
+    def _on_command_long(self, msg: Any, snap: Snapshot) -> list[Any]:
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        return self._run_command(msg.command, tuple(float(p) for p in params), msg, snap)
+
+    def _on_command_int(self, msg: Any, snap: Snapshot) -> list[Any]:
+        scale = 1e-7 if msg.command in _LAT_LON_COMMANDS else 1.0
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z)
+        return self._run_command(msg.command, tuple(float(p) for p in params), msg, snap)
+
+    def _on_set_mode(self, msg: Any, snap: Snapshot) -> list[Any]:
+        if not msg.base_mode & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            result = CommandResult(DENIED, "base_mode lacks MAV_MODE_FLAG_CUSTOM_MODE_ENABLED")
+        else:
+            result = snap.autopilot.request_mode(msg.custom_mode, snap.t_s, snap.vehicle)
+        return self._ack(mavlink2.MAVLINK_MSG_ID_SET_MODE, result, msg, snap)
+
+    def _on_timesync(self, msg: Any, snap: Snapshot) -> list[Any]:
+        if msg.tc1 != 0:
+            return []
+        return [mavlink2.MAVLink_timesync_message(int(snap.t_s * 1e9), msg.ts1)]
+
+    def _on_ping(self, msg: Any, snap: Snapshot) -> list[Any]:
+        if msg.target_system != 0:  # a reply to someone's ping, not a request
+            return []
+        return [
+            mavlink2.MAVLink_ping_message(msg.time_usec, msg.seq, msg.get_srcSystem(), msg.get_srcComponent())
+        ]
+
+    def _on_setpoint(self, msg: Any, snap: Snapshot) -> list[Any]:
+        c = self.counters
+        local = msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+        raw = RawTarget(
+            msg.coordinate_frame,
+            msg.type_mask,
+            (msg.x, msg.y, msg.z) if local else (msg.lat_int, msg.lon_int, msg.alt),
+            (msg.vx, msg.vy, msg.vz),
+            (msg.afx, msg.afy, msg.afz),
+            msg.yaw,
+            msg.yaw_rate,
+        )
+        v = snap.vehicle
+        try:
+            if local:
+                sp = local_setpoint(raw, v.pos_ned_m, v.yaw_rad)
+            else:
+                home = snap.autopilot.home_ned_m
+                sp = global_setpoint(raw, snap.origin, snap.origin[2] - home[2])
+        except SetpointError as exc:
+            c.setpoints_rejected += 1
+            c.out_of_range += 1
+            return self._rejection(f"setpoint {exc}", snap)
+        result = snap.autopilot.offer_setpoint(sp, snap.t_s)
+        if result.result != ACCEPTED:
+            c.setpoints_rejected += 1
+            return self._rejection(f"setpoint: {result.text}", snap)
+        c.setpoints_accepted += 1
+        return []
+
+    def _rejection(self, text: str, snap: Snapshot) -> list[Any]:
+        self.counters.last_rejection = text
+        if snap.t_s - self._last_reject_text_s < 1.0:
+            return []
+        self._last_reject_text_s = snap.t_s
+        return [mavlink2.MAVLink_statustext_message(SEV_WARNING, text.encode()[:50], 0, 0)]
+
+    # ------------------------------------------------------------------ commands
+    def _cmd_arm(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        if p[0] not in (0.0, 1.0):
+            return CommandResult(DENIED, f"param1 must be 0 (disarm) or 1 (arm), got {p[0]!r}")
+        return snap.autopilot.arm(p[0] == 1.0, p[1] == FORCE_MAGIC, snap.t_s, snap.vehicle, snap.battery)
+
+    def _cmd_set_mode(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        if not math.isfinite(p[0]) or not int(p[0]) & mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
+            return CommandResult(DENIED, f"param1 base_mode {p[0]!r} lacks CUSTOM_MODE_ENABLED")
+        custom = snap.autopilot.flavour.custom_mode_from_command(p[1], p[2])
+        if custom is None:
+            return CommandResult(DENIED, f"param2/3: mode {p[1]!r}/{p[2]!r} is not an integer mode")
+        return snap.autopilot.request_mode(custom, snap.t_s, snap.vehicle)
+
+    def _cmd_takeoff(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        ap = snap.autopilot
+        alt = p[6]
+        if ap.flavour.name == "px4" and math.isfinite(alt):  # PX4: param7 is AMSL
+            alt = alt - (snap.origin[2] - ap.home_ned_m[2])
+        return ap.takeoff(alt, snap.t_s, snap.vehicle)
+
+    def _cmd_set_home(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        ap = snap.autopilot
+        if p[0] == 1.0:
+            return ap.set_home(snap.estimate.pos_ned_m)
+        lat, lon, alt = p[4], p[5], p[6]
+        if not (math.isfinite(lat) and -90 <= lat <= 90 and math.isfinite(lon) and -180 <= lon <= 180):
+            return CommandResult(DENIED, f"param5/6: ({lat!r}, {lon!r}) is not a latitude/longitude")
+        if not math.isfinite(alt):
+            return CommandResult(DENIED, f"param7: altitude {alt!r} is not finite")
+        n, e, d = geodetic_to_ned(lat, lon, alt, *snap.origin)
+        if math.hypot(n, e) > 100_000:
+            return CommandResult(DENIED, "param5/6: home is more than 100 km from the origin")
+        return ap.set_home((n, e, d))
+
+    def _cmd_set_interval(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        error = self.streams.set_interval_us(msg_id, p[1])
+        return CommandResult(DENIED, error) if error else CommandResult(ACCEPTED)
+
+    def _cmd_get_interval(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        msg_id = int(p[0]) if math.isfinite(p[0]) else -1
+        self._replies.append(
+            mavlink2.MAVLink_message_interval_message(msg_id, self.streams.interval_us(msg_id))
+        )
+        return CommandResult(ACCEPTED)
+
+    def _cmd_request_message(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        msg_id = int(p[0]) if math.isfinite(p[0]) and 0 <= p[0] < 2**24 else -1
+        name = telemetry.NAME_OF_ID.get(msg_id)
+        if name is None:
+            return CommandResult(UNSUPPORTED, f"message id {msg_id} is not provided")
+        self._requested.append(name)
+        return CommandResult(ACCEPTED)
+
+    def _cmd_capabilities(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        self._requested.append("AUTOPILOT_VERSION")
+        return CommandResult(ACCEPTED)

@@ -1,0 +1,236 @@
+"""The SITL server: the I/O loop around a Simulation (UDP MAVLink link, Zenoh camera, clock).
+
+Time: the simulation advances in fixed ``physics_dt_s`` steps so that simulated time runs
+``speedup`` times faster than the wall clock (1 = real time). Between steps the loop waits in
+``select`` on the MAVLink socket, so commands are handled as they arrive. If the machine
+cannot keep up, the simulation falls behind; when it is more than ``MAX_LAG_WALL_S`` behind,
+the clock is re-anchored (a *slip*, counted) instead of bursting to catch up. ``status()``
+reports the speedup actually achieved.
+
+In-process use (tests, the demo)::
+
+    with SitlServer(SitlConfig(mavlink="udpout:127.0.0.1:14540")) as server:
+        ...                      # server.status().vehicle, .mode, .armed, counters
+"""
+
+from __future__ import annotations
+
+import select
+import threading
+import time
+from dataclasses import dataclass
+from typing import Any
+
+from companion.detections import DetectionMessage, detections_key, encode
+from companion.sensor import SensorModel
+from companion.worlds import World
+from sitl_stub.battery import BatteryState
+from sitl_stub.config import SitlConfig
+from sitl_stub.dynamics import VehicleState
+from sitl_stub.link import UdpLink
+from sitl_stub.simulation import Simulation
+
+MAX_LAG_WALL_S = 0.1
+MAX_STEPS_PER_BATCH = 2000
+
+
+@dataclass(frozen=True)
+class ServerStatus:
+    """A consistent-enough view of the running simulation (copied, safe to keep).
+
+    Attributes:
+        t_s: simulated time, s. wall_s: wall time since start, s.
+        achieved_speedup: simulated / wall seconds since start. slips: clock re-anchorings.
+        slipped_s: simulated seconds lost to slips. vehicle/battery: true states.
+        mode / armed / failsafe / landed_state: autopilot state.
+        link / protocol: counter dicts. camera_frames / camera_skipped / detections_published.
+    """
+
+    t_s: float
+    wall_s: float
+    achieved_speedup: float
+    slips: int
+    slipped_s: float
+    vehicle: VehicleState
+    battery: BatteryState
+    mode: str
+    armed: bool
+    failsafe: str
+    landed_state: int
+    link: dict[str, int]
+    protocol: dict[str, Any]
+    camera_frames: int
+    camera_skipped: int
+    detections_published: int
+
+
+class DetectionPublisher:
+    """Publishes detection messages on a Zenoh session it owns (closed by close())."""
+
+    def __init__(self, listen: tuple[str, ...], connect: tuple[str, ...], vehicle_id: str) -> None:
+        from companion.zenoh_session import open_session
+
+        self.key = detections_key(vehicle_id)
+        self.session = open_session(listen, connect)
+        try:
+            self.publisher = self.session.declare_publisher(self.key)
+        except Exception:
+            self.session.close()
+            raise
+        self.published = 0
+
+    def publish(self, msg: DetectionMessage) -> None:
+        self.publisher.put(encode(msg))
+        self.published += 1
+
+    def close(self) -> None:
+        try:
+            self.publisher.undeclare()
+        finally:
+            self.session.close()
+
+
+class SitlServer:
+    """Runs a Simulation against a UDP MAVLink link and, with a world, a Zenoh camera."""
+
+    def __init__(
+        self,
+        config: SitlConfig,
+        world: World | None = None,
+        sensor: SensorModel | None = None,
+        true_sensor: SensorModel | None = None,
+        signing_key: bytes | None = None,
+    ) -> None:
+        self.config = config
+        self.sim = Simulation(config, world, sensor, true_sensor, signing_key)
+        self.link = UdpLink(config.mavlink)
+        self.publisher: DetectionPublisher | None = None
+        self._stop = threading.Event()
+        self._thread: threading.Thread | None = None
+        self._wall_start = time.monotonic()
+        self._sim_anchor = (self._wall_start, 0.0)
+        self.slips = 0
+        self.slipped_s = 0.0
+        self.error: BaseException | None = None
+        if world is not None and (config.zenoh_listen or config.zenoh_connect):
+            try:
+                self.publisher = DetectionPublisher(
+                    config.zenoh_listen, config.zenoh_connect, config.vehicle_id
+                )
+            except Exception:
+                self.link.close()
+                raise
+
+    # ----------------------------------------------------------------- lifecycle
+    def start(self) -> SitlServer:
+        """Run the loop in a daemon thread; returns self."""
+        if self._thread is not None:
+            raise RuntimeError("SitlServer already started")
+        self._thread = threading.Thread(target=self._run_guarded, name="sitl-stub", daemon=True)
+        self._thread.start()
+        return self
+
+    def _run_guarded(self) -> None:
+        try:
+            self.run()
+        except BaseException as exc:  # surfaced through .error and stop()
+            self.error = exc
+
+    def stop(self, timeout_s: float = 5.0) -> None:
+        """Stop the loop, join the thread, close the socket and the Zenoh session."""
+        self._stop.set()
+        if self._thread is not None:
+            self._thread.join(timeout_s)
+        self.close()
+
+    def close(self) -> None:
+        self.link.close()
+        if self.publisher is not None:
+            publisher, self.publisher = self.publisher, None
+            publisher.close()
+
+    def request_stop(self) -> None:
+        """Ask the loop to end (safe from a signal handler or another thread)."""
+        self._stop.set()
+
+    def __enter__(self) -> SitlServer:
+        return self.start()
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    # ----------------------------------------------------------------- the loop
+    def run(self) -> None:
+        """The blocking loop; returns when request_stop() / stop() is called."""
+        k, dt = self.config.speedup, self.config.physics_dt_s
+        self._wall_start = time.monotonic()
+        self._sim_anchor = (self._wall_start, self.sim.t_s)
+        while not self._stop.is_set():
+            now = time.monotonic()
+            wall0, sim0 = self._sim_anchor
+            target = sim0 + k * (now - wall0)
+            steps = 0
+            while self.sim.t_s + dt <= target + 1e-9 and steps < MAX_STEPS_PER_BATCH:
+                self._poll_input()
+                self._step_once()
+                steps += 1
+            behind_wall_s = (target - self.sim.t_s) / k
+            if behind_wall_s > MAX_LAG_WALL_S:
+                self.slips += 1
+                self.slipped_s += target - self.sim.t_s
+                self._sim_anchor = (time.monotonic(), self.sim.t_s)
+            wall0, sim0 = self._sim_anchor
+            wait_s = wall0 + (self.sim.t_s + dt - sim0) / k - time.monotonic()
+            if wait_s > 0:
+                readable, _, _ = select.select([self.link.sock], [], [], min(wait_s, 0.05))
+                if readable:
+                    self._poll_input()
+
+    def _poll_input(self) -> None:
+        for datagram in self.link.receive():
+            for frame in self.sim.receive(datagram):
+                self._send(frame)
+
+    def _send(self, frame: bytes) -> None:
+        if not self.link.send(frame) and self.link.peer is not None:
+            self.sim.codec.counters.send_errors += 1
+
+    def _step_once(self) -> None:
+        out = self.sim.step()
+        for frame in out.frames:
+            self._send(frame)
+        if self.publisher is not None:
+            for msg in out.detections:
+                self.publisher.publish(msg)
+
+    # ----------------------------------------------------------------- views
+    @property
+    def mavlink_address(self) -> tuple[str, int]:
+        """(host, port) of the vehicle's own UDP socket."""
+        return self.link.local_address
+
+    def status(self) -> ServerStatus:
+        sim = self.sim
+        ap = sim.autopilot
+        wall = time.monotonic() - self._wall_start
+        proto = dict(vars(sim.protocol.counters))
+        proto["commands_by_result"] = dict(sim.protocol.counters.commands_by_result)
+        proto["unhandled_by_type"] = dict(sim.protocol.counters.unhandled_by_type)
+        return ServerStatus(
+            t_s=sim.t_s,
+            wall_s=wall,
+            achieved_speedup=sim.t_s / wall if wall > 0 else 0.0,
+            slips=self.slips,
+            slipped_s=self.slipped_s,
+            vehicle=sim.vehicle,
+            battery=sim.battery,
+            mode=ap.mode.name,
+            armed=ap.armed,
+            failsafe=ap.failsafe.value,
+            landed_state=int(ap.landed_state()),
+            link=sim.codec.counters.as_dict(),
+            protocol=proto,
+            camera_frames=sim.camera_frames,
+            camera_skipped=sim.camera_skipped,
+            detections_published=self.publisher.published if self.publisher is not None else 0,
+        )

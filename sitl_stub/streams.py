@@ -1,0 +1,91 @@
+"""Which telemetry message is due when, in simulated time (rates per simulated second).
+
+``MAV_CMD_SET_MESSAGE_INTERVAL`` changes a rate at run time (interval -1 disables a stream,
+0 restores its default); ``MAV_CMD_GET_MESSAGE_INTERVAL`` reads it back.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+DEFAULT_RATES_HZ: dict[str, float] = {
+    "HEARTBEAT": 1.0,
+    "SYS_STATUS": 2.0,
+    "EXTENDED_SYS_STATE": 2.0,
+    "BATTERY_STATUS": 1.0,
+    "GPS_RAW_INT": 5.0,
+    "LOCAL_POSITION_NED": 30.0,
+    "GLOBAL_POSITION_INT": 30.0,
+    "ATTITUDE": 30.0,
+    "VFR_HUD": 4.0,
+    "HOME_POSITION": 0.5,
+    "SYSTEM_TIME": 1.0,
+}
+ON_REQUEST_ONLY = ("AUTOPILOT_VERSION",)
+MAX_RATE_HZ = 500.0
+
+
+def message_id(name: str) -> int:
+    """MAVLink message id of a message name (KeyError naming it)."""
+    try:
+        return int(getattr(mavlink2, f"MAVLINK_MSG_ID_{name}"))
+    except AttributeError:
+        raise KeyError(f"unknown MAVLink message {name!r}") from None
+
+
+NAME_OF_ID = {message_id(n): n for n in (*DEFAULT_RATES_HZ, *ON_REQUEST_ONLY)}
+
+
+class TelemetryStreams:
+    """Per-message intervals in simulated seconds and when each is next due."""
+
+    def __init__(self, rates_hz: Mapping[str, float] | None = None) -> None:
+        rates = dict(DEFAULT_RATES_HZ)
+        for name, hz in (rates_hz or {}).items():
+            if name not in DEFAULT_RATES_HZ:
+                raise ValueError(
+                    f"telemetry rate for {name!r}: not a streamed message "
+                    f"(streamed: {', '.join(DEFAULT_RATES_HZ)})"
+                )
+            if not (math.isfinite(hz) and 0 <= hz <= MAX_RATE_HZ):
+                raise ValueError(f"telemetry rate for {name}: {hz!r} Hz is outside [0, {MAX_RATE_HZ:g}]")
+            rates[name] = hz
+        self.defaults_hz = dict(rates)
+        self.interval_s = {n: (1.0 / hz if hz > 0 else 0.0) for n, hz in rates.items()}
+        self._next_s = dict.fromkeys(rates, 0.0)
+
+    def set_interval_us(self, msg_id: int, interval_us: float) -> str:
+        """MAV_CMD_SET_MESSAGE_INTERVAL; returns an error text ('' when accepted)."""
+        name = NAME_OF_ID.get(msg_id)
+        if name is None or name not in self.interval_s:
+            return f"param1: message id {msg_id} is not streamed"
+        if interval_us == -1:
+            self.interval_s[name] = 0.0
+        elif interval_us == 0:
+            hz = self.defaults_hz[name]
+            self.interval_s[name] = 1.0 / hz if hz > 0 else 0.0
+        elif math.isfinite(interval_us) and interval_us >= 1e6 / MAX_RATE_HZ:
+            self.interval_s[name] = interval_us * 1e-6
+        else:
+            return f"param2: interval {interval_us!r} us is not -1, 0 or >= {1e6 / MAX_RATE_HZ:g}"
+        return ""
+
+    def interval_us(self, msg_id: int) -> int:
+        """Current interval of a message, us (-1: disabled or not streamed), for MESSAGE_INTERVAL."""
+        name = NAME_OF_ID.get(msg_id)
+        if name is None or self.interval_s.get(name, 0.0) <= 0:
+            return -1
+        return round(self.interval_s[name] * 1e6)
+
+    def due(self, t_s: float) -> list[str]:
+        """Names of the streams due at simulated time t_s (each advanced to its next slot)."""
+        out = []
+        for name, interval in self.interval_s.items():
+            if interval > 0 and t_s >= self._next_s[name]:
+                out.append(name)
+                nxt = self._next_s[name] + interval
+                self._next_s[name] = nxt if nxt > t_s else t_s + interval
+        return out
