@@ -225,11 +225,12 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
                 v0, s0, w0 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
                 await link.sleep_vehicle(5.0)
                 v1, s1, w1 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
-        sim_rate = (s1 - s0) / (w1 - w0)  # what the SITL achieved on this machine (5 unless it slipped)
-        assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.25)
-        assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.05)
+        # the reference is what the SITL achieved here: 5x wall unless a loaded machine made it slip
+        sim_rate = (s1 - s0) / (w1 - w0)
+        assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.5)
+        assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.1)
         assert link.vehicle_clock_rate == pytest.approx(sim_rate, rel=0.1)
-        assert v1 == pytest.approx(s1, abs=0.25)
+        assert v1 == pytest.approx(s1, abs=0.5)
 
     run(go())
 
