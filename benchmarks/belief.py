@@ -1,6 +1,6 @@
 """Belief-map speed: footprint updates per second and full-map entropy, vs a plain Python loop.
 
-    .venv/bin/python benchmarks/belief.py [--batch 64] [--json out/bench/belief.json]
+    .venv/bin/python -m benchmarks.belief [--batch 64] [--json out/bench/belief.json]
 
 Baseline (same run): the update and the entropy written as per-cell Python loops over nested
 lists (``math.log``), the way a first implementation would do it. Candidates: ``BeliefMap.update``
@@ -20,9 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import Timing, report, time_call
-
+from benchmarks._common import Timing, report, time_call
 from companion.belief import LOG_ODDS_LIMIT, BeliefMap, apply_readings, entropy_bits, log_odds_from_prob
 from companion.frames import GridSpec
 from companion.sensor import SensorModel, log_odds_delta

@@ -1,6 +1,6 @@
 """Environment speed: env-steps per second, single and batched, observations included.
 
-    .venv/bin/python benchmarks/env.py [--sizes 1 16 64] [--json out/bench/env.json]
+    .venv/bin/python -m benchmarks.env [--sizes 1 16 64] [--json out/bench/env.json]
 
 Baseline (same run): ``policies.env.SearchEnv``, one world, one ``step`` per call (a primitive
 flown with sensing, belief update, reward, valid-action mask, observation and info) and a
@@ -25,9 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-from _common import Timing, report, time_call
-
+from benchmarks._common import Timing, report, time_call
 from policies.batched_env import BatchedSearchEnv
 from policies.env import SearchEnv
 from policies.env_config import EnvConfig

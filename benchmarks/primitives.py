@@ -8,41 +8,25 @@
 3. LQMT edge solves per second: one ``lqmt.solve_edges`` call over many state pairs versus the
    same function called once per pair in a Python loop.
 
-Run: ``.venv/bin/python benchmarks/primitives.py [--skip-build] [--json out/bench_primitives.json]``
+Run from the repository root:
+``.venv/bin/python -m benchmarks.primitives [--skip-build] [--json out/bench_primitives.json]``
 """
 
 from __future__ import annotations
 
 import argparse
-import importlib
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 from numpy.polynomial import polynomial as npoly
 
+from benchmarks._common import Timing, report, time_call
+from primitives import Lattice, lqmt
+from primitives.build import build_lattice
+from primitives.config import load_config
+
 ROOT = Path(__file__).resolve().parents[1]
-HERE = Path(__file__).resolve().parent
-
-if __name__ == "primitives":
-    # Another script in benchmarks/ (its folder first on sys.path) imported `primitives` and got
-    # this file: import the real package in its place (import returns what sys.modules holds).
-    _saved = sys.path[:]
-    sys.path[:] = [str(ROOT)] + [p for p in _saved if Path(p or ".").resolve() != HERE]
-    del sys.modules["primitives"]
-    try:
-        importlib.import_module("primitives")
-    finally:
-        sys.path[:] = _saved
-
-if str(ROOT) not in sys.path[:1]:
-    sys.path.insert(0, str(ROOT))
-
-from benchmarks._common import Timing, report, time_call  # noqa: E402
-from primitives import Lattice, lqmt  # noqa: E402
-from primitives.build import build_lattice  # noqa: E402
-from primitives.config import load_config  # noqa: E402
 
 N_TIMES = 31
 
