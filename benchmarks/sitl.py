@@ -1,0 +1,254 @@
+"""SITL speedup benchmark: the highest --speedup K the stub holds while flying a search.
+
+For each K the stub runs as its own process (``python -m sitl_stub``) with the full load of
+a mission: a ground station (this process) on a real UDP socket that drains all telemetry
+and streams offboard setpoints at 20 Hz of *vehicle* time (so 20 K Hz of wall time, as a
+client that follows vehicle time does), and the camera over a world file publishing
+detections on a Zenoh session with a live subscriber. After arming and climbing to 10 m in
+offboard, the achieved speedup (vehicle seconds from LOCAL_POSITION_NED.time_boot_ms per
+wall second, at the client) is measured over a window. K is *held* when it is at least 98 %
+of K and the stub's clock never slipped (its status lines).
+
+Baseline (same run): the same loop at K = 1 (real time). Also reported: the free-running
+physics loop without sockets (``Simulation.step``), the ceiling of any K.
+
+    .venv/bin/python benchmarks/sitl.py [--speedups 1,10,20,40,60,80] [--window-s 3] [--json out.json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import re
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from benchmarks._common import Timing, report, time_call  # noqa: E402
+from companion.worlds import generate_world, save_world  # noqa: E402
+from companion.zenoh_session import open_session, wait_for_peers  # noqa: E402
+from sitl_stub.config import SitlConfig  # noqa: E402
+from sitl_stub.simulation import Simulation  # noqa: E402
+
+SETPOINT_HZ_SIM = 20.0
+HOLD_FRACTION = 0.98
+LPN_ID = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED.to_bytes(3, "little")
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class GroundStation(threading.Thread):
+    """Drains telemetry (noting vehicle time) and streams setpoints at SETPOINT_HZ_SIM of vehicle time."""
+
+    def __init__(self, port: int, speedup: float) -> None:
+        super().__init__(daemon=True)
+        self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", port))
+        self.sock.settimeout(0.001)
+        self.period_s = 1.0 / (SETPOINT_HZ_SIM * speedup)
+        self.vehicle: tuple[str, int] | None = None
+        self.received = 0
+        self.vehicle_time_s = 0.0  # from LOCAL_POSITION_NED.time_boot_ms, read off the raw frame
+        self.stop = threading.Event()
+        self.stream = threading.Event()
+
+    def frame(self, msg: object) -> bytes:
+        buf = bytes(msg.pack(self.mav))  # type: ignore[attr-defined]
+        self.mav.seq = (self.mav.seq + 1) % 256
+        return buf
+
+    def send(self, frame: bytes) -> None:
+        if self.vehicle is not None:
+            self.sock.sendto(frame, self.vehicle)
+
+    def _receive(self) -> None:
+        try:
+            data, addr = self.sock.recvfrom(65535)
+        except (TimeoutError, BlockingIOError):
+            return
+        self.vehicle = addr
+        self.received += 1
+        if len(data) >= 12 and data[0] == 0xFD and data[7:10] == LPN_ID:
+            payload = data[10 : 10 + data[1]] + bytes(4)  # MAVLink 2 strips trailing zero bytes
+            self.vehicle_time_s = struct.unpack_from("<I", payload)[0] / 1000.0
+
+    def run(self) -> None:
+        setpoint = self.frame(
+            mavlink2.MAVLink_set_position_target_local_ned_message(
+                0, 1, 1, 1, 0x0DF8, 15.0, 15.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0
+            )
+        )
+        next_sp = time.monotonic()
+        while not self.stop.is_set():
+            self._receive()
+            now = time.monotonic()
+            if self.stream.is_set() and now >= next_sp:
+                self.send(setpoint)
+                next_sp = max(next_sp + self.period_s, now - 0.1)
+        self.sock.close()
+
+
+class StatusReader(threading.Thread):
+    """Keeps the last status line the SITL process prints on stderr."""
+
+    def __init__(self, proc: subprocess.Popen[str]) -> None:
+        super().__init__(daemon=True)
+        self.proc, self.last = proc, ""
+
+    def run(self) -> None:
+        assert self.proc.stderr is not None
+        for line in self.proc.stderr:
+            if line.startswith("sitl_stub: t="):
+                self.last = line.strip()
+
+    def slips(self) -> int:
+        m = re.search(r"slips=(\d+)", self.last)
+        return int(m.group(1)) if m else -1
+
+    def mode(self) -> str:
+        m = re.search(r"mode=(\S+)", self.last)
+        return m.group(1) if m else "?"
+
+
+def _wait_vehicle_time(gcs: GroundStation, t_s: float, timeout_s: float) -> None:
+    deadline = time.monotonic() + timeout_s
+    while gcs.vehicle_time_s < t_s and time.monotonic() < deadline:
+        time.sleep(0.01)
+
+
+def _command(gcs: GroundStation, command: int, *params: float) -> None:
+    p = [*params, *([0.0] * (7 - len(params)))]
+    gcs.send(gcs.frame(mavlink2.MAVLink_command_long_message(1, 1, command, 0, *p)))
+
+
+def _launch(gcs_port: int, speedup: float, world_file: Path, endpoint: str) -> subprocess.Popen[str]:
+    argv = [
+        "--mavlink",
+        f"udpout:127.0.0.1:{gcs_port}",
+        "--speedup",
+        f"{speedup:g}",
+        "--world",
+        str(world_file),
+        "--zenoh-listen",
+        endpoint,
+        "--status-interval-s",
+        "0.25",
+    ]
+    return subprocess.Popen(
+        [sys.executable, "-m", "sitl_stub", *argv], stderr=subprocess.PIPE, text=True, cwd=ROOT
+    )
+
+
+def _fly_and_time(gcs: GroundStation, reader: StatusReader, window_s: float) -> tuple[float, float, str]:
+    """Arm, climb to 10 m, go offboard; (achieved speedup, slips, mode) over the window."""
+    _wait_vehicle_time(gcs, 0.5, 15.0)
+    _command(gcs, 400, 1)
+    _command(gcs, 22, *([math.nan] * 6), 498.0)  # 10 m above home (488 m AMSL)
+    _wait_vehicle_time(gcs, gcs.vehicle_time_s + 9.0, 60.0)
+    gcs.stream.set()
+    time.sleep(0.2)
+    _command(gcs, 176, 1, 6)  # OFFBOARD
+    time.sleep(0.5)
+    t0, w0, slips0 = gcs.vehicle_time_s, time.monotonic(), reader.slips()
+    time.sleep(window_s)
+    t1, w1, slips1 = gcs.vehicle_time_s, time.monotonic(), reader.slips()
+    return (t1 - t0) / (w1 - w0), float(slips1 - slips0), reader.mode()
+
+
+def measure(speedup: float, window_s: float, world_file: Path) -> dict[str, float]:
+    """Fly a camera mission at speedup K against a SITL process; achieved speedup and slips."""
+    gcs_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
+    endpoint = f"tcp/127.0.0.1:{zenoh_port}"
+    gcs = GroundStation(gcs_port, speedup)
+    gcs.start()
+    proc = _launch(gcs_port, speedup, world_file, endpoint)
+    reader = StatusReader(proc)
+    reader.start()
+    frames = [0]
+    try:
+        with open_session(connect=[endpoint]) as sub_session:
+            wait_for_peers(sub_session, 1, 15.0)
+            count = lambda _s: frames.__setitem__(0, frames[0] + 1)  # noqa: E731
+            sub = sub_session.declare_subscriber("uav/*/detections", count)
+            achieved, slips, mode = _fly_and_time(gcs, reader, window_s)
+            sub.undeclare()
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        proc.wait(10)
+        gcs.stop.set()
+        gcs.join(2.0)
+    held = achieved >= HOLD_FRACTION * speedup and slips == 0
+    return {
+        "speedup": speedup,
+        "achieved": achieved,
+        "slips": slips,
+        "held": float(held),
+        "offboard": float(mode == "OFFBOARD"),
+        "detections": float(frames[0]),
+        "telemetry_received": float(gcs.received),
+    }
+
+
+def free_running() -> Timing:
+    """Wall time of one simulated second of Simulation.step() with the camera, no sockets."""
+    sim = Simulation(SitlConfig(), world=generate_world(0))
+    steps = round(1.0 / sim.config.physics_dt_s)
+    return time_call(
+        "Simulation.step x 1 simulated s",
+        lambda: [sim.step() for _ in range(steps)],
+        min_time_s=1.0,
+        repeats=3,
+    )
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument(
+        "--speedups", default="1,10,20,40,60,80", help="comma-separated K values (1 is the baseline)"
+    )
+    ap.add_argument("--window-s", type=float, default=3.0, help="wall seconds measured per K")
+    ap.add_argument("--json", type=Path, help="write the report rows here")
+    args = ap.parse_args()
+    ks = sorted({float(k) for k in args.speedups.split(",")} | {1.0})
+    with tempfile.TemporaryDirectory() as tmp:
+        world_file = save_world(generate_world(0), Path(tmp) / "bench.world")
+        results = [measure(k, args.window_s, world_file) for k in ks]
+    base = results[0]
+    baseline = Timing("K=1 (real time)", 1, 1.0 / base["achieved"], 1.0 / base["achieved"])
+    rows = []
+    for r in results:
+        print(
+            f"K={r['speedup']:g}: achieved x{r['achieved']:.2f}, slips {r['slips']:.0f}, "
+            f"held={'yes' if r['held'] else 'NO'}, offboard={'yes' if r['offboard'] else 'no'}, "
+            f"detections {r['detections']:.0f}, telemetry msgs {r['telemetry_received']:.0f}"
+        )
+        cand = Timing(f"K={r['speedup']:g}", 1, 1.0 / r["achieved"], 1.0 / r["achieved"])
+        rows.append((f"sim s per wall s, K={r['speedup']:g}", cand, baseline, 1.0))
+    loop = free_running()
+    rows.append(("free-running loop (no I/O) vs real time", loop, baseline, 1.0))
+    report(rows, args.json)
+    held = [r["speedup"] for r in results if r["held"]]
+    print(f"highest speedup held: K = {max(held):g}" if held else "no speedup held")
+    print(
+        f"free-running ceiling: x{1.0 / loop.median_s:.1f} (physics {1.0 / SitlConfig().physics_dt_s:g} Hz)"
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
