@@ -12,7 +12,7 @@ of K and the stub's clock never slipped (its status lines).
 Baseline (same run): the same loop at K = 1 (real time). Also reported: the free-running
 physics loop without sockets (``Simulation.step``), the ceiling of any K.
 
-    .venv/bin/python benchmarks/sitl.py [--speedups 1,10,20,40,60,80] [--window-s 3] [--json out.json]
+    .venv/bin/python -m benchmarks.sitl [--speedups 1,10,20,40,60,80] [--window-s 3] [--json out.json]
 """
 
 from __future__ import annotations
@@ -32,13 +32,13 @@ from pathlib import Path
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from benchmarks._common import Timing, report, time_call
+from companion.worlds import generate_world, save_world
+from companion.zenoh_session import open_session, wait_for_peers
+from sitl_stub.config import SitlConfig
+from sitl_stub.simulation import Simulation
+
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
-from benchmarks._common import Timing, report, time_call  # noqa: E402
-from companion.worlds import generate_world, save_world  # noqa: E402
-from companion.zenoh_session import open_session, wait_for_peers  # noqa: E402
-from sitl_stub.config import SitlConfig  # noqa: E402
-from sitl_stub.simulation import Simulation  # noqa: E402
 
 SETPOINT_HZ_SIM = 20.0
 HOLD_FRACTION = 0.98
