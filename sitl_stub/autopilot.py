@@ -88,6 +88,11 @@ class Autopilot:
         self._stream_started = False
         self._battery_handled = BatteryLevel.OK
 
+    def reconfigure(self, config: AutopilotConfig) -> None:
+        """Take new parameters (already validated: AutopilotConfig checks itself)."""
+        self.config = config
+        self.tasks.config = config
+
     # ----------------------------------------------------------------- queries
     @property
     def landed(self) -> bool:

@@ -29,6 +29,7 @@ from sitl_stub.autopilot import (
     UNSUPPORTED,
     CommandResult,
 )
+from sitl_stub.params import ParameterTable, ParamSpec, param_id
 from sitl_stub.setpoints import RawTarget, SetpointError, global_setpoint, local_setpoint
 from sitl_stub.telemetry import Snapshot, TelemetryStreams
 
@@ -62,8 +63,11 @@ class ProtocolCounters:
 class VehicleProtocol:
     """Dispatches incoming MAVLink messages for one vehicle (system_id, component_id)."""
 
-    def __init__(self, streams: TelemetryStreams, system_id: int = 1, component_id: int = 1) -> None:
+    def __init__(
+        self, streams: TelemetryStreams, flavour_name: str, system_id: int = 1, component_id: int = 1
+    ) -> None:
         self.streams = streams
+        self.params = ParameterTable(flavour_name)
         self.system_id = system_id
         self.component_id = component_id
         self.counters = ProtocolCounters()
@@ -78,6 +82,9 @@ class VehicleProtocol:
             "TIMESYNC": self._on_timesync,
             "HEARTBEAT": lambda m, s: [],
             "PING": self._on_ping,
+            "PARAM_REQUEST_LIST": self._on_param_list,
+            "PARAM_REQUEST_READ": self._on_param_read,
+            "PARAM_SET": self._on_param_set,
         }
         self._commands: dict[int, Callable[[tuple[float, ...], Snapshot], CommandResult]] = {
             mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
@@ -178,6 +185,40 @@ class VehicleProtocol:
             return []
         return [mavlink2.MAVLink_timesync_message(int(snap.t_s * 1e9), msg.ts1)]
 
+    # ------------------------------------------------------------------ parameters
+    def _param_value(self, spec: ParamSpec, snap: Snapshot) -> Any:
+        table = self.params
+        value = table.wire(spec, table.value(spec, snap.autopilot.config))
+        return mavlink2.MAVLink_param_value_message(
+            spec.name.encode(), value, spec.param_type, len(table), table.index_of(spec.name)
+        )
+
+    def _on_param_list(self, msg: Any, snap: Snapshot) -> list[Any]:
+        return [self._param_value(spec, snap) for spec in self.params.specs]
+
+    def _on_param_read(self, msg: Any, snap: Snapshot) -> list[Any]:
+        if 0 <= msg.param_index < len(self.params):
+            spec: ParamSpec | None = self.params.specs[msg.param_index]
+        else:
+            spec = self.params.spec(param_id(msg.param_id))
+        if spec is None:  # as PX4: no PARAM_VALUE for an unknown parameter
+            return self._rejection(f"unknown parameter {param_id(msg.param_id)!r}", snap)
+        return [self._param_value(spec, snap)]
+
+    def _on_param_set(self, msg: Any, snap: Snapshot) -> list[Any]:
+        name = param_id(msg.param_id)
+        spec = self.params.spec(name)
+        if spec is None:
+            return self._rejection(f"unknown parameter {name!r}", snap)
+        ap = snap.autopilot
+        value = self.params.unwire(spec, msg.param_value, msg.param_type)
+        try:
+            ap.reconfigure(self.params.apply(spec, value, ap.config))
+        except ValueError as exc:
+            self.counters.out_of_range += 1
+            return [self._param_value(spec, snap), *self._rejection(str(exc), snap, force=True)]
+        return [self._param_value(spec, snap)]
+
     def _on_ping(self, msg: Any, snap: Snapshot) -> list[Any]:
         if msg.target_system != 0:  # a reply to someone's ping, not a request
             return []
@@ -215,9 +256,9 @@ class VehicleProtocol:
         c.setpoints_accepted += 1
         return []
 
-    def _rejection(self, text: str, snap: Snapshot) -> list[Any]:
+    def _rejection(self, text: str, snap: Snapshot, force: bool = False) -> list[Any]:
         self.counters.last_rejection = text
-        if snap.t_s - self._last_reject_text_s < 1.0:
+        if not force and snap.t_s - self._last_reject_text_s < 1.0:
             return []
         self._last_reject_text_s = snap.t_s
         return [mavlink2.MAVLink_statustext_message(SEV_WARNING, text.encode()[:50], 0, 0)]

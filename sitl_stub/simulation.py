@@ -52,7 +52,7 @@ class Simulation:
         self.battery = battery_mod.initial_state(m.battery)
         self.autopilot = Autopilot(m.autopilot, flavour(config.autopilot), now_s=0.0)
         self.streams = TelemetryStreams(dict(config.rates_hz))
-        self.protocol = VehicleProtocol(self.streams, config.system_id, config.component_id)
+        self.protocol = VehicleProtocol(self.streams, config.autopilot, config.system_id, config.component_id)
         self.codec = MavlinkCodec(config.system_id, config.component_id, signing_key)
         self.world = world
         self.sensor = sensor if sensor is not None else SensorModel()

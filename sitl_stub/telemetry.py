@@ -302,19 +302,15 @@ def system_time(snap: Snapshot) -> Any:
 def autopilot_version(snap: Snapshot) -> Any:
     # flight_sw_version: major.minor.patch.type (0xFF = release), like PX4 v1.14.0
     sw = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF
+    px4 = snap.autopilot.flavour.name == "px4"
+    caps = CAPABILITIES | (
+        mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
+        if px4
+        else mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+    )
+    uid = 0x5157 + snap.autopilot.flavour.mav_autopilot  # a fixed hardware uid per flavour
     return mavlink2.MAVLink_autopilot_version_message(
-        CAPABILITIES,
-        sw,
-        sw,
-        0,
-        0,
-        [0] * 8,
-        [0] * 8,
-        [0] * 8,
-        0,
-        0,
-        0x5157 + snap.autopilot.flavour.mav_autopilot,
-        [0] * 18,
+        caps, sw, sw, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 

@@ -1,8 +1,9 @@
 """A real, independent client flies the stub: MAVSDK 4.x over loopback UDP, at real time.
 
-Connect, wait for health, arm, take off, offboard with position + velocity + acceleration
-setpoints along a 3 m square (minimum-jerk sides), land, disarm; the tracking error between
-the commanded trajectory and the vehicle's reported position is asserted.
+Connect, wait for health, set the takeoff altitude (a parameter), arm, take off, offboard
+with position + velocity + acceleration setpoints along a 3 m square (minimum-jerk sides),
+land, disarm; the tracking error between the commanded trajectory and the vehicle's reported
+position is asserted.
 """
 
 from __future__ import annotations
@@ -19,7 +20,7 @@ from sitl_stub.server import SitlServer
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 
-SIDE_M, SIDE_S, ALT_M = 3.0, 2.0, 2.5
+SIDE_M, SIDE_S, ALT_M = 3.0, 2.0, 3.0
 CORNERS = [(0.0, 0.0), (SIDE_M, 0.0), (SIDE_M, SIDE_M), (0.0, SIDE_M), (0.0, 0.0)]
 
 
@@ -49,6 +50,8 @@ async def _fly(port: int, server: SitlServer) -> dict[str, float]:
         async for health in telemetry.subscribe_health():
             if health.is_armable and health.is_global_position_ok and health.is_home_position_ok:
                 break
+        await action.set_takeoff_altitude(ALT_M)  # PARAM_SET MIS_TAKEOFF_ALT
+        assert await action.get_takeoff_altitude() == pytest.approx(ALT_M)
         await action.arm()
         await action.takeoff()
         async for pos in telemetry.subscribe_position():
