@@ -64,6 +64,16 @@ class ServerStatus:
     detections_published: int
 
 
+def _copy(d: dict[Any, Any]) -> dict[Any, Any]:
+    """A copy of a dict the simulation thread may be adding keys to right now."""
+    for _ in range(100):
+        try:
+            return dict(d)
+        except RuntimeError:  # changed size during iteration: try again
+            continue
+    return {}
+
+
 class DetectionPublisher:
     """Publishes detection messages on a Zenoh session it owns (closed by close())."""
 
@@ -213,9 +223,9 @@ class SitlServer:
         sim = self.sim
         ap = sim.autopilot
         wall = time.monotonic() - self._wall_start
-        proto = dict(vars(sim.protocol.counters))
-        proto["commands_by_result"] = dict(sim.protocol.counters.commands_by_result)
-        proto["unhandled_by_type"] = dict(sim.protocol.counters.unhandled_by_type)
+        proto = _copy(vars(sim.protocol.counters))
+        proto["commands_by_result"] = _copy(sim.protocol.counters.commands_by_result)
+        proto["unhandled_by_type"] = _copy(sim.protocol.counters.unhandled_by_type)
         return ServerStatus(
             t_s=sim.t_s,
             wall_s=wall,

@@ -123,3 +123,47 @@ def test_mavsdk_flies_a_square_in_offboard_and_lands(gcs_port: int) -> None:
     assert math.hypot(*status.vehicle.pos_ned_m[:2]) < 0.3  # landed where the square closed
     assert status.vehicle.touchdown_speed_m_s < 1.0
     assert status.link["bad_data"] == 0 and status.protocol["unhandled_messages"] == 0
+
+
+async def _fly_ardupilot(port: int, server: SitlServer) -> float:
+    """Arm, take off (MAVSDK's ArduPilot default: 2 m), GUIDED velocity leg, land; north metres flown."""
+    from mavsdk.asyncio import ComponentType, Configuration, Mavsdk
+    from mavsdk.asyncio.plugins.action import ActionAsync
+    from mavsdk.asyncio.plugins.offboard import OffboardAsync, VelocityNedYaw
+    from mavsdk.asyncio.plugins.telemetry import TelemetryAsync
+
+    async with Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION)) as mavsdk:
+        await mavsdk.add_any_connection(f"udpin://127.0.0.1:{port}")
+        system = await mavsdk.first_autopilot(timeout_s=15.0)
+        assert system is not None
+        telemetry, action, offboard = TelemetryAsync(system), ActionAsync(system), OffboardAsync(system)
+        await action.arm()
+        await action.takeoff()
+        async for pos in telemetry.subscribe_position():
+            if pos.relative_altitude_m > 1.9:
+                break
+        assert server.status().mode == "GUIDED"
+        await offboard.set_velocity_ned(VelocityNedYaw(1.0, 0.0, 0.0, 0.0))
+        await offboard.start()
+        await asyncio.sleep(3.0)
+        await offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        await asyncio.sleep(1.0)
+        await offboard.stop()
+        north = server.status().vehicle.pos_ned_m[0]
+        await action.land()
+        async for armed in telemetry.subscribe_armed():
+            if not armed:
+                break
+        return north
+
+
+def test_mavsdk_flies_the_ardupilot_flavour(gcs_port: int) -> None:
+    server = SitlServer(SitlConfig(mavlink=f"udpout:127.0.0.1:{gcs_port}", autopilot="ardupilot")).start()
+    try:
+        north = asyncio.run(asyncio.wait_for(_fly_ardupilot(gcs_port, server), 60.0))
+    finally:
+        server.stop()
+    status = server.status()
+    assert server.error is None
+    assert 2.0 < north < 4.5  # about 1 m/s for 3 s, plus the stop
+    assert status.mode == "LAND" and not status.armed and status.vehicle.on_ground
