@@ -184,8 +184,10 @@ class UdpLink:
                 self.sock.bind((host, port))
                 self.peer: tuple[str, int] | None = None
             else:
-                self.sock.bind(("0.0.0.0", 0))
-                self.peer = (socket.gethostbyname(host), port)
+                dest = socket.gethostbyname(host)
+                # a loopback peer gets a loopback-only socket: nothing listens on other interfaces
+                self.sock.bind(("127.0.0.1" if dest.startswith("127.") else "0.0.0.0", 0))
+                self.peer = (dest, port)
         except OSError as exc:
             self.sock.close()
             raise ValueError(f"MAVLink connection {url!r}: {exc.strerror or exc}") from None
