@@ -12,7 +12,8 @@ Failsafes (each announced with a STATUSTEXT, each clears when the operator selec
   has started), no accepted setpoint for ``offboard_loss_timeout_s`` -> hold, land or return;
 * battery: the first time the charge falls to LOW / CRITICAL / EMERGENCY while flying ->
   ``battery_low_action`` (warn, return or land) / ``battery_critical_action`` (return or land)
-  / land. From CRITICAL on, only landing, returning and disarming are accepted.
+  / land. From CRITICAL on, only landing, returning and disarming are accepted. At 0 % the
+  motors stop wherever the vehicle is.
 """
 
 from __future__ import annotations
@@ -248,6 +249,9 @@ class Autopilot:
         self._check_battery(now_s, vehicle, battery)
         self._check_offboard_loss(now_s, vehicle)
         self._check_auto_disarm(now_s)
+        if self.armed and battery.depleted:  # the pack is empty: the motors stop, wherever it is
+            self._say(SEV_CRITICAL, "Battery depleted: motors stopped")
+            self._disarm("battery depleted")
         if not self.armed:
             return None
         return self._behaviour_setpoint(now_s, vehicle)

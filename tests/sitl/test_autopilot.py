@@ -269,3 +269,28 @@ def test_bad_autopilot_config_names_the_field(field: str, value: float) -> None:
         AutopilotConfig(**{field: value})  # type: ignore[arg-type]
     with pytest.raises(ValueError, match="battery_critical_action"):
         replace(AutopilotConfig(), battery_critical_action=BatteryAction.WARN)
+
+
+def test_an_empty_pack_stops_the_motors_in_flight() -> None:
+    battery = bat.BatteryConfig(
+        capacity_wh=2.0, low_pct=3.0, critical_pct=2.0, emergency_pct=1.0, start_pct=20.0
+    )
+    r = Rig(
+        cfg=AutopilotConfig(
+            battery_low_action=BatteryAction.WARN,
+            battery_critical_action=BatteryAction.LAND,
+            land_fast_speed_m_s=0.5,
+            land_speed_m_s=0.2,
+        ),
+        battery=battery,
+    )
+    r.fly_up()
+    sp = dyn.Setpoint(pos_ned_m=(0.0, 0.0, -30.0))
+    r.ap.offer_setpoint(sp, r.t)
+    r.mode("OFFBOARD")
+    while r.b.remaining_pct > 0.0:
+        r.run(0.1, sp if r.ap.mode.name == "OFFBOARD" else None)
+    r.run(0.01)
+    assert not r.ap.armed and "Battery depleted" in r.texts()
+    r.run(5.0)
+    assert r.v.on_ground and r.v.touchdown_speed_m_s > 3.0  # it fell
