@@ -1,0 +1,47 @@
+# Ours-noLSTM: the feed-forward policy. Train:  companion train policies/configs/train_ff.yaml
+# Resume after a stop:                         companion train policies/configs/train_ff.yaml --resume
+# Export for flight:                           companion export runs/train_ff/checkpoints/latest.pt -o policies/ours-nolstm
+# Sized for a 2-core machine: 2 worker processes x 16 worlds each, 32-decision rollouts
+# (512 environment steps per update). 3.6 M steps = ~50,000 episodes of ~72 primitives, the
+# paper's training length. Every key is documented in policies/train/config.py.
+name: train_ff
+seed: 0
+run_dir: runs/train_ff
+workers: 2
+envs_per_worker: 16
+rollout_steps: 32
+total_env_steps: 3600000
+max_episodes: null
+checkpoint_every_updates: 500
+keep_checkpoints: 3
+log_every_s: 30.0
+ray_address: null
+
+env:                        # policies.env_config.EnvConfig: the paper's setting (policies/configs/env.yaml)
+  lattice: paper
+  invalid_action: raise     # sampling is masked: an invalid action is a bug and stops the run
+
+network:                    # policies.networks.NetworkConfig
+  core: ff                  # feed-forward core (Ours-noLSTM)
+  map_hidden: [256, 128, 64, 64]
+  aux_hidden: 32
+  core_size: 128
+
+loss:                       # policies.losses.LossConfig
+  gamma: 0.9
+  value_lambda: 0.8         # the paper's lambda for the critic's lambda-returns
+  gae_lambda: 0.95
+  entropy_coef: 0.01
+  value_coef: 0.5
+  valid_invalid_weight: 0.1
+  valid_valid_weight: 0.001
+  normalize_advantages: false
+
+optim:                      # policies.train.config.OptimConfig
+  lr: 2.0e-4
+  lr_final: 2.0e-5
+  schedule: linear          # 2e-4 -> 2e-5 over total_env_steps (never below lr_final)
+  warmup_env_steps: 20000
+  betas: [0.9, 0.99]
+  eps: 1.0e-8
+  grad_clip_norm: 50.0

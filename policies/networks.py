@@ -1,0 +1,225 @@
+"""The actor-critic networks of the learned planner (the paper's "Network Architecture").
+
+One network class, two variants, chosen by ``NetworkConfig.core``:
+
+* ``"ff"`` (Ours-noLSTM): the encoded observation goes through one more dense layer;
+* ``"gru"`` / ``"lstm"`` (Ours-LSTM): a recurrent cell whose hidden state is carried from one
+  decision to the next within a search and reset (zeroed) when a new search starts.
+
+Encoders (the reference implementation's sizes by default, ~0.75 M parameters)::
+
+    maps (B, C, w, w) -> flatten (C*w*w = 2304) -> MLP map_hidden (256, 128, 64, 64)
+    position (B, 2)          -> Linear + ReLU (aux_hidden)
+    vertex (B, V)            -> Linear + ReLU (aux_hidden)
+    previous_action (B, A)   -> Linear + ReLU (aux_hidden)
+    concat -> Linear + ReLU (core_size) -> core -> heads
+
+Heads (all (B, A) or (B,)): ``logits`` of the policy (unmasked: masking is
+``policies.losses.masked_logits``), ``valid_logits`` (the valid-action prediction, a sigmoid
+per action, trained by the asymmetric BCE), ``value`` (the critic).
+
+The recurrent state is one tensor (B, state_size): the GRU's h (state_size = core_size), or
+the LSTM's [h, c] concatenated (2 * core_size); the feed-forward variant has state_size 0 and
+passes an empty (B, 0) tensor through, so every variant has the same signature and the
+exported TorchScript module can be scripted from it unchanged.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import typing
+from dataclasses import dataclass
+from typing import Any, NamedTuple
+
+import numpy as np
+import torch
+from torch import Tensor, nn
+
+from companion.configs import config_from_dict
+from companion.observation import ObservationLayout
+
+CORES = ("ff", "gru", "lstm")
+INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
+
+
+@dataclass(frozen=True)
+class NetworkConfig:
+    """Sizes of the actor-critic network.
+
+    Attributes:
+        core: "ff" (feed-forward, Ours-noLSTM), "gru" or "lstm" (recurrent, Ours-LSTM).
+        map_hidden: widths of the map encoder's dense layers (at least one).
+        aux_hidden: width of the position, vertex and previous-action encoders.
+        core_size: width of the fused features and of the core (the recurrent hidden size).
+    """
+
+    core: str = "ff"
+    map_hidden: tuple[int, ...] = (256, 128, 64, 64)
+    aux_hidden: int = 32
+    core_size: int = 128
+
+    def __post_init__(self) -> None:
+        if self.core not in CORES:
+            raise ValueError(f"NetworkConfig.core must be one of {CORES}, got {self.core!r}")
+        hidden = self.map_hidden
+        if not isinstance(hidden, list | tuple) or not hidden or not all(_pos_int(h) for h in hidden):
+            raise ValueError(f"NetworkConfig.map_hidden must be a non-empty list of positive integers, "
+                             f"got {hidden!r}")
+        object.__setattr__(self, "map_hidden", tuple(int(h) for h in hidden))
+        for name in ("aux_hidden", "core_size"):
+            if not _pos_int(getattr(self, name)):
+                raise ValueError(f"NetworkConfig.{name} must be a positive integer, "
+                                 f"got {getattr(self, name)!r}")
+
+    @classmethod
+    def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> NetworkConfig:
+        """From a parsed YAML mapping; unknown keys raise ValueError naming the key."""
+        return config_from_dict(cls, data, where)
+
+    def to_dict(self) -> dict[str, Any]:
+        d = dataclasses.asdict(self)
+        d["map_hidden"] = list(self.map_hidden)
+        return d
+
+    @property
+    def recurrent(self) -> bool:
+        return self.core != "ff"
+
+    @property
+    def state_size(self) -> int:
+        """Width of the carried state: 0 (ff), core_size (gru), 2 * core_size (lstm)."""
+        return {"ff": 0, "gru": self.core_size, "lstm": 2 * self.core_size}[self.core]
+
+
+def _pos_int(value: Any) -> bool:
+    return bool(isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1)
+
+
+class NetOutput(NamedTuple):
+    """One forward pass: logits (B, A), valid_logits (B, A), value (B,), state (B, state_size)."""
+
+    logits: Tensor
+    valid_logits: Tensor
+    value: Tensor
+    state: Tensor
+
+
+class FFCore(nn.Module):
+    """Dense core; the state (B, 0) is passed through untouched."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.fc = nn.Linear(size, size)
+
+    def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        return torch.relu(self.fc(x)), state
+
+
+class GRUCore(nn.Module):
+    """GRU cell; state = h (B, size)."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.cell = nn.GRUCell(size, size)
+
+    def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        h = self.cell(x, state)
+        return h, h
+
+
+class LSTMCore(nn.Module):
+    """LSTM cell; state = [h, c] (B, 2 * size)."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+        self.cell = nn.LSTMCell(size, size)
+
+    def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        h, c = self.cell(x, (state[:, : self.size], state[:, self.size:]))
+        return h, torch.cat([h, c], dim=1)
+
+
+def _mlp(sizes: list[int]) -> nn.Sequential:
+    layers: list[nn.Module] = []
+    for a, b in itertools.pairwise(sizes):
+        layers += [nn.Linear(a, b), nn.ReLU()]
+    return nn.Sequential(*layers)
+
+
+class PolicyNet(nn.Module):
+    """The actor-critic network (module docstring).
+
+    Args:
+        config: the sizes and the variant.
+        map_shape: (C, w, w) of the observation's maps; n_actions: A; n_vertices: V.
+    """
+
+    def __init__(self, config: NetworkConfig, map_shape: tuple[int, int, int], n_actions: int,
+                 n_vertices: int) -> None:
+        super().__init__()
+        self.config = config
+        self.map_shape = tuple(int(s) for s in map_shape)
+        self.n_actions, self.n_vertices = int(n_actions), int(n_vertices)
+        self.state_size = config.state_size
+        c, h, w = self.map_shape
+        aux = config.aux_hidden
+        self.map_encoder = _mlp([c * h * w, *config.map_hidden])
+        self.position_encoder = _mlp([2, aux])
+        self.vertex_encoder = _mlp([self.n_vertices, aux])
+        self.action_encoder = _mlp([self.n_actions, aux])
+        self.fuse = _mlp([config.map_hidden[-1] + 3 * aux, config.core_size])
+        cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore}
+        self.core = cores[config.core](config.core_size)
+        self.policy_head = nn.Linear(config.core_size, self.n_actions)
+        self.valid_head = nn.Linear(config.core_size, self.n_actions)
+        self.value_head = nn.Linear(config.core_size, 1)
+        self._init_weights()
+
+    @classmethod
+    def for_layout(cls, config: NetworkConfig, layout: ObservationLayout) -> PolicyNet:
+        """The network for observations of ``layout`` (companion.observation)."""
+        shape = layout.shapes()["maps"]
+        return cls(config, (shape[0], shape[1], shape[2]), layout.n_actions, layout.n_vertices)
+
+    def _init_weights(self) -> None:
+        """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
+        policy (gain 0.01) and a unit-gain value head, the usual actor-critic start."""
+        for module in self.modules():
+            if isinstance(module, nn.Linear):
+                nn.init.orthogonal_(module.weight, gain=float(np.sqrt(2.0)))
+                nn.init.zeros_(module.bias)
+        nn.init.orthogonal_(self.policy_head.weight, gain=0.01)
+        nn.init.orthogonal_(self.value_head.weight, gain=1.0)
+
+    def initial_state(self, batch: int) -> Tensor:
+        """The state (batch, state_size) of a fresh search: zeros."""
+        return torch.zeros(batch, self.state_size)
+
+    def forward(self, maps: Tensor, position: Tensor, previous_action: Tensor, vertex: Tensor,
+                state: Tensor) -> NetOutput:
+        """One decision for B observations (shapes in the module docstring)."""
+        x = torch.cat([self.map_encoder(maps.flatten(1)), self.position_encoder(position),
+                       self.vertex_encoder(vertex), self.action_encoder(previous_action)], dim=1)
+        features, new_state = self.core(self.fuse(x), state)
+        return NetOutput(self.policy_head(features), self.valid_head(features),
+                         self.value_head(features).squeeze(1), new_state)
+
+    def forward_obs(self, obs: typing.Mapping[str, Tensor], state: Tensor) -> NetOutput:
+        """forward() with the observation as a mapping (extra keys such as action_mask ignored)."""
+        return self.forward(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+
+
+def obs_to_tensors(obs: typing.Mapping[str, np.ndarray]) -> dict[str, Tensor]:
+    """The network inputs and the mask of a batched numpy observation, as float32 tensors
+    (sharing memory with the arrays where they are already float32)."""
+    missing = [k for k in (*INPUT_KEYS, "action_mask") if k not in obs]
+    if missing:
+        raise ValueError(f"observation lacks {missing} (has {sorted(obs)})")
+    return {k: torch.from_numpy(np.ascontiguousarray(obs[k], dtype=np.float32))
+            for k in (*INPUT_KEYS, "action_mask")}
+
+
+def count_parameters(model: nn.Module) -> int:
+    return sum(p.numel() for p in model.parameters())

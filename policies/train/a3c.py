@@ -1,0 +1,300 @@
+"""A3C (Mnih et al. 2016) for the learned planner: asynchronous workers, one shared global network.
+
+``train(config)`` is ``companion train CONFIG``. It reads top to bottom:
+
+1. Seeding: ``torch.manual_seed(config.seed)`` initialises the global network; worker i seeds
+   its environments and its action sampling with a seed derived from (seed, i, start number).
+2. The global network and Adam's moments (``policies.train.shared_adam``) are put in shared
+   memory; ``workers`` processes (``torch.multiprocessing``, spawn, one torch thread each) each
+   own a ``BatchedSearchEnv`` of ``envs_per_worker`` worlds and a local copy of the network.
+3. Each worker loops: copy the global weights, play ``rollout_steps`` decisions in its worlds,
+   compute the gradient of the A3C loss on its own rollout (``policies.train.rollout``), then,
+   holding the optimizer lock, apply one Adam step of that gradient to the global network at the
+   learning rate the schedule gives for the global step count, and advance the counters.
+4. The main process only logs (``policies.train.monitor``) and checkpoints
+   (``policies.train.checkpoint``) until ``total_env_steps`` (or ``max_episodes``) is reached.
+
+With ``ray_address`` set, the same workers run as Ray actors (``policies.ray_workers``) and the
+driver applies their gradients.
+
+Determinism: with one worker a run is exactly reproducible from its seed. With several, each
+worker's worlds and samples are still fixed by the seed, but the order in which their updates
+reach the global network depends on timing, so runs agree statistically, not bit for bit.
+The lock makes each update (and each weight copy) atomic; a worker's gradient may be a few
+updates stale, as in A3C.
+"""
+
+from __future__ import annotations
+
+import queue
+import signal
+import time
+import traceback
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.multiprocessing as mp
+import yaml
+
+from policies.networks import PolicyNet
+from policies.train.checkpoint import (
+    Counters,
+    build_model,
+    check_resumable,
+    latest_checkpoint,
+    load_checkpoint,
+    save_checkpoint,
+)
+from policies.train.config import TrainConfig
+from policies.train.monitor import Monitor
+from policies.train.rollout import UpdateStats
+from policies.train.schedule import lr_at
+from policies.train.shared_adam import AdamState, adam_step
+
+
+@dataclass(frozen=True)
+class TrainResult:
+    """What a finished (or interrupted) start of a run left: its last checkpoint and counters."""
+
+    run_dir: Path
+    checkpoint: Path
+    counters: Counters
+    summary: dict[str, Any]
+
+
+def worker_seed(config: TrainConfig, worker: int, start: int) -> int:
+    """The seed of worker ``worker`` in the run's ``start``-th start (0-based)."""
+    return int(np.random.SeedSequence([config.seed, worker, start]).generate_state(1, dtype=np.uint32)[0])
+
+
+def current_lr(config: TrainConfig, env_steps: int) -> float:
+    o = config.optim
+    return lr_at(o.schedule, o.lr, o.lr_final, o.warmup_env_steps, config.total_env_steps, env_steps)
+
+
+def budget_reached(config: TrainConfig, env_steps: int, episodes: int) -> bool:
+    return env_steps >= config.total_env_steps or (config.max_episodes is not None
+                                                  and episodes >= config.max_episodes)
+
+
+class Session:
+    """The global state of one start of a run and its bookkeeping (shared by the process and the
+    Ray trainers): network, Adam state, counters, monitor, checkpoints."""
+
+    def __init__(self, config: TrainConfig, resume: Path | None, progress: bool) -> None:
+        self.config = config
+        self.run_dir = Path(config.run_dir)
+        torch.manual_seed(config.seed)
+        self.model: PolicyNet = build_model(config)
+        self.adam = AdamState.zeros_like(list(self.model.parameters()))
+        self.counters = Counters()
+        if resume is not None:
+            self._restore(resume)
+        elif latest_checkpoint(self.run_dir) is not None:
+            raise ValueError(f"{self.run_dir} already holds a run's checkpoints: resume it (--resume) "
+                             "or choose another run_dir")
+        self.start_index = self.counters.starts
+        self.counters.starts += 1
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "config.yaml").write_text(yaml.safe_dump(config.to_dict(), sort_keys=False))
+        self.progress = progress
+        self._monitor: Monitor | None = None
+        self._t0 = time.monotonic()
+        self._wall0 = self.counters.wall_time_s
+        self._last_ckpt = self.counters.updates
+        self.lr = current_lr(config, self.counters.env_steps)
+
+    def _restore(self, path: Path) -> None:
+        ckpt = load_checkpoint(path)
+        check_resumable(self.config, ckpt.config, ckpt.path)
+        try:
+            self.model.load_state_dict(ckpt.model)
+        except RuntimeError as exc:
+            raise ValueError(f"{ckpt.path}: weights do not fit the network: {exc}") from None
+        self.adam.load_state_dict(ckpt.adam)
+        self.counters = ckpt.counters
+
+    @property
+    def monitor(self) -> Monitor:
+        """The progress bar and logs, opened on first use (after the workers have been started:
+        importing TensorBoard takes seconds)."""
+        if self._monitor is None:
+            self._monitor = Monitor(self.run_dir, self.config.total_env_steps, self.counters, self.progress,
+                                    self.config.log_every_s)
+        return self._monitor
+
+    def seed_of(self, worker: int) -> int:
+        return worker_seed(self.config, worker, self.start_index)
+
+    def on_update(self, worker: int, stats: UpdateStats, env_steps: int, updates: int, episodes: int,
+                  lr: float) -> None:
+        """Account one applied update (counters as they are after it)."""
+        c = self.counters
+        c.env_steps, c.updates, c.episodes = env_steps, updates, episodes
+        c.wall_time_s = self._wall0 + (time.monotonic() - self._t0)
+        self.lr = lr
+        self.monitor.record(worker, stats, c, lr)
+
+    def checkpoint_due(self) -> bool:
+        return self.counters.updates - self._last_ckpt >= self.config.checkpoint_every_updates
+
+    def save(self) -> Path:
+        """Checkpoint now (the caller holds whatever lock guards the global state)."""
+        self.counters.wall_time_s = self._wall0 + (time.monotonic() - self._t0)
+        self._last_ckpt = self.counters.updates
+        return save_checkpoint(self.run_dir, self.config, self.model, self.adam, self.counters,
+                               self.config.keep_checkpoints)
+
+    def finish(self, checkpoint: Path) -> TrainResult:
+        summary = {"env_steps": self.counters.env_steps, "updates": self.counters.updates,
+                   "episodes": self.counters.episodes, "wall_time_s": self.counters.wall_time_s,
+                   **self.monitor.close(self.lr)}
+        (self.run_dir / "summary.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
+        return TrainResult(self.run_dir, checkpoint, self.counters, summary)
+
+
+def train(config: TrainConfig, resume: Path | str | bool | None = None, progress: bool = True) -> TrainResult:
+    """Run (or resume) training; resume = a checkpoint path, or True for the run_dir's latest.
+
+    Raises ValueError (nothing written) when resuming is impossible or the run_dir already holds
+    another run; RuntimeError naming the worker if a worker fails. Ctrl-C stops the workers,
+    saves a checkpoint and re-raises KeyboardInterrupt.
+    """
+    path: Path | None = None
+    if resume is True:
+        path = latest_checkpoint(config.run_dir)
+        if path is None:
+            raise ValueError(f"nothing to resume: no checkpoint in {Path(config.run_dir) / 'checkpoints'}")
+    elif resume:
+        path = Path(str(resume))
+    if config.ray_address is not None:
+        from policies.ray_workers import import_ray, run_ray
+
+        import_ray()  # fails before anything is written when Ray is missing
+        return run_ray(Session(config, path, progress))
+    return _run_processes(Session(config, path, progress))
+
+
+class _Shared:
+    """Counters in shared memory (guarded by the optimizer lock)."""
+
+    def __init__(self, ctx: Any, counters: Counters) -> None:
+        self.env_steps = ctx.Value("q", counters.env_steps, lock=False)
+        self.updates = ctx.Value("q", counters.updates, lock=False)
+        self.episodes = ctx.Value("q", counters.episodes, lock=False)
+
+
+def _run_processes(session: Session) -> TrainResult:
+    config = session.config
+    ctx = mp.get_context("spawn")
+    session.model.share_memory()
+    session.adam.share_memory()
+    lock, stop, messages = ctx.Lock(), ctx.Event(), ctx.Queue()
+    shared = _Shared(ctx, session.counters)
+    procs = [ctx.Process(target=_worker_main, name=f"a3c-worker-{i}", daemon=True,
+                         args=(i, config.to_dict(), session.model, session.adam, lock, shared, messages, stop,
+                               session.seed_of(i)))
+             for i in range(config.workers)]
+    for p in procs:
+        p.start()
+    try:
+        session.monitor  # noqa: B018 (opens the logs while the workers start up)
+        _drain(session, procs, messages, lock)
+    except BaseException:
+        stop.set()
+        _join(procs)
+        _save_locked(session, lock)
+        raise
+    _join(procs)
+    return _save_locked(session, lock)
+
+
+def _save_locked(session: Session, lock: Any) -> TrainResult:
+    """Final checkpoint and summary (the lock is normally free once the workers have exited)."""
+    got = lock.acquire(timeout=10.0)
+    try:
+        path = session.save()
+    finally:
+        if got:
+            lock.release()
+    return session.finish(path)
+
+
+def _drain(session: Session, procs: list[Any], messages: Any, lock: Any) -> None:
+    """Consume worker messages until every worker is done; RuntimeError if one fails."""
+    done: set[int] = set()
+    while len(done) < len(procs):
+        try:
+            msg = messages.get(timeout=1.0)
+        except queue.Empty:
+            dead = [i for i, p in enumerate(procs) if i not in done and not p.is_alive()]
+            if dead and messages.empty():
+                raise RuntimeError(f"A3C worker {dead[0]} exited (code {procs[dead[0]].exitcode}) "
+                                   "without reporting") from None
+            continue
+        kind, worker = msg[0], msg[1]
+        if kind == "error":
+            raise RuntimeError(f"A3C worker {worker} failed:\n{msg[2]}")
+        if kind == "done":
+            done.add(worker)
+            continue
+        _, _, stats, (env_steps, updates, episodes), lr = msg
+        session.on_update(worker, stats, env_steps, updates, episodes, lr)
+        if session.checkpoint_due():
+            with lock:
+                session.save()
+
+
+def _join(procs: list[Any], timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+            p.join(5.0)
+
+
+def _worker_main(index: int, config_dict: dict[str, Any], global_model: PolicyNet, adam: AdamState, lock: Any,
+                 shared: _Shared, messages: Any, stop: Any, seed: int) -> None:
+    """A worker process: rollouts, gradients, locked updates of the global network (module docstring)."""
+    try:
+        signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process stops the workers on Ctrl-C
+        torch.set_num_threads(1)
+        _worker_loop(index, TrainConfig.from_dict(config_dict), global_model, adam, lock, shared, messages,
+                     stop, seed)
+        messages.put(("done", index))
+    except BaseException:
+        messages.put(("error", index, traceback.format_exc()))
+
+
+def _worker_loop(index: int, config: TrainConfig, global_model: PolicyNet, adam: AdamState, lock: Any,
+                 shared: _Shared, messages: Any, stop: Any, seed: int) -> None:
+    from policies.batched_env import BatchedSearchEnv
+    from policies.train.rollout import RolloutRunner
+
+    torch.manual_seed(seed)
+    env = BatchedSearchEnv(config.envs_per_worker, config.env)
+    local = build_model(config)
+    runner = RolloutRunner(env, local, config.loss, config.rollout_steps, seed, config.optim.grad_clip_norm)
+    params = list(global_model.parameters())
+    o = config.optim
+    while not stop.is_set():
+        with lock:
+            local.load_state_dict(global_model.state_dict())
+        grads, stats = runner.gradients()
+        with lock:
+            if budget_reached(config, shared.env_steps.value, shared.episodes.value):
+                break
+            lr = current_lr(config, shared.env_steps.value)
+            adam_step(params, grads, adam, lr, o.betas, o.eps)
+            shared.env_steps.value += stats.env_steps
+            shared.updates.value += 1
+            shared.episodes.value += len(stats.episodes)
+            after = (shared.env_steps.value, shared.updates.value, shared.episodes.value)
+        messages.put(("update", index, stats, after, lr))
+        if budget_reached(config, after[0], after[2]):
+            stop.set()

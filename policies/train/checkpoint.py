@@ -1,0 +1,153 @@
+"""Training checkpoints: network, optimizer state, counters and the run's config in one file.
+
+A checkpoint is a ``torch.save`` of plain data (tensors, lists, numbers, strings), read back with
+``torch.load(weights_only=True)``, so loading one never runs pickled code::
+
+    {"format": CHECKPOINT_FORMAT, "version": 1, "torch_version": "2.13.0+cpu",
+     "config": TrainConfig.to_dict(), "model": state_dict, "adam": AdamState.state_dict(),
+     "counters": {"env_steps", "updates", "episodes", "wall_time_s", "starts"}}
+
+Files are ``RUN_DIR/checkpoints/ckpt_UPDATES.pt`` (the newest ``keep_checkpoints`` are kept) and
+``RUN_DIR/checkpoints/latest.pt``, each written to a temporary file and renamed, so a crash
+mid-write never leaves a truncated checkpoint behind. Resuming restores the network, Adam's
+moments and step count, and the counters, so the LR schedule (a function of the environment-step
+counter) continues where it stopped; environments start fresh episodes (their in-flight
+episodes are not saved), with seeds derived from the counters so that they do not replay the
+worlds of the first start.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import torch
+
+from companion.observation import ObservationLayout, observation_layout
+from policies.networks import PolicyNet
+from policies.train.config import TrainConfig
+from policies.train.shared_adam import AdamState
+from primitives.lattice import Lattice
+
+CHECKPOINT_FORMAT = "uav-active-search/a3c-checkpoint"
+CHECKPOINT_VERSION = 1
+
+
+@dataclass
+class Counters:
+    """Progress of a run, kept across resumes.
+
+    Attributes:
+        env_steps: environment steps of all workers; updates: global network updates;
+        episodes: finished training episodes; wall_time_s: training time of all starts (s);
+        starts: how many times the run was started (1 + resumes).
+    """
+
+    env_steps: int = 0
+    updates: int = 0
+    episodes: int = 0
+    wall_time_s: float = 0.0
+    starts: int = 0
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
+@dataclass(frozen=True)
+class Checkpoint:
+    """A loaded checkpoint (module docstring); ``config`` is the run's TrainConfig."""
+
+    path: Path
+    config: TrainConfig
+    model: dict[str, torch.Tensor]
+    adam: dict[str, Any]
+    counters: Counters
+    torch_version: str
+
+
+def layout_for(config: TrainConfig) -> ObservationLayout:
+    """The observation layout of the run's environment (its lattice's action and vertex counts)."""
+    lattice = Lattice.load(config.env.lattice_path())
+    return observation_layout(config.env.observation, lattice.max_edges_per_vertex, lattice.n_vertices)
+
+
+def build_model(config: TrainConfig) -> PolicyNet:
+    """A freshly initialised network for the run (seeded by the caller)."""
+    return PolicyNet.for_layout(config.network, layout_for(config))
+
+
+def checkpoint_dir(run_dir: Path | str) -> Path:
+    return Path(run_dir) / "checkpoints"
+
+
+def save_checkpoint(run_dir: Path | str, config: TrainConfig, model: PolicyNet, adam: AdamState,
+                    counters: Counters, keep: int) -> Path:
+    """Write ``ckpt_UPDATES.pt`` and ``latest.pt`` atomically, prune old ones; returns the path."""
+    folder = checkpoint_dir(run_dir)
+    folder.mkdir(parents=True, exist_ok=True)
+    weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
+    data = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
+            "torch_version": str(torch.__version__), "config": config.to_dict(), "model": weights,
+            "adam": adam.state_dict(), "counters": counters.to_dict()}
+    path = folder / f"ckpt_{counters.updates:09d}.pt"
+    for target in (path, folder / "latest.pt"):
+        tmp = target.with_suffix(".pt.tmp")
+        torch.save(data, tmp)
+        os.replace(tmp, target)
+    for old in sorted(folder.glob("ckpt_*.pt"))[:-keep]:
+        old.unlink()
+    return path
+
+
+def latest_checkpoint(run_dir: Path | str) -> Path | None:
+    path = checkpoint_dir(run_dir) / "latest.pt"
+    return path if path.is_file() else None
+
+
+def load_checkpoint(path: Path | str) -> Checkpoint:
+    """Read a checkpoint; ValueError naming the path and the problem if it is not a valid one."""
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"no checkpoint at {path}")
+    try:
+        data = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for a corrupt file
+        raise ValueError(f"{path}: not a readable checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(data, dict) or data.get("format") != CHECKPOINT_FORMAT:
+        found = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise ValueError(f"{path}: not an A3C checkpoint (format {found!r}, expected {CHECKPOINT_FORMAT!r})")
+    if data.get("version") != CHECKPOINT_VERSION:
+        raise ValueError(f"{path}: checkpoint version {data.get('version')!r} is not {CHECKPOINT_VERSION}")
+    missing = [k for k in ("config", "model", "adam", "counters", "torch_version") if k not in data]
+    if missing:
+        raise ValueError(f"{path}: checkpoint lacks {missing}")
+    try:
+        config = TrainConfig.from_dict(data["config"], where=f"{path}: config")
+        counters = Counters(**data["counters"])
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{path}: bad checkpoint contents: {exc}") from None
+    return Checkpoint(path, config, data["model"], data["adam"], counters, str(data["torch_version"]))
+
+
+def model_from_checkpoint(ckpt: Checkpoint) -> PolicyNet:
+    """The checkpoint's network with its weights (ValueError if they do not fit its config)."""
+    model = build_model(ckpt.config)
+    try:
+        model.load_state_dict(ckpt.model)
+    except RuntimeError as exc:
+        raise ValueError(f"{ckpt.path}: weights do not match the network config: {exc}") from None
+    return model
+
+
+def check_resumable(config: TrainConfig, saved: TrainConfig, where: Path) -> None:
+    """ValueError naming the first section that differs in a way a resumed run cannot absorb
+    (the environment, the network); budgets, loss and optimizer settings may change."""
+    for name in ("env", "network"):
+        new, old = getattr(config, name).to_dict(), getattr(saved, name).to_dict()
+        if new != old:
+            keys = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
+            raise ValueError(f"cannot resume from {where}: the config's {name} section differs from the "
+                             f"checkpoint's (keys {keys}); start a new run_dir instead")

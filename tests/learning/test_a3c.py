@@ -1,0 +1,95 @@
+"""A3C end to end: a tiny 2-worker run (checkpoint, TensorBoard), resumed through the CLI, exported,
+and the refusals that protect a run directory."""
+
+from __future__ import annotations
+
+import dataclasses
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+import yaml
+
+from companion.cli import main
+from companion.planners.learned import load_policy
+from policies.train.a3c import Session, train
+from policies.train.checkpoint import load_checkpoint
+from tests.learning.conftest import REPO, smoke_config
+
+
+def _companion(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run([sys.executable, "-m", "companion", *args], cwd=REPO, capture_output=True,
+                          text=True, timeout=240)
+
+
+def _tb_tags(folder: Path) -> set[str]:
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    acc = EventAccumulator(str(folder))
+    acc.Reload()
+    return set(acc.Tags()["scalars"])
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_tiny_run_checkpoints_logs_resumes_and_exports(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    result = train(smoke_config(run), progress=False)
+    first = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert result.checkpoint.parent == first.path.parent and result.counters == first.counters
+    assert first.counters.env_steps >= 256 and first.counters.updates == first.counters.env_steps // 32
+    assert first.counters.starts == 1 and int(first.adam["step"]) == first.counters.updates
+    tags = {"episode/return", "episode/search_efficiency_pct", "loss/total", "loss/valid", "train/lr"}
+    assert tags <= _tb_tags(run / "tb")
+    assert (run / "episodes.csv").read_text().count("\n") > 1
+    assert yaml.safe_load((run / "summary.yaml").read_text())["updates"] == first.counters.updates
+
+    out = _companion("train", "train_smoke", "--run-dir", str(run), "--no-progress", "--resume",
+                     "--total-env-steps", "512")
+    assert out.returncode == 0, out.stderr
+    assert "checkpoint:" in out.stdout and "export it:" in out.stdout
+    second = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert second.counters.starts == 2
+    assert second.counters.env_steps >= 512 and second.counters.updates > first.counters.updates
+    assert int(second.adam["step"]) == second.counters.updates, "Adam's state continued across the resume"
+    assert second.counters.wall_time_s > first.counters.wall_time_s
+
+    assert main(["export", str(run), "-o", str(tmp_path / "policy")]) == 0
+    policy = load_policy(tmp_path / "policy")
+    assert policy.recurrent and policy.manifest.data["training"]["updates"] == second.counters.updates
+
+
+def test_a_run_dir_with_checkpoints_is_not_overwritten(gru_checkpoint: Path) -> None:
+    config = smoke_config(gru_checkpoint.parents[1])
+    with pytest.raises(ValueError, match="already holds a run's checkpoints"):
+        Session(config, None, progress=False)
+
+
+def test_resume_refuses_another_network_or_environment(gru_checkpoint: Path, tmp_path: Path) -> None:
+    config = smoke_config(tmp_path / "new")
+    other = dataclasses.replace(config, network=dataclasses.replace(config.network, core_size=48))
+    with pytest.raises(ValueError, match=r"network section differs .*core_size"):
+        train(other, resume=gru_checkpoint, progress=False)
+    other_env = dataclasses.replace(config, env=dataclasses.replace(config.env, sample_dt_s=0.2))
+    with pytest.raises(ValueError, match=r"env section differs .*sample_dt_s"):
+        train(other_env, resume=gru_checkpoint, progress=False)
+    with pytest.raises(ValueError, match="nothing to resume"):
+        train(config, resume=True, progress=False)
+    assert not (tmp_path / "new").exists()
+
+
+def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", str(tmp_path / "missing.yaml")]) == 2
+    assert "no training config" in capsys.readouterr().err
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("workers: 2\noptim: {lr: -1.0}\n")
+    assert main(["train", str(bad)]) == 2
+    assert "OptimConfig.lr" in capsys.readouterr().err
+    assert main(["export", str(tmp_path / "none.pt"), "-o", str(tmp_path / "out")]) == 2
+    assert "no checkpoint" in capsys.readouterr().err
+
+
+def test_cli_overrides_are_validated(capsys: pytest.CaptureFixture[str]) -> None:
+    assert main(["train", "train_smoke", "--workers", "0"]) == 2
+    assert "workers" in capsys.readouterr().err
