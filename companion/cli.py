@@ -22,6 +22,8 @@ from companion import __version__
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("companion.demo", "run the best end-to-end job that exists (the README's main job)"),
     "worlds": ("companion.worlds_cli", "generate seeded world suites (KL histogram) and inspect world files"),
+    "train": ("companion.train_cli", "train the learned planner with A3C (companion train CONFIG.yaml)"),
+    "export": ("companion.export_cli", "export a checkpoint as a flyable policy (export CKPT -o DIR)"),
 }
 
 
