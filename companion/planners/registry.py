@@ -1,0 +1,102 @@
+"""Every planner by name: ``make_planner(name, params) -> Planner``.
+
+Built-in names are ``PLANNER_NAMES`` (the paper's five baselines, then the lawnmower and random
+references). A planner that lives elsewhere (the learned policy, a team's own heuristic) plugs
+into the benchmark by naming its factory as ``package.module:callable``; the callable takes the
+parameter mapping (or None) and returns a ``Planner``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from companion.planners.base import Planner
+from companion.planners.config import PARAM_TYPES, PlannersConfig
+
+PLANNER_NAMES: tuple[str, ...] = ("greedy", "dp", "cmaes", "coverage", "prioritised_coverage", "lawnmower",
+                                  "random")
+
+DISPLAY_NAMES: dict[str, str] = {
+    "greedy": "Greedy", "dp": "DP (receding horizon)", "cmaes": "CMA-ES", "coverage": "Coverage",
+    "prioritised_coverage": "Prioritised coverage", "lawnmower": "Lawnmower", "random": "Random",
+}
+
+
+def _build(name: str, params: Any) -> Planner:
+    from companion.planners.cmaes import CMAESPlanner
+    from companion.planners.horizon import coverage_planner, dp_planner, greedy_planner
+    from companion.planners.lawnmower import LawnmowerPlanner, RandomPlanner
+
+    factories: dict[str, Callable[[Any], Planner]] = {
+        "greedy": greedy_planner, "dp": dp_planner, "cmaes": CMAESPlanner,
+        "coverage": lambda p: coverage_planner(p, prioritised=False),
+        "prioritised_coverage": lambda p: coverage_planner(p, prioritised=True),
+        "lawnmower": LawnmowerPlanner, "random": RandomPlanner,
+    }
+    return factories[name](params)
+
+
+def is_plugin(name: str) -> bool:
+    """Whether ``name`` names an external factory (``package.module:callable``)."""
+    return ":" in name
+
+
+def check_planner_name(name: str) -> None:
+    """Raise ValueError naming the known planners if ``name`` is neither built in nor a plug-in."""
+    if name in PLANNER_NAMES:
+        return
+    if is_plugin(name):
+        _plugin_factory(name)
+        return
+    raise ValueError(f"unknown planner {name!r}; known planners: {', '.join(PLANNER_NAMES)} "
+                     "(or package.module:factory for an external one)")
+
+
+def _plugin_factory(name: str) -> Callable[[Any], Planner]:
+    module_name, _, attr = name.partition(":")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as exc:
+        raise ValueError(f"planner {name!r}: cannot import module {module_name!r}: {exc}") from None
+    factory = getattr(module, attr, None)
+    if not callable(factory):
+        raise ValueError(f"planner {name!r}: module {module_name!r} has no callable {attr!r}")
+    return factory
+
+
+def make_planner(name: str, params: Any = None) -> Planner:
+    """A fresh planner.
+
+    Args:
+        name: one of PLANNER_NAMES, or ``package.module:factory``.
+        params: for a built-in planner its parameter dataclass (companion.planners.config), a
+            mapping of its keys (checked like the YAML file), a whole PlannersConfig, or None
+            (the defaults, which companion/configs/planners.yaml documents); for a plug-in,
+            whatever its factory takes.
+    """
+    check_planner_name(name)
+    planner = _plugin_factory(name)(params) if is_plugin(name) else _build(name, _params_for(name, params))
+    if not isinstance(planner, Planner):
+        raise ValueError(f"planner {name!r}: factory returned {type(planner).__name__}, not a Planner")
+    return planner
+
+
+def _params_for(name: str, params: Any) -> Any:
+    cls = PARAM_TYPES[name]
+    if params is None:
+        return cls()
+    if isinstance(params, PlannersConfig):
+        return params.for_planner(name)
+    if isinstance(params, cls):
+        return params
+    if isinstance(params, Mapping):
+        return PlannersConfig.from_dict({name: params}).for_planner(name)
+    raise ValueError(f"planner {name!r} takes {cls.__name__}, a mapping or a PlannersConfig, "
+                     f"got {type(params).__name__}")
+
+
+def display_name(name: str) -> str:
+    """Human-readable planner name for tables and figures (a plug-in: its factory's name)."""
+    return DISPLAY_NAMES.get(name, name.rpartition(":")[2])
