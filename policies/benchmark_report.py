@@ -1,0 +1,133 @@
+"""Tables and the results file of a benchmark run (Table 1's shape, plus planning times).
+
+``summarise`` turns per-map results into one row per planner: mean and standard deviation over
+the worlds of coverage %, entropy reduction % and search efficiency %, and the 50th / 99th
+percentiles of the planning time over every decision of every world.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from companion.planners.registry import display_name
+from policies.benchmark import BenchmarkSpec, EpisodeResult
+
+# The paper's Table 1 (coverage, entropy reduction, search efficiency; mean, std over its maps).
+PAPER_TABLE1: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
+    "greedy": ((66.73, 19.17), (69.49, 19.77), (68.67, 29.11)),
+    "dp": ((75.77, 14.33), (79.42, 14.08), (79.81, 19.82)),
+    "cmaes": ((68.95, 5.25), (73.03, 5.28), (78.49, 16.87)),
+    "coverage": ((79.46, 11.99), (78.68, 13.31), (78.14, 20.93)),
+    "prioritised_coverage": ((66.76, 9.47), (68.29, 9.45), (81.81, 16.98)),
+    # the paper's learned planners, matched by factory name (companion.planners.learned:ours_lstm)
+    "ours_nolstm": ((74.39, 4.92), (79.49, 4.28), (88.91, 9.33)),
+    "ours_lstm": ((76.31, 4.04), (81.16, 3.83), (90.38, 8.31)),
+}
+
+
+def paper_row(name: str) -> tuple[tuple[float, float], ...] | None:
+    """The paper's Table 1 row of a planner (a plug-in by its factory's name), if it has one."""
+    return PAPER_TABLE1.get(name) or PAPER_TABLE1.get(name.rpartition(":")[2])
+METRICS = ("coverage_pct", "entropy_reduction_pct", "search_efficiency_pct")
+
+
+@dataclass(frozen=True)
+class PlannerRow:
+    """One planner's summary over n worlds (percentages; times in ms; energy in kJ)."""
+
+    planner: str
+    n_maps: int
+    coverage_mean: float
+    coverage_std: float
+    entropy_reduction_mean: float
+    entropy_reduction_std: float
+    search_efficiency_mean: float
+    search_efficiency_std: float
+    plan_p50_ms: float
+    plan_p99_ms: float
+    decisions_mean: float
+    energy_used_mean_kj: float
+
+
+def summarise(results: Sequence[EpisodeResult], planners: Sequence[str]) -> list[PlannerRow]:
+    """One row per planner, in ``planners`` order (planners without results are skipped)."""
+    rows = []
+    for name in planners:
+        rs = [r for r in results if r.planner == name]
+        if not rs:
+            continue
+        stats = [(float(np.mean(v)), float(np.std(v))) for v in
+                 ([getattr(r, m) for r in rs] for m in METRICS)]
+        times = np.concatenate([np.asarray(r.plan_time_ms, dtype=np.float64) for r in rs] + [np.zeros(0)])
+        p50, p99 = (float(np.percentile(times, q)) for q in (50, 99)) if times.size else (math.nan, math.nan)
+        rows.append(PlannerRow(name, len(rs), *stats[0], *stats[1], *stats[2], p50, p99,
+                               float(np.mean([r.decisions for r in rs])),
+                               float(np.mean([r.energy_used_j for r in rs])) / 1e3))
+    return rows
+
+
+def _pm(mean: float, std: float) -> str:
+    return f"{mean:.1f} ± {std:.1f}"
+
+
+def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: float | None = None) -> str:
+    """Table 1 as markdown, with the paper's figures beside ours where the paper has the row."""
+    seeds = spec.world_seeds
+    lines = [
+        f"# Planner benchmark: {len(seeds)} worlds (seeds {seeds[0]}..{seeds[-1]}), "
+        f"budget {spec.search.budget_j / 1e3:g} kJ",
+        "",
+        "Mean ± std over the worlds; planning time per decision over all decisions of all worlds.",
+        "",
+        "| Planner | Coverage (%) | Entropy reduction (%) | Search efficiency (%) | Plan p50 (ms) "
+        "| Plan p99 (ms) | Decisions | Energy (kJ) |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for r in rows:
+        lines.append(
+            f"| {display_name(r.planner)} | {_pm(r.coverage_mean, r.coverage_std)} "
+            f"| {_pm(r.entropy_reduction_mean, r.entropy_reduction_std)} "
+            f"| {_pm(r.search_efficiency_mean, r.search_efficiency_std)} | {r.plan_p50_ms:.2f} "
+            f"| {r.plan_p99_ms:.1f} | {r.decisions_mean:.1f} | {r.energy_used_mean_kj:.1f} |")
+    paper = [r for r in rows if paper_row(r.planner) is not None]
+    if paper:
+        lines += ["", "## Beside the paper's Table 1 (ours / paper, difference in points)", "",
+                  "| Planner | Coverage | Entropy reduction | Search efficiency |", "|---|---|---|---|"]
+        for r in paper:
+            ours = (r.coverage_mean, r.entropy_reduction_mean, r.search_efficiency_mean)
+            ref = paper_row(r.planner) or ()
+            cells = [f"{o:.1f} / {p[0]:.1f} ({o - p[0]:+.1f})" for o, p in zip(ours, ref, strict=True)]
+            lines.append(f"| {display_name(r.planner)} | " + " | ".join(cells) + " |")
+    if wall_s is not None:
+        lines += ["", f"Wall time {wall_s:.0f} s."]
+    return "\n".join(lines) + "\n"
+
+
+def write_csv(rows: Sequence[PlannerRow], path: Path) -> None:
+    """The table as CSV, one row per planner (field names of PlannerRow)."""
+    with path.open("w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(PlannerRow.__dataclass_fields__))
+        writer.writeheader()
+        for r in rows:
+            writer.writerow({k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(r).items()})
+
+
+def write_results(results: Sequence[EpisodeResult], rows: Sequence[PlannerRow], spec: BenchmarkSpec,
+                  path: Path, extra: dict[str, Any] | None = None) -> None:
+    """Every per-map result plus the run's settings and the summary rows, as JSON."""
+    doc = {
+        "planners": list(spec.planners), "world_seeds": list(spec.world_seeds),
+        "planner_config": spec.planner_config.to_dict(), "world_config": spec.world_config.to_dict(),
+        "sensor_config": spec.sensor_config.to_dict(), "search": asdict(spec.search),
+        "lattice": spec.lattice_path, "summary": [asdict(r) for r in rows],
+        "results": [r.to_json() for r in results], **(extra or {}),
+    }
+    path.write_text(json.dumps(doc, indent=1) + "\n")

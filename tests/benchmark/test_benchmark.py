@@ -1,0 +1,131 @@
+"""The benchmark runner, its summary table and its figures."""
+
+from __future__ import annotations
+
+import csv
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.planners.base import PlanningContext
+from companion.planners.registry import make_planner
+from companion.search import EdgeTable, build_edge_table
+from companion.sensor import SensorModel
+from companion.simulate import SearchConfig
+from companion.worlds import WorldConfig, generate_world
+from policies.benchmark import BenchmarkSpec, run_benchmark, run_episode, tasks
+from policies.benchmark_report import markdown_table, summarise, write_csv
+from policies.figures import kl_bin_index, kl_boxplot, trajectory_figure
+from primitives.lattice import Lattice
+
+PAPER = Path(__file__).resolve().parents[2] / "primitives" / "data" / "paper.json"
+SMALL = WorldConfig(rows=16, cols=16, targets_min=3, targets_max=6)
+SEARCH = SearchConfig(budget_j=10_000.0)
+
+
+@pytest.fixture(scope="module")
+def table() -> EdgeTable:
+    return build_edge_table(Lattice.load(PAPER))
+
+
+def _episode(name: str, seed: int, table: EdgeTable, keep: bool = False):  # type: ignore[no-untyped-def]
+    planner = make_planner(name)
+    planner.reset(seed)
+    return run_episode(planner, generate_world(seed, SMALL), table, SensorModel(), SEARCH, keep)
+
+
+def test_episodes_are_reproducible_and_share_the_world(table: EdgeTable) -> None:
+    a, b = _episode("greedy", 3, table), _episode("greedy", 3, table)
+    ja, jb = a.to_json(), b.to_json()
+    ja.pop("plan_time_ms"), jb.pop("plan_time_ms")
+    assert ja == jb
+    c = _episode("random", 3, table)
+    assert c.path_ne_m[0] == a.path_ne_m[0] and c.kl == a.kl and c.n_targets == a.n_targets
+    world = generate_world(3, SMALL)
+    assert a.path_ne_m[0] == world.grid.center_of(np.array(world.start_cell)).tolist()
+    assert a.decisions == len(a.edges) == len(a.plan_time_ms) == len(a.path_ne_m) - 1
+    assert 0 <= a.found <= a.n_targets
+    assert a.search_efficiency_pct == pytest.approx(100 * a.found / a.n_targets)
+    assert a.energy_used_j <= SEARCH.budget_j
+
+
+def test_snapshots_are_taken_when_the_budget_left_crosses_70_30_and_0_percent(table: EdgeTable) -> None:
+    r = _episode("lawnmower", 4, table, keep=True)
+    assert set(r.snapshots) == {0.7, 0.3, 0.0}
+    left = r.budget_left_frac
+    for frac in (0.7, 0.3):
+        step, belief = r.snapshots[frac]
+        assert left[step] <= frac < left[step - 1]
+        assert belief.shape == SMALL.grid.shape
+    assert r.snapshots[0.0][0] == r.decisions
+    assert not _episode("lawnmower", 4, table).snapshots
+
+
+class _Cheat:
+    name = "cheat"
+
+    def reset(self, seed: int | None = None) -> None: ...
+
+    def choose(self, ctx: PlanningContext) -> int:
+        return int(np.flatnonzero(~ctx.valid)[0])
+
+
+def test_an_invalid_choice_stops_the_benchmark_naming_the_planner(table: EdgeTable) -> None:
+    with pytest.raises(RuntimeError, match="planner 'cheat' chose invalid action"):
+        run_episode(_Cheat(), generate_world(0, SMALL), table, SensorModel(), SEARCH)
+
+
+def test_summary_table_and_csv(table: EdgeTable, tmp_path: Path) -> None:
+    results = [_episode(n, s, table) for n in ("greedy", "random") for s in (0, 1)]
+    spec = BenchmarkSpec(("greedy", "random"), (0, 1), world_config=SMALL, search=SEARCH)
+    rows = summarise(results, spec.planners)
+    assert [r.planner for r in rows] == ["greedy", "random"]
+    g = [r for r in results if r.planner == "greedy"]
+    assert rows[0].coverage_mean == pytest.approx(np.mean([r.coverage_pct for r in g]))
+    assert rows[0].search_efficiency_std == pytest.approx(np.std([r.search_efficiency_pct for r in g]))
+    times = np.concatenate([r.plan_time_ms for r in g])
+    assert rows[0].plan_p99_ms == pytest.approx(np.percentile(times, 99))
+    md = markdown_table(rows, spec)
+    assert "| Greedy |" in md and "| Random |" in md and "Beside the paper's Table 1" in md
+    assert "66.7" in md  # the paper's greedy coverage, next to ours
+    write_csv(rows, tmp_path / "t.csv")
+    with (tmp_path / "t.csv").open() as fh:
+        got = list(csv.DictReader(fh))
+    assert [r["planner"] for r in got] == ["greedy", "random"]
+    assert float(got[1]["coverage_mean"]) == pytest.approx(rows[1].coverage_mean, abs=1e-4)
+
+
+def test_figures_are_written(table: EdgeTable, tmp_path: Path) -> None:
+    results = [_episode(n, 2, table, keep=True) for n in ("greedy", "lawnmower")]
+    kl_boxplot(results, ["greedy", "lawnmower"], tmp_path / "box.png")
+    trajectory_figure(results, generate_world(2, SMALL), table, tmp_path / "traj.png")
+    for name in ("box.png", "traj.png"):
+        assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(ValueError, match="no result of world 3 has belief snapshots"):
+        trajectory_figure(results, generate_world(3, SMALL), table, tmp_path / "x.png")
+
+
+def test_kl_bins_are_right_closed() -> None:
+    assert [kl_bin_index(k) for k in (0.0, 0.3, 0.31, 0.9, 1.5, 1.51, 9.0)] == [0, 0, 1, 2, 4, 5, 5]
+
+
+def test_tasks_cover_every_planner_and_world_once() -> None:
+    spec = BenchmarkSpec(("a", "b", "c"), (5, 6))
+    t = tasks(spec)
+    assert [i for i, _, _ in t] == list(range(6))
+    assert {(n, s) for _, n, s in t} == {(n, s) for n in "abc" for s in (5, 6)}
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_worker_processes_give_the_same_results_as_one_process() -> None:
+    spec = BenchmarkSpec(("greedy", "random"), (0, 1, 2), world_config=SMALL, search=SEARCH, snapshot_seed=1)
+    one = run_benchmark(spec, workers=1)
+    two = run_benchmark(spec, workers=2)
+    assert [(r.planner, r.map_seed) for r in two] == [(n, s) for n in spec.planners for s in spec.world_seeds]
+    for a, b in zip(one, two, strict=True):
+        ja, jb = a.to_json(), b.to_json()
+        ja.pop("plan_time_ms"), jb.pop("plan_time_ms")
+        assert ja == jb
+    assert [bool(r.snapshots) for r in two] == [s == 1 for _ in spec.planners for s in spec.world_seeds]
