@@ -24,6 +24,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "worlds": ("companion.worlds_cli", "generate seeded world suites (KL histogram) and inspect world files"),
     "train": ("companion.train_cli", "train the learned planner with A3C (companion train CONFIG.yaml)"),
     "export": ("companion.export_cli", "export a checkpoint as a flyable policy (export CKPT -o DIR)"),
+    "benchmark": ("companion.benchmark_cli", "fly planners over a seeded world suite: Table 1, Fig. 3-4"),
 }
 
 
