@@ -25,6 +25,8 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "train": ("companion.train_cli", "train the learned planner with A3C (companion train CONFIG.yaml)"),
     "export": ("companion.export_cli", "export a checkpoint as a flyable policy (export CKPT -o DIR)"),
     "benchmark": ("companion.benchmark_cli", "fly planners over a seeded world suite: Table 1, Fig. 3-4"),
+    "run": ("companion.run_cli", "fly a search mission (--connection URL --config mission.yaml)"),
+    "validate": ("companion.run_cli", "check a mission file without flying (companion validate FILE)"),
 }
 
 

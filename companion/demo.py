@@ -1,27 +1,175 @@
-"""``companion demo``: the README's main job, the best end-to-end thing the package does.
+"""``companion demo``: the README's main job -- a whole simulated search mission, end to end.
 
-It grows with the product: today it builds the paper-scale motion primitive lattice from its
-shipped config and plots it; once the mission daemon exists it flies a whole simulated search.
+1. Writes a seeded world (ground truth, targets, prior) on the default mission's search area.
+2. Starts the SITL stub (``python -m sitl_stub``) as a separate process: a PX4-flavoured
+   quadrotor on UDP MAVLink, running ``--speedup`` times faster than real time, with its
+   downward camera looking at that world and publishing detections over Zenoh.
+3. Flies the mission with the real daemon (the same code as ``companion run``): preflight,
+   arm, takeoff, offboard, the search with the default planner, return, land, disarm.
+4. Prints a summary -- targets found (and how many of them are real, from the world's ground
+   truth, which the daemon never sees), coverage, energy used -- and writes the report.
+
+Everything goes to ``--out`` (default out/demo): world.npz, mission.yaml, sitl.log and the
+mission's log folder (report.json, report.png, mission.jsonl, flight.tlog, ...).
 """
 
 from __future__ import annotations
 
 import argparse
+import signal
+import socket
+import subprocess
+import sys
+import time
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from companion.configs import default_config_path, load_yaml_mapping
+
+DEFAULT_SPEEDUP = 8.0
 
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--out", type=Path, default=Path("out/demo"), help="output folder")
+    parser.add_argument(
+        "--out", type=Path, default=Path("out/demo"), help="output folder (default: %(default)s)"
+    )
+    parser.add_argument("--seed", type=int, default=9, help="world seed (default: %(default)s)")
+    parser.add_argument(
+        "--speedup",
+        type=float,
+        default=DEFAULT_SPEEDUP,
+        help="simulated seconds per wall second (default: %(default)s)",
+    )
+    parser.add_argument("--planner", default=None, help="planner name (default: the mission's, greedy)")
+    parser.add_argument(
+        "--budget-j", type=float, default=None, help="energy budget, J (default: the mission's)"
+    )
+    parser.add_argument(
+        "--mission",
+        type=Path,
+        default=default_config_path("mission"),
+        help="mission file to start from (default: the shipped companion/configs/mission.yaml)",
+    )
+
+
+def _free_port(kind: int) -> int:
+    with socket.socket(socket.AF_INET, kind) as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _write_world(out: Path, mission: dict[str, Any], seed: int) -> Any:
+    from companion.worlds import WorldConfig, generate_world, save_world
+
+    area = mission["area"]
+    cfg = WorldConfig(
+        rows=int(area["size_cells"][0]),
+        cols=int(area["size_cells"][1]),
+        cell_m=float(area["cell_m"]),
+        origin_n_m=float(area["origin_ne_m"][0]),
+        origin_e_m=float(area["origin_ne_m"][1]),
+    )
+    world = generate_world(seed, cfg)
+    save_world(world, out / "world.npz")
+    return world
+
+
+def _write_mission(args: argparse.Namespace, zenoh_port: int) -> tuple[Path, dict[str, Any]]:
+    mission = load_yaml_mapping(args.mission)
+    mission["prior"] = {"world": "world.npz"}
+    mission["zenoh"] = {**mission.get("zenoh", {}), "listen": [f"tcp/127.0.0.1:{zenoh_port}"], "connect": []}
+    mission["log_dir"] = str(args.out.resolve() / "mission")
+    if args.planner:
+        mission["planner"] = {"name": args.planner, "params": {}}
+    if args.budget_j:
+        mission.setdefault("energy", {})["budget_j"] = args.budget_j
+    path = args.out / "mission.yaml"
+    path.write_text(yaml.safe_dump(mission, sort_keys=False))
+    # the simulated camera uses the mission's camera model, so both sides agree on the error rates
+    (args.out / "sensor.yaml").write_text(yaml.safe_dump(dict(mission.get("sensor") or {})))
+    return path, mission
+
+
+def _start_sitl(
+    args: argparse.Namespace, mav_port: int, zenoh_port: int, log_path: Path
+) -> subprocess.Popen[bytes]:
+    cmd = [
+        sys.executable,
+        "-m",
+        "sitl_stub",
+        "--mavlink",
+        f"udpout:127.0.0.1:{mav_port}",
+        "--autopilot",
+        "px4",
+        "--speedup",
+        f"{args.speedup:g}",
+        "--world",
+        str(args.out / "world.npz"),
+        "--zenoh-connect",
+        f"tcp/127.0.0.1:{zenoh_port}",
+        "--seed",
+        str(args.seed),
+        "--status-interval-s",
+        "5",
+        "--sensor-config",
+        str(args.out / "sensor.yaml"),
+    ]
+    with open(log_path, "wb") as log:
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+
+
+def _stop(proc: subprocess.Popen[bytes]) -> None:
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGINT)
+        try:
+            proc.wait(10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            proc.wait()
+
+
+def _ground_truth_lines(report: dict[str, Any], world: Any) -> list[str]:
+    cells = np.asarray(
+        [f["cell"] for f in report["search"]["found"] if f["confirmed"]], dtype=np.int64
+    ).reshape(-1, 2)
+    real = int(world.target_mask[cells[:, 0], cells[:, 1]].sum()) if cells.size else 0
+    return [
+        f"ground truth (never seen by the daemon): {world.n_targets} targets in the world; "
+        f"{real} of the {cells.shape[0]} found cells are real targets, {cells.shape[0] - real} false alarms"
+    ]
 
 
 def run(args: argparse.Namespace) -> int:
+    from companion.run_cli import fly, load, summary_lines
+
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
-    from companion.energy import PowerModel
-    from companion.frames import GridSpec
+    mav_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
+    mission_path, mission = _write_mission(args, zenoh_port)
+    world = _write_world(out, mission, args.seed)
+    assets, planner = load(mission_path)
+    print(
+        f"demo: world seed {args.seed} ({world.n_targets} targets) on a {assets.grid.size_m[0]:.0f} m x "
+        f"{assets.grid.size_m[1]:.0f} m area; SITL at {args.speedup:g}x; planner "
+        f"{assets.config.planner.name}; budget {assets.config.energy.budget_j:.0f} J"
+    )
+    sitl = _start_sitl(args, mav_port, zenoh_port, out / "sitl.log")
+    t0 = time.monotonic()
+    try:
+        report = fly(assets, planner, f"udpin:127.0.0.1:{mav_port}", assets.config.log_dir)
+    finally:
+        _stop(sitl)
+    for line in summary_lines(report) + _ground_truth_lines(report, world):
+        print(line)
+    log_dir = Path(assets.config.log_dir)
+    print(
+        f"flew {report['times']['t_end_vehicle_s']:.0f} s of vehicle time in {time.monotonic() - t0:.0f} s; "
+        f"report: {log_dir / 'report.json'} and {log_dir / 'report.png'}"
+    )
+    from companion.mission.state_machine import MissionOutcome
 
-    grid = GridSpec(shape=(30, 30), cell_m=1.0)
-    model = PowerModel()
-    print(f"search area {grid.size_m[0]:.0f} m x {grid.size_m[1]:.0f} m, {grid.n_cells} cells")
-    print(f"hover power {model.hover_w:.0f} W; outputs in {out}")
-    return 0
+    outcome = report.get("outcome")
+    return 0 if outcome is not None and MissionOutcome(outcome).landed_normally else 1

@@ -1,0 +1,63 @@
+# The default search mission (companion.mission.config.MissionConfig): the paper's 30 x 30 search
+# at the agile lattice's length scale (cells of 10/3 m, a 100 m x 100 m area) flown at 30 m.
+# Check a mission without flying:   companion validate companion/configs/mission.yaml
+# Fly it:   companion run --connection udpin:0.0.0.0:14540 --config companion/configs/mission.yaml
+# Relative paths are taken from this file's folder. Unknown keys are errors naming the key.
+vehicle_id: uav1                 # detections come from uav/<vehicle_id>/detections
+area:
+  origin_ne_m: [-10.0, -10.0]    # south-west corner of the area, (north, east) m from home
+  size_cells: [30, 30]           # (rows along north, cols along east)
+  cell_m: 3.3333333333333335     # cell edge, m (the agile lattice = the paper's at 10/3 the scale)
+altitude_m: 30.0                 # search altitude above home, m
+prior:
+  uniform: 0.3                   # or  world: FILE.npz (a companion world file: its prior and no-fly
+                                 # cells)  or  map: FILE.npy (float (rows, cols) in (0, 1))
+lattice: agile                   # shipped library (primitives/data/agile.json) or a lattice file path
+planner:
+  name: greedy                   # companion.planners.registry: greedy, dp, cmaes, coverage, ...
+  params: {}                     # the planner's parameters (companion/configs/planners.yaml keys)
+  isolate: true                  # run it in its own process: its work never delays the setpoint stream
+sensor:                          # the camera model (companion/configs/sensor.yaml keys; omitted = defaults):
+  ref_altitude_m: 30.0           # the paper's camera at the agile scale: at 30 m over 10/3 m cells a
+  ref_half_width_m: 7.5          # 5 x 5 footprint with error 0.01 + 0.1 per cell of Chebyshev distance
+  error_per_m_from_centre: 0.03  # (0.01 / 0.11 / 0.21); the SITL camera must use the same model
+energy:
+  budget_j: 120000.0             # energy the mission may use from arming, J
+  reserve_j: 15000.0             # must remain when back over home (covers the landing), J
+  return_speed_m_s: 4.0          # straight return (and transit) cruise speed, m/s
+  return_accel_m_s2: 2.0         # ... and acceleration, m/s^2
+  return_margin: 1.2             # factor on the predicted return energy
+  battery_critical_pct: 10.0     # at or below: abort, land where the vehicle is
+  power: {hover_w: 200.0, accel_w_per_m_s2: 20.0, drag_w_per_m3_s3: 0.5}   # companion.energy.PowerModel
+zenoh:
+  listen: [tcp/127.0.0.1:7447]   # peer mode, scouting off: the camera connects here
+  connect: []
+  detections_key: ""             # "" = uav/<vehicle_id>/detections
+  status_key: ""                 # "" = uav/<vehicle_id>/mission/status
+  status_rate_hz: 2.0            # live status messages per vehicle second
+stream:
+  rate_hz: 50.0                  # setpoints per vehicle second
+  yaw: constant                  # or velocity (along the horizontal velocity)
+  yaw_deg: 0.0
+  geofence_margin_m: 5.0         # setpoints are clamped to the area (and home) grown by this
+  planning_lead_s: 1.5           # plan the next primitive this long before the current one ends
+  realtime_priority: 0           # 1-99: SCHED_RR for the daemon (needs CAP_SYS_NICE); 0 = normal
+detections:
+  max_age_s: 5.0                 # older frames are stale (vehicle s)
+  max_future_s: 0.5              # frames stamped further ahead are future-dated (vehicle s)
+  queue_size: 256                # frames waiting for the loop before drops are counted
+search:
+  max_decisions: 0               # 0 = no limit: the search ends when the budget says return
+  max_time_s: 0.0                # 0 = no limit (vehicle s of search)
+  found_threshold: 0.95          # belief at which a cell counts as a found target
+  seed: 0                        # the planner's seed
+timeouts:
+  discovery_s: 30.0              # wait for the vehicle's first heartbeat (wall s)
+  heartbeat_s: 3.0               # heartbeat silence that counts as link loss (wall s)
+  takeoff_s: 90.0                # vehicle s
+  land_s: 180.0                  # vehicle s
+  link_lost_give_up_s: 300.0     # wall s
+  shutdown_grace_s: 5.0          # wall s
+log_dir: runs/mission            # output folder (relative to the current folder): mission.jsonl, flight.tlog,
+                                 # detections.rec, checkpoint.npz, report.json, report.png
+checkpoint_interval_s: 10.0      # vehicle s between atomic checkpoints

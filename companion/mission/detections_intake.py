@@ -1,0 +1,213 @@
+"""The detection intake: validate camera frames, gate them by the sensing rule, update the belief (pure).
+
+Each payload (bytes from Zenoh) is decoded with the shared schema (``companion.detections``)
+and checked, in this order; a rejected frame is counted under its reason and changes nothing:
+
+* ``malformed``: the bytes do not decode (the schema names the field);
+* ``wrong_vehicle``: another vehicle's id;
+* ``wrong_grid``: the frame's grid is not the mission's search area;
+* ``stale`` / ``future``: captured more than ``max_age_s`` before, or ``max_future_s`` after,
+  the vehicle time now;
+* ``out_of_area``: the pose at capture is outside the search area.
+
+Accepted frames then pass the sensing gate that ``companion.search`` defines for training:
+one frame per newly entered centre cell per flown segment. The segment a frame belongs to
+is found from its capture time (``begin_segment`` tells the intake when each one starts); a
+second frame over the same centre cell in the same segment is ``gated`` (counted, not fused).
+A fused frame adds ``+-log((1-u)/u)`` per footprint cell with the error rates it carries,
+and the cells whose belief reaches the found threshold are latched as found targets.
+"""
+
+from __future__ import annotations
+
+import bisect
+import enum
+import math
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import BinaryIO, NamedTuple
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.belief import BeliefMap
+from companion.detections import DetectionDecodeError, DetectionMessage, decode
+from companion.mission.config import DetectionsConfig
+from companion.sensor import log_odds_delta
+
+IntArray = npt.NDArray[np.int64]
+MAX_SEGMENTS_KEPT = 256
+
+
+class Reject(enum.Enum):
+    MALFORMED = "malformed"
+    WRONG_VEHICLE = "wrong_vehicle"
+    WRONG_GRID = "wrong_grid"
+    STALE = "stale"
+    FUTURE = "future"
+    OUT_OF_AREA = "out_of_area"
+
+
+class Verdict(NamedTuple):
+    """What happened to one payload: fused, gated or rejected (with a readable detail)."""
+
+    fused: bool
+    reject: Reject | None
+    detail: str
+    newly_found: IntArray
+    message: DetectionMessage | None
+
+
+@dataclass
+class IntakeCounters:
+    received: int = 0
+    fused: int = 0
+    gated: int = 0
+    rejected: dict[str, int] = field(default_factory=lambda: {r.value: 0 for r in Reject})
+
+    def as_dict(self) -> dict[str, object]:
+        return {
+            "received": self.received,
+            "fused": self.fused,
+            "gated": self.gated,
+            "rejected": dict(self.rejected),
+            "rejected_total": sum(self.rejected.values()),
+        }
+
+
+class DetectionIntake:
+    """Validation + sensing gate + belief update (see the module docstring).
+
+    Args:
+        belief: the mission's belief map (updated in place).
+        vehicle_id: our vehicle's id.
+        config: staleness limits.
+        on_fused: called with the raw payload of every fused frame (the daemon records them, so
+            the belief can be replayed and audited).
+    """
+
+    def __init__(
+        self,
+        belief: BeliefMap,
+        vehicle_id: str,
+        config: DetectionsConfig,
+        on_fused: Callable[[bytes], None] | None = None,
+    ) -> None:
+        self.belief = belief
+        self.vehicle_id = vehicle_id
+        self.config = config
+        self.counters = IntakeCounters()
+        self.found_at_s: dict[tuple[int, int], float] = {}
+        self._on_fused = on_fused
+        self._seg_starts: list[float] = []
+        self._seg_ids: list[int] = []
+        self._seen: dict[int, set[tuple[int, int]]] = {}
+
+    def begin_segment(self, segment_id: int, start_s: float) -> None:
+        """Segment segment_id starts at vehicle time start_s (ids and times increasing)."""
+        if self._seg_starts and start_s < self._seg_starts[-1]:
+            raise ValueError(f"segment {segment_id} starts at {start_s} s, before the previous one")
+        self._seg_starts.append(float(start_s))
+        self._seg_ids.append(int(segment_id))
+        if len(self._seg_starts) > MAX_SEGMENTS_KEPT:
+            old = self._seg_ids[0]
+            del self._seg_starts[0], self._seg_ids[0]
+            self._seen.pop(old, None)
+
+    def segment_of(self, t_s: float) -> int:
+        """The segment flown at vehicle time t_s (-1 before the first)."""
+        k = bisect.bisect_right(self._seg_starts, t_s) - 1
+        return self._seg_ids[k] if k >= 0 else -1
+
+    def handle(self, payload: bytes, now_s: float) -> Verdict:
+        """Process one payload at vehicle time now_s (see the module docstring)."""
+        self.counters.received += 1
+        try:
+            msg = decode(payload)
+        except DetectionDecodeError as exc:
+            return self._reject(Reject.MALFORMED, str(exc), None)
+        problem = self._check(msg, now_s)
+        if problem is not None:
+            return self._reject(problem[0], problem[1], msg)
+        grid = self.belief.grid
+        centre = tuple(int(c) for c in grid.cell_of(msg.pose_ned_m[:2]))
+        seen = self._seen.setdefault(self.segment_of(msg.capture_time_s), set())
+        if centre in seen:
+            self.counters.gated += 1
+            return Verdict(False, None, f"centre cell {centre} already sensed in this segment", _NONE, msg)
+        self.belief.update_log_odds(msg.cells, log_odds_delta(msg.z, msg.error_rate))
+        seen.add((centre[0], centre[1]))
+        self.counters.fused += 1
+        if self._on_fused is not None:
+            self._on_fused(bytes(payload))
+        return Verdict(True, None, "", self._latch(msg, now_s), msg)
+
+    def _check(self, msg: DetectionMessage, now_s: float) -> tuple[Reject, str] | None:
+        grid = self.belief.grid
+        if msg.vehicle_id != self.vehicle_id:
+            return Reject.WRONG_VEHICLE, f"vehicle_id {msg.vehicle_id!r} is not {self.vehicle_id!r}"
+        if msg.grid != grid:
+            return Reject.WRONG_GRID, f"grid {msg.grid} is not the mission's {grid}"
+        age = now_s - msg.capture_time_s
+        if age > self.config.max_age_s:
+            return Reject.STALE, f"captured {age:.2f} s ago (limit {self.config.max_age_s} s)"
+        if -age > self.config.max_future_s:
+            return Reject.FUTURE, f"captured {-age:.2f} s in the future (limit {self.config.max_future_s} s)"
+        if not bool(grid.contains_cells(grid.cell_of(msg.pose_ned_m[:2]))):
+            return Reject.OUT_OF_AREA, f"pose {msg.pose_ned_m[:2]} is outside the search area"
+        return None
+
+    def _reject(self, reason: Reject, detail: str, msg: DetectionMessage | None) -> Verdict:
+        self.counters.rejected[reason.value] += 1
+        return Verdict(False, reason, detail, _NONE, msg)
+
+    def _latch(self, msg: DetectionMessage, now_s: float) -> IntArray:
+        if msg.cells.shape[0] == 0:
+            return _NONE
+        lo = self.belief.log_odds[msg.cells[:, 0], msg.cells[:, 1]]
+        hit = msg.cells[lo >= _logit(self.belief.found_threshold)]
+        new = [c for c in map(tuple, hit.tolist()) if c not in self.found_at_s]
+        for c in new:
+            self.found_at_s[(int(c[0]), int(c[1]))] = float(now_s)
+        return np.asarray(new, dtype=np.int64).reshape(-1, 2)
+
+    def restore_found(self, cells: npt.ArrayLike, times_s: npt.ArrayLike) -> None:
+        """Latched targets from a checkpoint: cells (K, 2), times (K,) s."""
+        for c, t in zip(
+            np.asarray(cells, dtype=np.int64).reshape(-1, 2).tolist(),
+            np.asarray(times_s, dtype=np.float64).reshape(-1).tolist(),
+            strict=True,
+        ):
+            self.found_at_s[(int(c[0]), int(c[1]))] = float(t)
+
+    def found_arrays(self) -> tuple[IntArray, npt.NDArray[np.float64]]:
+        """Found cells (K, 2) and their first-found vehicle times (K,), in order found."""
+        items = sorted(self.found_at_s.items(), key=lambda kv: kv[1])
+        cells = np.asarray([c for c, _ in items], dtype=np.int64).reshape(-1, 2)
+        return cells, np.asarray([t for _, t in items], dtype=np.float64)
+
+
+_NONE = np.zeros((0, 2), dtype=np.int64)
+
+
+def _logit(p: float) -> float:
+    return math.log(p) - math.log1p(-p)
+
+
+def write_record(fh: BinaryIO, payload: bytes) -> None:
+    """Append one fused payload to a detection record (u32 little-endian length + bytes)."""
+    fh.write(len(payload).to_bytes(4, "little") + payload)
+
+
+def read_record(path: Path | str) -> list[bytes]:
+    """The payloads of a detection record file, in order (a truncated last record is dropped)."""
+    data = Path(path).read_bytes()
+    out, pos = [], 0
+    while pos + 4 <= len(data):
+        n = int.from_bytes(data[pos : pos + 4], "little")
+        if pos + 4 + n > len(data):
+            break
+        out.append(data[pos + 4 : pos + 4 + n])
+        pos += 4 + n
+    return out

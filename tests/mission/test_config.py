@@ -1,0 +1,93 @@
+"""Mission files: typed sections, defaults, and an error naming the key or path for every bad input."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from companion.configs import default_config_path
+from companion.mission.config import SHIPPED_LATTICES, MissionConfigError, load_mission, mission_from_mapping
+from tests.mission.mission_helpers import SMALL_AREA, write_mission
+
+
+def test_small_mission_loads_with_defaults(tmp_path: Path) -> None:
+    c = load_mission(write_mission(tmp_path))
+    assert c.grid.shape == (12, 12) and c.grid.origin_ne_m == (-5.0, -5.0)
+    assert c.lattice == SHIPPED_LATTICES / "agile.json"
+    assert c.stream.rate_hz == 50.0 and c.planner.name == "greedy"
+    assert c.detections_key == "uav/uav1/detections" and c.status_key == "uav/uav1/mission/status"
+    assert c.source == tmp_path / "mission.yaml"
+
+
+def test_shipped_default_mission_loads() -> None:
+    c = load_mission(default_config_path("mission"))
+    assert c.altitude_m == 30.0 and c.grid.shape == (30, 30)
+    assert c.sensor_config().ref_altitude_m == 30.0
+
+
+def test_relative_input_paths_are_from_the_mission_folder(tmp_path: Path) -> None:
+    np.save(tmp_path / "prior.npy", np.full((12, 12), 0.2))
+    c = load_mission(write_mission(tmp_path, prior={"map": "prior.npy", "uniform": None}, log_dir="out/x"))
+    assert c.prior.map == tmp_path / "prior.npy"
+    assert c.log_dir == Path("out/x")  # outputs stay relative to the current folder
+
+
+@pytest.mark.parametrize(
+    ("overrides", "needle"),
+    [
+        ({"altitud_m": 3}, "'altitud_m'"),
+        ({"area": {**SMALL_AREA, "orgin_ne_m": [0, 0]}}, "'area.orgin_ne_m'"),
+        ({"energy": {"budget_j": 1000, "reserv_j": 5}}, "'energy.reserv_j'"),
+        ({"energy": {"power": {"hover": 1}}}, "'energy.power.hover'"),
+        ({"stream": {"rate_hz": "fast"}}, "stream.rate_hz"),
+        ({"area": {**SMALL_AREA, "size_cells": [12]}}, "area.size_cells"),
+        ({"altitude_m": None}, "'altitude_m'"),
+        ({"prior": {"uniform": 0.3, "map": "x.npy"}}, "prior"),
+        ({"prior": {"uniform": 1.5}}, "uniform"),
+        ({"lattice": "no_such_lattice"}, "no shipped lattice named 'no_such_lattice'"),
+        ({"sensor": {"ref_altitud_m": 3}}, "ref_altitud_m"),
+        ({"altitude_m": 500.0}, "altitude_m 500.0 is outside the sensor model's range"),
+        ({"vehicle_id": "bad id!"}, "vehicle_id"),
+        ({"zenoh": {"listen": ["tcp/127.0.0.1:notaport"]}}, "notaport"),
+        ({"stream": {"yaw": "sideways"}}, "yaw"),
+        ({"energy": {"reserve_j": 40000.0}}, "reserve_j"),
+        ({"source": "x"}, "'source'"),
+    ],
+)
+def test_bad_values_name_the_key(tmp_path: Path, overrides: dict[str, object], needle: str) -> None:
+    with pytest.raises(MissionConfigError, match=None) as info:
+        load_mission(write_mission(tmp_path, **overrides))
+    assert needle in str(info.value)
+    assert str(tmp_path / "mission.yaml") in str(info.value)
+
+
+@pytest.mark.parametrize("key", ["world", "map"])
+def test_missing_prior_file_names_key_and_path(tmp_path: Path, key: str) -> None:
+    with pytest.raises(MissionConfigError) as info:
+        load_mission(write_mission(tmp_path, prior={key: "nowhere.npz", "uniform": None}))
+    assert f"prior.{key}" in str(info.value) and str(tmp_path / "nowhere.npz") in str(info.value)
+
+
+def test_missing_lattice_file_names_the_path(tmp_path: Path) -> None:
+    with pytest.raises(MissionConfigError, match=r"lattice: no such file: .*nope\.json"):
+        load_mission(write_mission(tmp_path, lattice="lib/nope.json"))
+
+
+def test_missing_mission_file_and_bad_yaml(tmp_path: Path) -> None:
+    with pytest.raises(MissionConfigError, match="no such file"):
+        load_mission(tmp_path / "absent.yaml")
+    bad = tmp_path / "bad.yaml"
+    bad.write_text("area: [unclosed\n")
+    with pytest.raises(MissionConfigError, match="not valid YAML"):
+        load_mission(bad)
+    bad.write_text(yaml.safe_dump([1, 2]))
+    with pytest.raises(MissionConfigError, match="mapping"):
+        load_mission(bad)
+
+
+def test_mapping_without_a_file() -> None:
+    c = mission_from_mapping({"area": SMALL_AREA, "altitude_m": 10.0, "prior": {"uniform": 0.5}})
+    assert c.source is None and c.grid.n_cells == 144

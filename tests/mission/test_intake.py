@@ -1,0 +1,110 @@
+"""Detection intake: each rejection counted by reason, leaving the belief unchanged; the sensing gate."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.belief import BeliefMap
+from companion.detections import encode
+from companion.frames import GridSpec
+from companion.mission.config import DetectionsConfig
+from companion.mission.detections_intake import DetectionIntake, Reject, read_record, write_record
+from companion.sensor import log_odds_delta
+from tests.mission.mission_helpers import SMALL_GRID, frame, payload
+
+NOW = 100.0
+
+
+def _intake(records: list[bytes] | None = None) -> DetectionIntake:
+    belief = BeliefMap(SMALL_GRID, np.full(SMALL_GRID.shape, 0.3))
+    intake = DetectionIntake(
+        belief,
+        "uav1",
+        DetectionsConfig(max_age_s=5.0, max_future_s=0.5),
+        None if records is None else records.append,
+    )
+    intake.begin_segment(0, 90.0)
+    return intake
+
+
+BAD = [
+    (b"garbage", Reject.MALFORMED, "magic"),
+    (payload(t_s=NOW)[:-5], Reject.MALFORMED, "truncated"),
+    (payload(vehicle_id="intruder", t_s=NOW), Reject.WRONG_VEHICLE, "intruder"),
+    (encode(frame(GridSpec((12, 12), 3.0, (-5.0, -5.0)), t_s=NOW)), Reject.WRONG_GRID, "grid"),
+    (payload(t_s=NOW - 30.0), Reject.STALE, "30.00 s ago"),
+    (payload(t_s=NOW + 3.0), Reject.FUTURE, "in the future"),
+    (payload(t_s=NOW, pose_ne_m=(-50.0, -50.0), cells=np.array([[0, 0]])), Reject.OUT_OF_AREA, "outside"),
+]
+
+
+@pytest.mark.parametrize(("data", "reason", "detail"), BAD)
+def test_bad_frames_are_rejected_counted_and_change_nothing(data: bytes, reason: Reject, detail: str) -> None:
+    records: list[bytes] = []
+    intake = _intake(records)
+    before = intake.belief.to_arrays()
+    verdict = intake.handle(data, NOW)
+    assert verdict.reject is reason and not verdict.fused and detail in verdict.detail
+    assert intake.counters.rejected[reason.value] == 1 and intake.counters.fused == 0
+    after = intake.belief.to_arrays()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+    assert records == [] and intake.found_at_s == {}
+
+
+def test_good_frame_is_fused_recorded_and_finds_targets() -> None:
+    records: list[bytes] = []
+    intake = _intake(records)
+    msg = frame(t_s=NOW, z=1, u=0.01)
+    verdict = intake.handle(encode(msg), NOW + 0.2)
+    assert verdict.fused and verdict.reject is None
+    expected = np.full(SMALL_GRID.shape, np.log(0.3 / 0.7))
+    expected[msg.cells[:, 0], msg.cells[:, 1]] += log_odds_delta(msg.z, msg.error_rate)
+    assert np.allclose(intake.belief.log_odds, expected)
+    assert int(intake.belief.coverage.sum()) == msg.n_cells
+    assert records == [encode(msg)]
+    # one reading of u = 0.01 takes 0.3 to ~0.98: every cell of the footprint is found, at this time
+    assert verdict.newly_found.shape == (msg.n_cells, 2)
+    cells, times = intake.found_arrays()
+    assert cells.shape == (msg.n_cells, 2) and np.all(times == NOW + 0.2)
+
+
+def test_one_frame_per_centre_cell_per_segment() -> None:
+    intake = _intake()
+    assert intake.handle(payload(t_s=NOW, pose_ne_m=(5.0, 5.0), z=0), NOW).fused
+    gated = intake.handle(payload(t_s=NOW + 0.1, pose_ne_m=(5.5, 5.5), z=0, seq=1), NOW + 0.1)
+    assert not gated.fused and gated.reject is None and "already sensed" in gated.detail
+    assert intake.counters.gated == 1
+    # another centre cell in the same segment is new
+    assert intake.handle(payload(t_s=NOW + 0.2, pose_ne_m=(8.0, 5.0), z=0, seq=2), NOW + 0.2).fused
+    # the same cell in the next segment is sensed again
+    intake.begin_segment(1, NOW + 0.3)
+    assert intake.handle(payload(t_s=NOW + 0.4, pose_ne_m=(5.0, 5.0), z=0, seq=3), NOW + 0.4).fused
+    # a late frame captured during segment 0 still belongs to segment 0
+    assert (
+        intake.segment_of(NOW + 0.1) == 0
+        and intake.segment_of(NOW + 0.5) == 1
+        and intake.segment_of(1.0) == -1
+    )
+    assert not intake.handle(payload(t_s=NOW + 0.25, pose_ne_m=(8.0, 5.0), z=0, seq=4), NOW + 0.5).fused
+    assert intake.counters.as_dict()["fused"] == 3
+
+
+def test_segments_must_start_in_order_and_restore_found() -> None:
+    intake = _intake()
+    with pytest.raises(ValueError, match="before the previous"):
+        intake.begin_segment(1, 10.0)
+    intake.restore_found([[1, 2], [3, 4]], [5.0, 6.0])
+    cells, times = intake.found_arrays()
+    assert cells.tolist() == [[1, 2], [3, 4]] and times.tolist() == [5.0, 6.0]
+
+
+def test_detection_record_round_trip(tmp_path: Path) -> None:
+    path = tmp_path / "d.rec"
+    with open(path, "wb") as fh:
+        for k in range(3):
+            write_record(fh, payload(seq=k))
+        fh.write(b"\x10\x00")  # a torn last record
+    assert read_record(path) == [payload(seq=k) for k in range(3)]
