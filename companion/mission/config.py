@@ -29,7 +29,6 @@ relative to home (``companion.frames``).
 from __future__ import annotations
 
 import dataclasses
-import math
 import types
 import typing
 from collections.abc import Mapping
@@ -39,249 +38,34 @@ from typing import Any, TypeVar
 
 from companion.configs import config_from_dict, load_yaml_mapping
 from companion.frames import GridSpec
+from companion.mission.config_sections import (
+    YAW_MODES,
+    AreaConfig,
+    DetectionsConfig,
+    EnergyConfig,
+    PlannerConfig,
+    PowerConfig,
+    PriorConfig,
+    SearchLimits,
+    StreamConfig,
+    Timeouts,
+    ZenohConfig,
+    _positive,
+)
 from companion.sensor import SensorConfig
+
+__all__ = [
+    "SHIPPED_LATTICES", "YAW_MODES", "AreaConfig", "DetectionsConfig", "EnergyConfig", "MissionConfig",
+    "MissionConfigError", "PlannerConfig", "PowerConfig", "PriorConfig", "SearchLimits", "StreamConfig",
+    "Timeouts", "ZenohConfig", "load_mission", "mission_from_mapping",
+]
 
 C = TypeVar("C")
 SHIPPED_LATTICES = Path(__file__).resolve().parents[2] / "primitives" / "data"
-YAW_MODES = ("constant", "velocity")
-
-
-def _positive(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
 
 
 class MissionConfigError(ValueError):
     """A mission file that is invalid; the message names the file and the key."""
-
-
-@dataclass(frozen=True)
-class AreaConfig:
-    """The search area.
-
-    Attributes:
-        origin_ne_m: (north, east) of the area's south-west corner relative to home, m.
-        size_cells: (rows along north, cols along east).
-        cell_m: cell edge, m.
-    """
-
-    origin_ne_m: tuple[float, float] = (0.0, 0.0)
-    size_cells: tuple[int, int] = (30, 30)
-    cell_m: float = 10.0 / 3.0
-
-    def grid(self) -> GridSpec:
-        return GridSpec(self.size_cells, self.cell_m, self.origin_ne_m)
-
-    def __post_init__(self) -> None:
-        if len(self.origin_ne_m) != 2 or len(self.size_cells) != 2:
-            raise ValueError("origin_ne_m and size_cells take two values each (north, east)")
-        self.grid()
-
-
-@dataclass(frozen=True)
-class PriorConfig:
-    """Where the prior belief comes from: exactly one of the three.
-
-    Attributes:
-        world: a world file (companion worlds format): its prior, and its no-fly cells as obstacles.
-        map: a .npy float array of the area's shape with every value in (0, 1).
-        uniform: one probability in (0, 1) for every cell.
-    """
-
-    world: Path | None = None
-    map: Path | None = None
-    uniform: float | None = None
-
-    def __post_init__(self) -> None:
-        given = [n for n in ("world", "map", "uniform") if getattr(self, n) is not None]
-        if len(given) != 1:
-            raise ValueError(f"give exactly one of world, map, uniform (got {given or 'none'})")
-        if self.uniform is not None and not 0 < self.uniform < 1:
-            raise ValueError(f"uniform must be a probability in (0, 1), got {self.uniform!r}")
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """The planner.
-
-    Attributes:
-        name: a name known to ``companion.planners.registry`` (or ``package.module:factory``).
-        params: its parameters.
-        isolate: run it in its own process (its computation then never delays the setpoint
-            stream); false runs it in a thread of the daemon.
-    """
-
-    name: str = "greedy"
-    params: Mapping[str, Any] = field(default_factory=dict)
-    isolate: bool = True
-
-
-@dataclass(frozen=True)
-class PowerConfig:
-    """The power model the energy monitor predicts with (companion.energy.PowerModel), W."""
-
-    hover_w: float = 200.0
-    accel_w_per_m_s2: float = 20.0
-    drag_w_per_m3_s3: float = 0.5
-
-
-@dataclass(frozen=True)
-class EnergyConfig:
-    """The energy budget and the return-home reserve.
-
-    Attributes:
-        budget_j: energy the mission may use from arming, J.
-        reserve_j: energy that must remain when the vehicle is back over home, J (covers the landing).
-        return_speed_m_s / return_accel_m_s2: the straight return flight's cruise speed and
-            acceleration (also the transit to the first node), m/s and m/s^2.
-        return_margin: factor (>= 1) on the predicted return energy.
-        battery_critical_pct: battery charge at or below which the mission aborts to land, %.
-        power: the power model.
-    """
-
-    budget_j: float = 120_000.0
-    reserve_j: float = 15_000.0
-    return_speed_m_s: float = 4.0
-    return_accel_m_s2: float = 2.0
-    return_margin: float = 1.2
-    battery_critical_pct: float = 10.0
-    power: PowerConfig = PowerConfig()
-
-    def __post_init__(self) -> None:
-        _positive(self, "budget_j", "return_speed_m_s", "return_accel_m_s2")
-        if not (math.isfinite(self.reserve_j) and 0 <= self.reserve_j < self.budget_j):
-            raise ValueError(f"reserve_j must be in [0, budget_j), got {self.reserve_j!r}")
-        if not (math.isfinite(self.return_margin) and self.return_margin >= 1):
-            raise ValueError(f"return_margin must be >= 1, got {self.return_margin!r}")
-        if not 0 <= self.battery_critical_pct < 100:
-            raise ValueError(f"battery_critical_pct must be in [0, 100), got {self.battery_critical_pct!r}")
-
-
-@dataclass(frozen=True)
-class ZenohConfig:
-    """Zenoh (peer mode, scouting off): endpoints and key expressions ("" = the default key).
-
-    Attributes:
-        listen / connect: endpoints such as tcp/127.0.0.1:7447.
-        detections_key: where the camera publishes (default uav/<vehicle_id>/detections).
-        status_key: where the live mission status goes (default uav/<vehicle_id>/mission/status).
-        status_rate_hz: status messages per vehicle second (0 = none).
-    """
-
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    detections_key: str = ""
-    status_key: str = ""
-    status_rate_hz: float = 2.0
-
-    def __post_init__(self) -> None:
-        from companion.zenoh_session import ZenohEndpoints
-
-        ZenohEndpoints(self.listen, self.connect)
-        if not (math.isfinite(self.status_rate_hz) and 0 <= self.status_rate_hz <= 100):
-            raise ValueError(f"status_rate_hz must be in [0, 100], got {self.status_rate_hz!r}")
-
-
-@dataclass(frozen=True)
-class StreamConfig:
-    """The setpoint stream.
-
-    Attributes:
-        rate_hz: setpoints per vehicle second (PX4 needs > 2).
-        yaw: "constant" (yaw_deg) or "velocity" (along the horizontal velocity).
-        yaw_deg: the constant heading, deg (0 north, 90 east).
-        geofence_margin_m: how far beyond the area (and home) a setpoint may go, m.
-        planning_lead_s: the next decision starts this long (vehicle s) before the current
-            primitive ends (or when it starts, if shorter).
-        realtime_priority: 1-99 runs the daemon's threads under SCHED_RR at this priority, so
-            other load on the companion computer cannot delay the stream (needs CAP_SYS_NICE;
-            refused: logged, normal scheduling); 0 = normal scheduling.
-    """
-
-    rate_hz: float = 50.0
-    yaw: str = "constant"
-    yaw_deg: float = 0.0
-    geofence_margin_m: float = 5.0
-    planning_lead_s: float = 1.5
-    realtime_priority: int = 0
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.realtime_priority <= 99:
-            raise ValueError(f"realtime_priority must be 0 (off) or 1..99, got {self.realtime_priority!r}")
-        if not (math.isfinite(self.rate_hz) and 2 < self.rate_hz <= 500):
-            raise ValueError(f"rate_hz must be in (2, 500], got {self.rate_hz!r}")
-        if self.yaw not in YAW_MODES:
-            raise ValueError(f"yaw must be one of {YAW_MODES}, got {self.yaw!r}")
-        _positive(self, "planning_lead_s")
-        if not (math.isfinite(self.geofence_margin_m) and self.geofence_margin_m >= 0):
-            raise ValueError(f"geofence_margin_m must be >= 0, got {self.geofence_margin_m!r}")
-
-
-@dataclass(frozen=True)
-class DetectionsConfig:
-    """Detection intake.
-
-    Attributes:
-        max_age_s: a frame captured longer ago than this (vehicle s) is stale.
-        max_future_s: a frame stamped further ahead than this (vehicle s) is future-dated.
-        queue_size: frames waiting for the loop; more are dropped and counted.
-    """
-
-    max_age_s: float = 5.0
-    max_future_s: float = 0.5
-    queue_size: int = 256
-
-    def __post_init__(self) -> None:
-        _positive(self, "max_age_s", "max_future_s")
-        if self.queue_size < 1:
-            raise ValueError(f"queue_size must be >= 1, got {self.queue_size!r}")
-
-
-@dataclass(frozen=True)
-class SearchLimits:
-    """When the search is complete (0 = no limit): decisions taken, vehicle seconds searched.
-
-    Attributes:
-        max_decisions / max_time_s: limits of the search phase.
-        found_threshold: belief at which a cell counts as a found target.
-        seed: the planner's seed.
-    """
-
-    max_decisions: int = 0
-    max_time_s: float = 0.0
-    found_threshold: float = 0.95
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.max_decisions < 0 or not (math.isfinite(self.max_time_s) and self.max_time_s >= 0):
-            raise ValueError("max_decisions and max_time_s must be >= 0")
-        if not 0 < self.found_threshold < 1:
-            raise ValueError(f"found_threshold must be in (0, 1), got {self.found_threshold!r}")
-
-
-@dataclass(frozen=True)
-class Timeouts:
-    """Timeouts: vehicle discovery and heartbeat in wall s, flight phases in vehicle s.
-
-    Attributes:
-        discovery_s: wait for the vehicle's first heartbeat (wall s).
-        heartbeat_s: heartbeat silence that counts as link loss (wall s).
-        takeoff_s / land_s: longest takeoff / landing (vehicle s).
-        link_lost_give_up_s: stop waiting for a lost link after this long (wall s).
-        shutdown_grace_s: graceful shutdown limit (wall s).
-    """
-
-    discovery_s: float = 30.0
-    heartbeat_s: float = 3.0
-    takeoff_s: float = 90.0
-    land_s: float = 180.0
-    link_lost_give_up_s: float = 300.0
-    shutdown_grace_s: float = 5.0
-
-    def __post_init__(self) -> None:
-        _positive(self, *(f.name for f in dataclasses.fields(self)))
 
 
 @dataclass(frozen=True)
@@ -293,14 +77,14 @@ class MissionConfig:
     prior: PriorConfig
     vehicle_id: str = "uav1"
     lattice: Path = SHIPPED_LATTICES / "agile.json"
-    planner: PlannerConfig = PlannerConfig()
+    planner: PlannerConfig = field(default_factory=PlannerConfig)
     sensor: Mapping[str, Any] = field(default_factory=dict)
-    energy: EnergyConfig = EnergyConfig()
-    zenoh: ZenohConfig = ZenohConfig(listen=("tcp/127.0.0.1:7447",))
-    stream: StreamConfig = StreamConfig()
-    detections: DetectionsConfig = DetectionsConfig()
-    search: SearchLimits = SearchLimits()
-    timeouts: Timeouts = Timeouts()
+    energy: EnergyConfig = field(default_factory=EnergyConfig)
+    zenoh: ZenohConfig = field(default_factory=lambda: ZenohConfig(listen=("tcp/127.0.0.1:7447",)))
+    stream: StreamConfig = field(default_factory=StreamConfig)
+    detections: DetectionsConfig = field(default_factory=DetectionsConfig)
+    search: SearchLimits = field(default_factory=SearchLimits)
+    timeouts: Timeouts = field(default_factory=Timeouts)
     log_dir: Path = Path("runs/mission")
     checkpoint_interval_s: float = 10.0
     source: Path | None = None

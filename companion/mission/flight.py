@@ -6,22 +6,19 @@ a forced stop cancels it with a reason (stopping planning and streaming at once)
 controller decides what follows (:func:`~companion.mission.state_machine.reassess` after a
 reconnection, landing where it is on a critical battery).
 
-The search loop keeps the stream fed: while primitive k flies, the decision for k + 1 is made
-``stream.planning_lead_s`` before k ends (in the planner thread) and scheduled to start exactly
-when k ends; if the planner misses the end of k, a brake primitive to hover (valid by
-construction) is flown instead and the late answer is discarded.
+The search loop and the return home are in :mod:`companion.mission.flight_phases`.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
 from companion.mission.assets import start_node_ne_m
-from companion.mission.search_loop import StaleDecisionError
+from companion.mission.flight_phases import SearchPhases
 from companion.mission.state_machine import (
     MissionOutcome,
     MissionState,
@@ -29,11 +26,7 @@ from companion.mission.state_machine import (
     preflight_problems,
     reassess,
 )
-from companion.mission.trajectory import EdgeSegment, HoldSegment, LineSegment, line_energy_j
-from companion.planners.base import PlanningContext
-
-if TYPE_CHECKING:
-    from companion.mission.daemon import MissionDaemon
+from companion.mission.trajectory import HoldSegment
 
 S = MissionState
 TELEMETRY_HZ = {
@@ -45,39 +38,12 @@ TELEMETRY_HZ = {
     "HOME_POSITION": 0.5,
     "GLOBAL_POSITION_INT": 2.0,
 }
-PLAN_GUARD_S = 0.1  # a decision must be ready this long (vehicle s) before the current primitive ends
 STREAM_WARMUP_S = 0.3  # setpoints streamed (vehicle s) before asking for offboard
-HOME_TOLERANCE_M = 2.0  # close enough to home to land ...
-SETTLED_SPEED_M_S = 0.5  # ... and slow enough
 ALTITUDE_TOLERANCE_M = 1.0
 
 
-
-class FlightController:
+class FlightController(SearchPhases):
     """Drives one daemon's vehicle (see the module docstring)."""
-
-    def __init__(self, d: MissionDaemon) -> None:
-        self.d = d
-        self.cfg = d.config
-        self.alt = self.cfg.altitude_m
-        self.down = -self.alt
-        self.tail_vertex = 0  # lattice vertex at the end of the scheduled segments
-        self.search_t0: float | None = None
-        self.return_reason: tuple[MissionOutcome, str] | None = None
-        self.planner_late = 0
-        self.planner_errors = 0
-        self.planner_wall_s: list[float] = []
-        self.left_at_home_j: float | None = None
-
-    @property
-    def link(self) -> Any:
-        return self.d.link
-
-    def to(self, state: MissionState, reason: str) -> None:
-        self.d.sm.to(state, reason, self.d.t)
-
-    def finish(self, outcome: MissionOutcome, reason: str) -> None:
-        self.d.sm.finish(outcome, reason, self.d.t)
 
     # ------------------------------------------------------------------ top level
     async def fly(self) -> None:
@@ -230,195 +196,6 @@ class FlightController:
         self._push_line(here, start, start_s=d.t, clear=True)
         d.session.set_node(0, start)
 
-    def _push_line(
-        self, a: Any, b: Any, start_s: float | None = None, clear: bool = False
-    ) -> tuple[int, float]:
-        d, e = self.d, self.cfg.energy
-        seg = LineSegment(a, b, self.down, e.return_speed_m_s, e.return_accel_m_s2)
-        if clear:
-            d.streamer.clear()
-        idx, t0 = d.streamer.push(seg, start_s=start_s)
-        d.monitor.charge(
-            float(line_energy_j(seg.distance_m, e.return_speed_m_s, e.return_accel_m_s2, d.monitor.power)),
-            t0 + seg.duration_s,
-        )
-        d.intake.begin_segment(idx, t0)
-        self.tail_vertex = 0
-        return idx, t0
-
-    def _push_edge(self, edge_id: int, start_ne_m: Any) -> tuple[int, float]:
-        d = self.d
-        idx, t0 = d.streamer.push(EdgeSegment(d.assets.lattice, edge_id, start_ne_m, self.down))
-        d.intake.begin_segment(idx, t0)
-        self.tail_vertex = int(d.assets.lattice.edge_to[edge_id])
-        return idx, t0
-
-    # ------------------------------------------------------------------ search
-    async def _search(self) -> None:
-        d = self.d
-        self.to(S.SEARCHING, f"planner {self.cfg.planner.name}, {d.monitor.left_j:.0f} J left")
-        d.search_started = True
-        self.search_t0 = d.streamer.end_s
-        while True:
-            stop = self._stop_reason()
-            if stop is not None:
-                self.return_reason = stop
-                return
-            d.refresh_energy()
-            ctx = d.session.context()
-            if ctx is None:
-                self.return_reason = self._no_valid_reason()
-                return
-            await self._decide(ctx)
-            plan_at = self._plan_time()
-            await self.link.sleep_vehicle(max(plan_at - d.t, 0.0))
-
-    def _plan_time(self) -> float:
-        """When to plan the decision after the last scheduled primitive: lead before its end, not
-        before it starts."""
-        d = self.d
-        end = d.streamer.end_s
-        tail = d.streamer.tail
-        start = tail[1] if tail is not None else d.t
-        return max(end - self.cfg.stream.planning_lead_s, min(start, end), d.t)
-
-    def _stop_reason(self) -> tuple[MissionOutcome, str] | None:
-        d, lim = self.d, self.cfg.search
-        if d.stop_requested.is_set():
-            return MissionOutcome.ABORTED_BY_OPERATOR, "stopped by the operator (SIGINT/SIGTERM)"
-        if lim.max_decisions and d.session.decisions >= lim.max_decisions:
-            return MissionOutcome.COMPLETED, f"{lim.max_decisions} decisions taken (search.max_decisions)"
-        if (
-            lim.max_time_s
-            and self.search_t0 is not None
-            and d.streamer.end_s - self.search_t0 >= lim.max_time_s
-        ):
-            return MissionOutcome.COMPLETED, f"searched {lim.max_time_s:g} s (search.max_time_s)"
-        return None
-
-    def _no_valid_reason(self) -> tuple[MissionOutcome, str]:
-        d = self.d
-        if d.session.energy_limited():
-            return (
-                MissionOutcome.RETURNED_ON_RESERVE,
-                f"no primitive leaves the return energy and the {self.cfg.energy.reserve_j:.0f} J reserve "
-                f"({d.monitor.left_j:.0f} J left)",
-            )
-        return MissionOutcome.COMPLETED, "no valid primitive at this node (area boundary / no-fly cells)"
-
-    async def _decide(self, ctx: PlanningContext) -> None:
-        """Plan in the worker thread until the deadline; commit, or fly the brake fallback."""
-        d = self.d
-        deadline = d.streamer.end_s - PLAN_GUARD_S
-        loop = asyncio.get_running_loop()
-        t_wall = loop.time()
-        fut = loop.run_in_executor(d.executor, d.planner.choose, ctx)
-        timer = asyncio.ensure_future(self.link.sleep_vehicle(max(deadline - d.t, 0.0)))
-        try:
-            done, _ = await asyncio.wait({fut, timer}, return_when=asyncio.FIRST_COMPLETED)
-        finally:
-            timer.cancel()
-        if fut not in done:
-            self.planner_late += 1
-            fut.add_done_callback(lambda f: f.exception())  # the late answer is discarded
-            self._fallback(ctx, "planner missed the deadline")
-            return
-        self.planner_wall_s.append(loop.time() - t_wall)
-        try:
-            action = int(fut.result())
-            d.refresh_energy()
-            decision = d.session.commit(ctx, action, d.streamer.end_s)
-        except StaleDecisionError as exc:
-            self._fallback(ctx, str(exc))
-            return
-        except Exception as exc:  # a planner bug: the search cannot go on safely
-            self.planner_errors += 1
-            d.event("planner_error", error=f"{type(exc).__name__}: {exc}")
-            self._fallback(ctx, f"planner error: {exc}")
-            if self.planner_errors >= 3:
-                d.stop_requested.set()
-                self.return_reason = (MissionOutcome.FAILED, f"planner failed 3 times: {exc}")
-            return
-        idx, t0 = self._push_edge(decision.edge_id, decision.start_ne_m)
-        d.event(
-            "decision",
-            number=decision.number,
-            segment=idx,
-            t_start_s=t0,
-            vertex=decision.start_vertex,
-            node_ne_m=decision.start_ne_m,
-            action=decision.action,
-            edge=decision.edge_id,
-            energy_j=decision.energy_j,
-            margin_j=decision.margin_j,
-            n_valid=decision.n_valid,
-            plan_ms=1000 * self.planner_wall_s[-1],
-            spent_j=d.monitor.spent_j,
-            measured_j=d.monitor.measured_j,
-            committed_j=d.monitor.committed_j,
-        )
-
-    def _fallback(self, ctx: PlanningContext, why: str) -> None:
-        """Brake to hover from the node (or hold there if already at hover)."""
-        d = self.d
-        edge = d.session.brake_edge()
-        d.event("fallback", why=why, brake_edge=edge, vertex=d.session.vertex)
-        if edge < 0:
-            hold_s = PLAN_GUARD_S * 5
-            idx, t0 = d.streamer.push(HoldSegment(d.session.node_ne_m, self.down, duration_s=hold_s))
-            d.monitor.charge(d.monitor.power.hover_w * hold_s, t0 + hold_s)
-            d.intake.begin_segment(idx, t0)
-            return
-        decision = d.session.commit_edge(edge, d.streamer.end_s)
-        self._push_edge(decision.edge_id, decision.start_ne_m)
-
-    # ------------------------------------------------------------------ return and land
-    async def _return_home(self) -> None:
-        d = self.d
-        outcome, why = self.return_reason or (MissionOutcome.COMPLETED, "search over")
-        if d.stop_requested.is_set() and self.return_reason is None:
-            outcome, why = MissionOutcome.ABORTED_BY_OPERATOR, "stopped by the operator"
-        self.return_reason = (outcome, why)
-        self.to(S.RETURNING, why)
-        d.event(
-            "return",
-            left_j=d.monitor.left_j,
-            measured_j=d.monitor.measured_j,
-            predicted_j=d.monitor.predicted_j,
-            committed_j=d.monitor.committed_j,
-        )
-        if self.tail_vertex != 0:
-            edge = d.session.brake_edge()
-            decision = d.session.commit_edge(edge, d.streamer.end_s)
-            self._push_edge(decision.edge_id, decision.start_ne_m)
-        tail = d.streamer.tail
-        end_ne = tail[2].end_ne_m if tail is not None else np.asarray(self.link.state.position_ned_m[:2])
-        self._push_line(end_ne, d.monitor.home_ne_m)
-        arrive = d.streamer.end_s
-        d.streamer.push(HoldSegment(d.monitor.home_ne_m, self.down))
-        await self.link.sleep_vehicle(max(arrive - d.t, 0.0))
-        home = d.monitor.home_ne_m
-        with contextlib.suppress(TimeoutError):
-            await self.link.wait_until(
-                lambda s: (
-                    float(np.hypot(s.position_ned_m[0] - home[0], s.position_ned_m[1] - home[1]))
-                    < HOME_TOLERANCE_M
-                    and float(np.hypot(*s.velocity_ned_m_s[:2])) < SETTLED_SPEED_M_S
-                ),
-                d.wall_for(30.0),
-                "settled over home",
-            )
-        d.refresh_energy()
-        self.left_at_home_j = d.monitor.left_j
-        d.event(
-            "home",
-            left_j=d.monitor.left_j,
-            measured_j=d.monitor.measured_j,
-            predicted_j=d.monitor.predicted_j,
-            committed_j=d.monitor.committed_j,
-            arrive_s=arrive,
-        )
-
     async def _land_at_home(self) -> None:
         outcome, why = self.return_reason or (MissionOutcome.COMPLETED, "search over")
         await self._land(f"back home ({self.d.monitor.left_j:.0f} J left)")
@@ -447,6 +224,7 @@ class FlightController:
 
     # ------------------------------------------------------------------ link loss
     async def _after_link_loss(self) -> str | None:
+        """Wait for the link; re-assess; the next airborne mode ('resume' / 'return') or None (done)."""
         d = self.d
         self.to(
             S.LINK_LOST,
@@ -460,28 +238,9 @@ class FlightController:
                 MissionOutcome.LINK_LOST, f"link not back after {self.cfg.timeouts.link_lost_give_up_s:g} s"
             )
             return None
-        await asyncio.sleep(self.d.wall_for(1.0))  # let fresh telemetry arrive
+        await asyncio.sleep(d.wall_for(1.0))  # let fresh telemetry arrive
         st = self.link.state
-        d.refresh_energy()
-        here = np.asarray(st.position_ned_m[:2])
-        d.session.set_node(0, start_node_ne_m(d.assets, here))
-        energy_left = d.session.valid_mask()[0].any()
-        verdict = reassess(
-            st.in_air,
-            st.armed,
-            d.monitor.battery_critical(st.battery_remaining_pct),
-            bool(energy_left),
-            self._stop_reason() is not None,
-        )
-        d.event(
-            "reassess",
-            verdict=verdict.value,
-            in_air=st.in_air,
-            armed=st.armed,
-            mode=st.mode_name,
-            battery_pct=st.battery_remaining_pct,
-            left_j=d.monitor.left_j,
-        )
+        verdict = self._reassess(st)
         if verdict is Reassessment.ON_GROUND:
             self.to(S.DISARMING, "vehicle on the ground after the link came back")
             self.finish(
@@ -495,3 +254,27 @@ class FlightController:
         if verdict is Reassessment.RETURN:
             self.return_reason = self._stop_reason() or self._no_valid_reason()
         return "resume" if verdict is Reassessment.RESUME else "return"
+
+    def _reassess(self, st: Any) -> Reassessment:
+        """What the vehicle's state and the budget allow now (the search resumes from the nearest node)."""
+        d = self.d
+        d.refresh_energy()
+        d.session.set_node(0, start_node_ne_m(d.assets, np.asarray(st.position_ned_m[:2])))
+        energy_left = bool(d.session.valid_mask()[0].any())
+        verdict = reassess(
+            st.in_air,
+            st.armed,
+            d.monitor.battery_critical(st.battery_remaining_pct),
+            energy_left,
+            self._stop_reason() is not None,
+        )
+        d.event(
+            "reassess",
+            verdict=verdict.value,
+            in_air=st.in_air,
+            armed=st.armed,
+            mode=st.mode_name,
+            battery_pct=st.battery_remaining_pct,
+            left_j=d.monitor.left_j,
+        )
+        return verdict

@@ -19,7 +19,7 @@ import numpy as np
 from companion.mission.report import search_metrics
 
 if TYPE_CHECKING:
-    from companion.mission.daemon import MissionDaemon
+    from companion.mission.daemon_core import DaemonCore
 
 
 def _planner_stats(flight: Any) -> dict[str, Any]:
@@ -35,7 +35,7 @@ def _planner_stats(flight: Any) -> dict[str, Any]:
     }
 
 
-def _energy(d: MissionDaemon) -> dict[str, Any]:
+def _energy(d: DaemonCore) -> dict[str, Any]:
     out: dict[str, Any] = dict(d.monitor.summary())
     left_home = getattr(d.flight, "left_at_home_j", None) if d.flight is not None else None
     out["left_at_home_j"] = left_home
@@ -44,7 +44,7 @@ def _energy(d: MissionDaemon) -> dict[str, Any]:
     return out
 
 
-def build_report(d: MissionDaemon) -> dict[str, Any]:
+def build_report(d: DaemonCore) -> dict[str, Any]:
     """The report of daemon d (see the module docstring)."""
     c, a = d.config, d.assets
     cells, times = d.found()
