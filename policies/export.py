@@ -6,6 +6,10 @@ Writes (read back by ``companion.planners.learned.load_policy``, which documents
   network: the argmax over the logits with invalid actions masked (-1 where a row has none).
   Feed-forward: ``forward(obs, mask) -> action``; recurrent: ``forward(obs, mask, state) ->
   (action, state')``; ``obs`` is a ``Dict[str, Tensor]`` of the network inputs (B, ...).
+  A second method, ``policy(obs, mask, state) -> (log_probs, state')``, gives the masked
+  distribution, so that the flight planner can also sample from it with a seeded generator
+  (``LearnedPlanner(sample=True)``): still reproducible, and it breaks the limit cycles an
+  under-trained argmax policy can fall into (the same observation, the same action, forever).
 * ``golden.pt``: one observation from a seeded episode (a few decisions in, so a recurrent
   state is non-zero), its mask, state, and the action and next state the module gave; chosen
   where the best action leads the second by a margin, so a faithful load reproduces it exactly.
@@ -59,6 +63,10 @@ def _greedy(logits: Tensor, mask: Tensor) -> Tensor:
     return torch.where(valid.any(dim=1), action, torch.full_like(action, -1))
 
 
+def _log_probs(logits: Tensor, mask: Tensor) -> Tensor:
+    return torch.log_softmax(logits.masked_fill(mask <= 0.5, -1.0e9), dim=1)
+
+
 class DeployedFF(nn.Module):
     """The feed-forward policy as flown: (obs, mask) -> action (B,) int64."""
 
@@ -71,6 +79,12 @@ class DeployedFF(nn.Module):
         out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
         return _greedy(out[0], mask)
 
+    @torch.jit.export
+    def policy(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Masked log-probabilities (B, A) and the (empty) state, for seeded sampling in flight."""
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        return _log_probs(out[0], mask), state
+
 
 class DeployedRecurrent(nn.Module):
     """The recurrent policy as flown: (obs, mask, state) -> (action (B,) int64, state')."""
@@ -82,6 +96,12 @@ class DeployedRecurrent(nn.Module):
     def forward(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
         return _greedy(out[0], mask), out[3]
+
+    @torch.jit.export
+    def policy(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        """Masked log-probabilities (B, A) and the next state, for seeded sampling in flight."""
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        return _log_probs(out[0], mask), out[3]
 
 
 def script_policy(net: PolicyNet) -> torch.jit.ScriptModule:
@@ -147,6 +167,7 @@ def build_manifest(ckpt: Checkpoint, net: PolicyNet, golden: dict[str, Any],
         "state_size": net.state_size, "n_actions": layout.n_actions, "n_vertices": layout.n_vertices,
         "signature": ("forward(obs: Dict[str, Tensor], mask: Tensor, state: Tensor) -> (action, state)"
                       if net.config.recurrent else "forward(obs: Dict[str, Tensor], mask: Tensor) -> action"),
+        "methods": ["forward", "policy"],
         "observation_layout": layout.to_dict(), "lattice": lattice_signature(lattice),
         "cell_m": training_cell_m(config), "torch_version": str(torch.__version__),
         "exported_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),

@@ -225,12 +225,26 @@ class LoadedPolicy:
             return action, new_state
         return self.module(inputs, mask), state
 
-    def act(self, obs: typing.Mapping[str, np.ndarray], state: torch.Tensor) -> tuple[int, torch.Tensor]:
-        """The action for one unbatched observation (with its ``action_mask``) and the next state."""
+    @torch.no_grad()
+    def log_probs_batch(self, obs: typing.Mapping[str, torch.Tensor], mask: torch.Tensor,
+                        state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Masked log-probabilities (B, A) and the next state (the module's ``policy`` method)."""
+        if not hasattr(self.module, "policy"):
+            raise PolicyError(f"{self.folder}: this export has no 'policy' method (sampling): re-export it")
+        log_probs, new_state = self.module.policy({k: obs[k] for k in INPUT_KEYS}, mask, state)
+        return log_probs, new_state
+
+    def act(self, obs: typing.Mapping[str, np.ndarray], state: torch.Tensor,
+            generator: torch.Generator | None = None) -> tuple[int, torch.Tensor]:
+        """The action for one unbatched observation (with its ``action_mask``) and the next state:
+        the argmax, or a draw from the masked policy with ``generator``."""
         batch = {k: torch.from_numpy(np.asarray(obs[k], dtype=np.float32)[None]) for k in INPUT_KEYS}
         mask = torch.from_numpy(np.asarray(obs["action_mask"], dtype=np.float32)[None])
-        action, new_state = self.act_batch(batch, mask, state)
-        return int(action[0]), new_state
+        if generator is None:
+            action, new_state = self.act_batch(batch, mask, state)
+            return int(action[0]), new_state
+        log_probs, new_state = self.log_probs_batch(batch, mask, state)
+        return int(torch.multinomial(log_probs[0].exp(), 1, generator=generator)[0]), new_state
 
     def check_compatible(self, lattice: Lattice, grid: GridSpec) -> float:
         """PolicyError unless the lattice flown on ``grid`` is the policy's lattice in cells (module
@@ -269,14 +283,26 @@ def _check_golden(policy: LoadedPolicy) -> None:
         raise PolicyError(f"{policy.folder}: golden mismatch: the policy chose {action.tolist()} where it "
                           f"was exported choosing {want_action.tolist()} (torch {torch.__version__} here, "
                           f"{policy.manifest.data['torch_version']} at export)")
+    if hasattr(policy.module, "policy"):
+        log_probs, _ = policy.log_probs_batch(obs, mask, state)
+        if not torch.equal(log_probs.argmax(dim=1), want_action.to(torch.int64)):
+            raise PolicyError(f"{policy.folder}: golden mismatch: the module's policy() disagrees with "
+                              "forward()")
     same_shape = new_state.shape == want_state.shape
     if not same_shape or not torch.allclose(new_state, want_state, atol=GOLDEN_STATE_ATOL):
         raise PolicyError(f"{policy.folder}: golden mismatch: the recurrent state differs from the "
                           "exported one")
 
 
-def load_policy(folder: Path | str) -> LoadedPolicy:
-    """Load an exported policy folder with every check of the module docstring (PolicyError)."""
+def load_policy(folder: Path | str, threads: int | None = 1) -> LoadedPolicy:
+    """Load an exported policy folder with every check of the module docstring (PolicyError).
+
+    ``threads``: torch's intra-op thread count for this process (None: leave it). One decision
+    is a batch-1 forward pass of a small network, fastest on one thread: measured 0.8 ms on one
+    thread vs 12 ms on two on a loaded 2-core machine, where the threads fight other processes.
+    """
+    if threads is not None:
+        torch.set_num_threads(int(threads))
     folder = Path(folder)
     if not folder.is_dir():
         raise PolicyError(f"{folder}: no such policy folder")
@@ -293,21 +319,33 @@ class LearnedPlanner:
     """``Planner`` over an exported policy (module docstring).
 
     The recurrent state is carried from one ``choose`` to the next and reset by ``reset``: call
-    ``reset`` at the start of every search. Compatibility with the lattice and map is checked
+    ``reset`` at the start of every search. By default the planner flies the argmax of the
+    masked policy; with ``sample=True`` it draws from it with a generator seeded by
+    ``reset(seed)`` (reproducible for a given seed; breaks the limit cycles an under-trained
+    argmax policy can fall into). Compatibility with the lattice and map is checked
     on the first decision (and whenever the lattice or grid changes; ``check_compatible`` does it
     before flight); a mismatch raises PolicyError before any action is returned.
     """
 
-    def __init__(self, policy: LoadedPolicy, name: str = "learned") -> None:
-        self.policy, self.name = policy, name
+    def __init__(self, policy: LoadedPolicy, name: str = "learned", sample: bool = False) -> None:
+        self.policy, self.name, self.sample = policy, name, bool(sample)
+        if self.sample and not hasattr(policy.module, "policy"):
+            raise PolicyError(f"{policy.folder}: this export cannot sample (no 'policy' method): "
+                              "re-export it")
+        self._generator: torch.Generator | None = torch.Generator() if self.sample else None
         self.scale: float | None = None
         self._checked: tuple[Lattice, GridSpec] | None = None
         self._state = policy.initial_state()
 
     def reset(self, seed: int | None = None) -> None:
-        """Start a new search: zero the recurrent state (the policy is deterministic: no seed)."""
-        del seed
+        """Start a new search: zero the recurrent state; with sampling, seed its generator (None:
+        fresh entropy)."""
         self._state = self.policy.initial_state()
+        if self._generator is not None:
+            if seed is None:
+                self._generator.seed()
+            else:
+                self._generator.manual_seed(int(seed))
 
     def check_compatible(self, lattice: Lattice, grid: GridSpec) -> float:
         """Pre-flight check (PolicyError naming the mismatch); returns the lattice's scale."""
@@ -320,7 +358,7 @@ class LearnedPlanner:
             self.check_compatible(ctx.table.lattice, ctx.grid)
         ctx.valid_actions()  # raises NoValidActionError when the search is over
         obs = observation_from_context(ctx, self.policy.observation_config)
-        action, self._state = self.policy.act(obs, self._state)
+        action, self._state = self.policy.act(obs, self._state, self._generator)
         if not (0 <= action < len(ctx.valid) and ctx.valid[action]):
             raise NoValidActionError(f"policy {self.policy.folder} returned action {action}, not valid at "
                                      f"vertex {ctx.vertex}")
@@ -342,17 +380,22 @@ def resolve_policy_path(ref: str | Path) -> Path:
 
 def learned_planner(params: typing.Mapping[str, Any] | None = None, *, default_policy: str | None = None,
                     name: str = "learned") -> LearnedPlanner:
-    """Registry factory: params ``{policy: PATH_OR_SHIPPED_NAME}`` (unknown keys are errors)."""
+    """Registry factory: params ``{policy: PATH_OR_SHIPPED_NAME, sample: false}`` (unknown keys are
+    errors; ``sample``: draw from the policy with the seed of ``reset`` instead of the argmax)."""
     params = dict(params or {})
-    unknown = sorted(set(params) - {"policy"})
+    unknown = sorted(set(params) - {"policy", "sample"})
     if unknown:
-        raise ValueError(f"learned planner: unknown parameter(s) {unknown} (known: ['policy'])")
+        raise ValueError(f"learned planner: unknown parameter(s) {unknown} "
+                         "(known: ['policy', 'sample'])")
+    sample = params.get("sample", False)
+    if not isinstance(sample, bool):
+        raise ValueError(f"learned planner: params.sample must be true or false, got {sample!r}")
     ref = params.get("policy", default_policy)
     if ref is None:
         raise ValueError("learned planner: give params.policy, the exported policy folder (companion export)")
     if not isinstance(ref, str | Path):
         raise ValueError(f"learned planner: params.policy must be a folder path, got {ref!r}")
-    return LearnedPlanner(load_policy(resolve_policy_path(ref)), name=name)
+    return LearnedPlanner(load_policy(resolve_policy_path(ref)), name=name, sample=sample)
 
 
 def ours_lstm(params: typing.Mapping[str, Any] | None = None) -> LearnedPlanner:

@@ -21,7 +21,14 @@ PLANNER_NAMES: tuple[str, ...] = ("greedy", "dp", "cmaes", "coverage", "prioriti
 DISPLAY_NAMES: dict[str, str] = {
     "greedy": "Greedy", "dp": "DP (receding horizon)", "cmaes": "CMA-ES", "coverage": "Coverage",
     "prioritised_coverage": "Prioritised coverage", "lawnmower": "Lawnmower", "random": "Random",
+    "ours-nolstm": "Ours-noLSTM", "ours-lstm": "Ours-LSTM", "learned": "Learned",
 }
+
+# Exported policies (companion.planners.learned): the shipped ones by name, any folder as
+# ``learned`` with params {policy: DIR}. Plug-ins under a short name; they take their own params.
+LEARNED_PLANNERS: dict[str, str] = {"ours-nolstm": "companion.planners.learned:ours_nolstm",
+                                    "ours-lstm": "companion.planners.learned:ours_lstm",
+                                    "learned": "companion.planners.learned:learned_planner"}
 
 
 def _build(name: str, params: Any) -> Planner:
@@ -45,12 +52,14 @@ def is_plugin(name: str) -> bool:
 
 def check_planner_name(name: str) -> None:
     """Raise ValueError naming the known planners if ``name`` is neither built in nor a plug-in."""
+    name = LEARNED_PLANNERS.get(name, name)
     if name in PLANNER_NAMES:
         return
     if is_plugin(name):
         _plugin_factory(name)
         return
-    raise ValueError(f"unknown planner {name!r}; known planners: {', '.join(PLANNER_NAMES)} "
+    known = ", ".join((*PLANNER_NAMES, *LEARNED_PLANNERS))
+    raise ValueError(f"unknown planner {name!r}; known planners: {known} "
                      "(or package.module:factory for an external one)")
 
 
@@ -77,6 +86,8 @@ def make_planner(name: str, params: Any = None) -> Planner:
             whatever its factory takes.
     """
     check_planner_name(name)
+    if name in LEARNED_PLANNERS:
+        name, params = LEARNED_PLANNERS[name], None if isinstance(params, PlannersConfig) else params
     planner = _plugin_factory(name)(params) if is_plugin(name) else _build(name, _params_for(name, params))
     if not isinstance(planner, Planner):
         raise ValueError(f"planner {name!r}: factory returned {type(planner).__name__}, not a Planner")

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -10,9 +11,10 @@ import numpy as np
 import pytest
 
 from companion.planners.base import NoValidActionError, Planner
+from companion.planners.config import PlannersConfig
 from companion.planners.context import batch_context
 from companion.planners.learned import LearnedPlanner, PolicyError, learned_planner, load_policy
-from companion.planners.registry import make_planner
+from companion.planners.registry import check_planner_name, display_name, make_planner
 from companion.search import build_edge_table
 from companion.sensor import SensorModel
 from companion.simulate import SearchBatch, SearchConfig
@@ -47,6 +49,17 @@ def test_flies_a_whole_search_with_valid_actions(variant: str, request: pytest.F
     actions = _fly(planner, PAPER, 1.0, seed=4, budget_j=8000.0)
     assert len(actions) >= 3
     assert _fly(planner, PAPER, 1.0, seed=4, budget_j=8000.0) == actions, "deterministic after reset"
+
+
+@pytest.mark.parametrize("variant", ["gru", "ff"])
+def test_sampling_is_valid_and_reproducible_per_seed(variant: str, request: pytest.FixtureRequest) -> None:
+    folder = request.getfixturevalue(f"{variant}_policy")
+    planner = learned_planner({"policy": str(folder), "sample": True})
+    first = _fly(planner, PAPER, 1.0, seed=4, budget_j=8000.0)
+    assert _fly(planner, PAPER, 1.0, seed=4, budget_j=8000.0) == first, "same reset seed, same draws"
+    greedy = LearnedPlanner(load_policy(folder))
+    differs = [_fly(planner, PAPER, 1.0, s, 8000.0) != _fly(greedy, PAPER, 1.0, s, 8000.0) for s in (4, 5)]
+    assert any(differs), "sampling a barely trained policy departs from its argmax"
 
 
 def test_flies_the_agile_lattice_on_cells_of_ten_thirds_metres(gru_policy: Path) -> None:
@@ -99,8 +112,30 @@ def test_factories_and_their_errors(gru_policy: Path) -> None:
         learned_planner({"polcy": "x"})
     with pytest.raises(ValueError, match=r"give params\.policy"):
         learned_planner({})
+    with pytest.raises(ValueError, match=r"params\.sample must be true or false"):
+        learned_planner({"policy": str(gru_policy), "sample": "yes"})
     with pytest.raises(PolicyError, match="no shipped policy of that name"):
         learned_planner({"policy": "ours-nosuch"})
+
+
+def test_registry_names_for_the_benchmark_and_the_daemon(gru_policy: Path, tmp_path: Path,
+                                                        monkeypatch: pytest.MonkeyPatch) -> None:
+    """``learned`` takes a folder (a mission's ``planner: {name: learned, params: {policy: DIR}}``);
+    ``ours-lstm`` / ``ours-nolstm`` are the shipped folders (the benchmark rows), which ignore the
+    baselines' PlannersConfig the benchmark hands every registry name."""
+    import companion.planners.learned as learned
+
+    check_planner_name("ours-lstm")
+    assert display_name("ours-lstm") == "Ours-LSTM" and display_name("ours-nolstm") == "Ours-noLSTM"
+    assert isinstance(make_planner("learned", {"policy": str(gru_policy)}), LearnedPlanner)
+    monkeypatch.setattr(learned, "SHIPPED_POLICIES", tmp_path)
+    with pytest.raises(PolicyError, match="no shipped policy of that name"):
+        make_planner("ours-lstm", PlannersConfig())
+    shutil.copytree(gru_policy, tmp_path / "ours-lstm")
+    planner = make_planner("ours-lstm", PlannersConfig())
+    assert isinstance(planner, LearnedPlanner) and planner.name == "ours-lstm"
+    with pytest.raises(ValueError, match="ours-nolstm"):
+        check_planner_name("ours-gru")
 
 
 @pytest.mark.integration
