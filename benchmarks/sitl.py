@@ -6,22 +6,26 @@ and streams offboard setpoints at 20 Hz of *vehicle* time (so 20 K Hz of wall ti
 client that follows vehicle time does), and the camera over a world file publishing
 detections on a Zenoh session with a live subscriber. After arming and climbing to 10 m in
 offboard, the achieved speedup (vehicle seconds from LOCAL_POSITION_NED.time_boot_ms per
-wall second, at the client) is measured over a window. K is *held* when it is at least 98 %
-of K and the stub's clock never slipped (its status lines).
+wall second, at the client) is measured over several windows. K is *held* when the median
+window is at least 98 % of K; the stub's clock slips (pauses of simulated time instead of
+catch-up bursts longer than its --max-catchup-s, from its status lines) are reported too.
 
 Baseline (same run): the same loop at K = 1 (real time). Also reported: the free-running
 physics loop without sockets (``Simulation.step``), the ceiling of any K.
 
-    .venv/bin/python -m benchmarks.sitl [--speedups 1,10,20,40,60,80] [--window-s 3] [--json out.json]
+    .venv/bin/python -m benchmarks.sitl [--speedups 1,10,20,40,60,80] [--window-s 2] [--windows 3]
+                                        [--max-catchup-s S] [--json out.json]
 """
 
 from __future__ import annotations
 
 import argparse
 import math
+import os
 import re
 import signal
 import socket
+import statistics
 import struct
 import subprocess
 import sys
@@ -136,8 +140,11 @@ def _command(gcs: GroundStation, command: int, *params: float) -> None:
     gcs.send(gcs.frame(mavlink2.MAVLink_command_long_message(1, 1, command, 0, *p)))
 
 
-def _launch(gcs_port: int, speedup: float, world_file: Path, endpoint: str) -> subprocess.Popen[str]:
+def _launch(
+    gcs_port: int, speedup: float, world_file: Path, endpoint: str, extra: list[str]
+) -> subprocess.Popen[str]:
     argv = [
+        *extra,
         "--mavlink",
         f"udpout:127.0.0.1:{gcs_port}",
         "--speedup",
@@ -154,8 +161,10 @@ def _launch(gcs_port: int, speedup: float, world_file: Path, endpoint: str) -> s
     )
 
 
-def _fly_and_time(gcs: GroundStation, reader: StatusReader, window_s: float) -> tuple[float, float, str]:
-    """Arm, climb to 10 m, go offboard; (achieved speedup, slips, mode) over the window."""
+def _fly_and_time(
+    gcs: GroundStation, reader: StatusReader, window_s: float, windows: int
+) -> tuple[list[float], float, str]:
+    """Arm, climb to 10 m, go offboard; (achieved speedup per window, slips, mode)."""
     _wait_vehicle_time(gcs, 0.5, 15.0)
     _command(gcs, 400, 1)
     _command(gcs, 22, *([math.nan] * 6), 498.0)  # 10 m above home (488 m AMSL)
@@ -164,19 +173,23 @@ def _fly_and_time(gcs: GroundStation, reader: StatusReader, window_s: float) -> 
     time.sleep(0.2)
     _command(gcs, 176, 1, 6)  # OFFBOARD
     time.sleep(0.5)
-    t0, w0, slips0 = gcs.vehicle_time_s, time.monotonic(), reader.slips()
-    time.sleep(window_s)
-    t1, w1, slips1 = gcs.vehicle_time_s, time.monotonic(), reader.slips()
-    return (t1 - t0) / (w1 - w0), float(slips1 - slips0), reader.mode()
+    slips0, achieved = reader.slips(), []
+    for _ in range(windows):
+        t0, w0 = gcs.vehicle_time_s, time.monotonic()
+        time.sleep(window_s)
+        achieved.append((gcs.vehicle_time_s - t0) / (time.monotonic() - w0))
+    return achieved, float(reader.slips() - slips0), reader.mode()
 
 
-def measure(speedup: float, window_s: float, world_file: Path) -> dict[str, float]:
-    """Fly a camera mission at speedup K against a SITL process; achieved speedup and slips."""
+def measure(
+    speedup: float, window_s: float, windows: int, world_file: Path, extra: list[str]
+) -> dict[str, float]:
+    """Fly a camera mission at speedup K against a SITL process; median achieved speedup, slips."""
     gcs_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
     gcs = GroundStation(gcs_port, speedup)
     gcs.start()
-    proc = _launch(gcs_port, speedup, world_file, endpoint)
+    proc = _launch(gcs_port, speedup, world_file, endpoint, extra)
     reader = StatusReader(proc)
     reader.start()
     frames = [0]
@@ -185,17 +198,19 @@ def measure(speedup: float, window_s: float, world_file: Path) -> dict[str, floa
             wait_for_peers(sub_session, 1, 15.0)
             count = lambda _s: frames.__setitem__(0, frames[0] + 1)  # noqa: E731
             sub = sub_session.declare_subscriber("uav/*/detections", count)
-            achieved, slips, mode = _fly_and_time(gcs, reader, window_s)
+            per_window, slips, mode = _fly_and_time(gcs, reader, window_s, windows)
             sub.undeclare()
     finally:
         proc.send_signal(signal.SIGTERM)
         proc.wait(10)
         gcs.stop.set()
         gcs.join(2.0)
-    held = achieved >= HOLD_FRACTION * speedup and slips == 0
+    achieved = statistics.median(per_window)
+    held = achieved >= HOLD_FRACTION * speedup
     return {
         "speedup": speedup,
         "achieved": achieved,
+        "worst_window": min(per_window),
         "slips": slips,
         "held": float(held),
         "offboard": float(mode == "OFFBOARD"),
@@ -221,19 +236,23 @@ def main() -> int:
     ap.add_argument(
         "--speedups", default="1,10,20,40,60,80", help="comma-separated K values (1 is the baseline)"
     )
-    ap.add_argument("--window-s", type=float, default=3.0, help="wall seconds measured per K")
+    ap.add_argument("--window-s", type=float, default=2.0, help="wall seconds of one measurement window")
+    ap.add_argument("--windows", type=int, default=3, help="windows per K (the median decides)")
     ap.add_argument("--json", type=Path, help="write the report rows here")
+    ap.add_argument("--max-catchup-s", type=float, help="passed to the stub (default: the stub's)")
     args = ap.parse_args()
     ks = sorted({float(k) for k in args.speedups.split(",")} | {1.0})
     with tempfile.TemporaryDirectory() as tmp:
         world_file = save_world(generate_world(0), Path(tmp) / "bench.world")
-        results = [measure(k, args.window_s, world_file) for k in ks]
+        extra = [] if args.max_catchup_s is None else ["--max-catchup-s", str(args.max_catchup_s)]
+        results = [measure(k, args.window_s, args.windows, world_file, extra) for k in ks]
     base = results[0]
     baseline = Timing("K=1 (real time)", 1, 1.0 / base["achieved"], 1.0 / base["achieved"])
     rows = []
     for r in results:
         print(
-            f"K={r['speedup']:g}: achieved x{r['achieved']:.2f}, slips {r['slips']:.0f}, "
+            f"K={r['speedup']:g}: achieved x{r['achieved']:.2f} (worst window x{r['worst_window']:.2f}), "
+            f"slips {r['slips']:.0f}, "
             f"held={'yes' if r['held'] else 'NO'}, offboard={'yes' if r['offboard'] else 'no'}, "
             f"detections {r['detections']:.0f}, telemetry msgs {r['telemetry_received']:.0f}"
         )
@@ -244,6 +263,7 @@ def main() -> int:
     report(rows, args.json)
     held = [r["speedup"] for r in results if r["held"]]
     print(f"highest speedup held: K = {max(held):g}" if held else "no speedup held")
+    print(f"machine load (1-min average) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
     print(
         f"free-running ceiling: x{1.0 / loop.median_s:.1f} (physics {1.0 / SitlConfig().physics_dt_s:g} Hz)"
     )

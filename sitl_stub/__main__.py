@@ -11,10 +11,10 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import enum
+import math
 import signal
 import sys
 import threading
-import time
 from collections.abc import Sequence
 from types import FrameType
 from typing import Any
@@ -89,7 +89,7 @@ def _add_link_flags(p: argparse.ArgumentParser) -> None:
 
 
 def _add_sim_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("simulation")
+    g = p.add_argument_group("simulated time")
     g.add_argument(
         "--speedup",
         type=float,
@@ -105,34 +105,15 @@ def _add_sim_flags(p: argparse.ArgumentParser) -> None:
         default=250.0,
         help="fixed physics rate in steps per simulated second, 200-2000 (default: %(default)s)",
     )
-
     g.add_argument(
-        "--seed",
-        type=int,
-        metavar="N",
-        default=0,
-        help="seed of wind gusts, sensor noise and camera readings (default: %(default)s)",
-    )
-
-
-def _add_setup_flags(p: argparse.ArgumentParser) -> None:
-    g = p.add_argument_group("vehicle setup")
-    g.add_argument(
-        "--rate",
-        type=_rate,
-        action="append",
-        default=[],
-        metavar="MESSAGE=HZ",
-        help="telemetry rate in messages per simulated second, repeatable, 0 disables; defaults: "
-        + ", ".join(f"{k}={v:g}" for k, v in DEFAULT_RATES_HZ.items()),
-    )
-    g.add_argument(
-        "--home",
-        type=lambda s: _floats(s, 3, "--home"),
-        default=DEFAULT_HOME,
-        metavar="LAT,LON,ALT",
-        help="home = local NED origin: latitude deg, longitude deg, altitude m AMSL "
-        f"(default: {','.join(f'{v:g}' for v in DEFAULT_HOME)})",
+        "--max-catchup-s",
+        type=float,
+        default=0.25,
+        metavar="S",
+        help="simulated s the loop may fall behind (a descheduled process) and catch up in a burst; "
+        "beyond, simulated time pauses (a counted slip), so a client following vehicle time never "
+        "misses more than this; smaller is more faithful, larger holds high K on a loaded machine "
+        "(default: %(default)s, well under the offboard-loss timeout)",
     )
     g.add_argument(
         "--duration-s",
@@ -147,6 +128,34 @@ def _add_setup_flags(p: argparse.ArgumentParser) -> None:
         metavar="S",
         default=0.0,
         help="print a status line to stderr every this many wall seconds; 0 = never (default: %(default)s)",
+    )
+
+
+def _add_setup_flags(p: argparse.ArgumentParser) -> None:
+    g = p.add_argument_group("vehicle setup")
+    g.add_argument(
+        "--home",
+        type=lambda s: _floats(s, 3, "--home"),
+        default=DEFAULT_HOME,
+        metavar="LAT,LON,ALT",
+        help="home = local NED origin: latitude deg, longitude deg, altitude m AMSL "
+        f"(default: {','.join(f'{v:g}' for v in DEFAULT_HOME)})",
+    )
+    g.add_argument(
+        "--seed",
+        type=int,
+        metavar="N",
+        default=0,
+        help="seed of wind gusts, sensor noise and camera readings (default: %(default)s)",
+    )
+    g.add_argument(
+        "--rate",
+        type=_rate,
+        action="append",
+        default=[],
+        metavar="MESSAGE=HZ",
+        help="telemetry rate in messages per simulated second, repeatable, 0 disables; defaults: "
+        + ", ".join(f"{k}={v:g}" for k, v in DEFAULT_RATES_HZ.items()),
     )
     g.add_argument(
         "--vehicle-config",
@@ -277,6 +286,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         vehicle_id=args.vehicle_id,
         zenoh_listen=tuple(args.zenoh_listen),
         zenoh_connect=tuple(args.zenoh_connect),
+        max_catchup_s=args.max_catchup_s,
     )
 
 
@@ -313,32 +323,38 @@ def _status_line(server: Any) -> str:
     )
 
 
-def _install_signals(stop: threading.Event) -> None:
+def _install_signals(server: Any) -> None:
+    """SIGINT / SIGTERM stop the loop gracefully; a second SIGINT forces the exit."""
+    stopping = threading.Event()
+
     def handler(signum: int, _frame: FrameType | None) -> None:
-        if stop.is_set() and signum == signal.SIGINT:
+        if stopping.is_set() and signum == signal.SIGINT:
             raise KeyboardInterrupt
-        stop.set()
+        stopping.set()
+        server.request_stop()
 
     signal.signal(signal.SIGINT, handler)
     signal.signal(signal.SIGTERM, handler)
 
 
-def _serve(server: Any, args: argparse.Namespace, stop: threading.Event) -> int:
-    server.start()
-    next_status = time.monotonic() + args.status_interval_s
+def _serve(server: Any, args: argparse.Namespace) -> int:
+    """Run the loop in this (the main) thread: no second Python thread competes for the GIL."""
+
+    def status() -> None:
+        print(_status_line(server), file=sys.stderr, flush=True)
+
     try:
-        while not stop.wait(0.05):
-            if server.error is not None:
-                print(f"{PROG}: simulation failed: {server.error!r}", file=sys.stderr)
-                return 1
-            if args.duration_s and server.sim.t_s >= args.duration_s:
-                break
-            if args.status_interval_s and time.monotonic() >= next_status:
-                print(_status_line(server), file=sys.stderr, flush=True)
-                next_status += args.status_interval_s
+        server.run(
+            until_sim_s=args.duration_s or math.inf,
+            every_wall_s=args.status_interval_s,
+            on_tick=status if args.status_interval_s else None,
+        )
+    except Exception as exc:
+        print(f"{PROG}: simulation failed: {exc!r}", file=sys.stderr)
+        return 1
     finally:
-        server.stop()
-    print(_status_line(server), file=sys.stderr, flush=True)
+        server.close()
+    status()
     return 0
 
 
@@ -350,8 +366,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except (ValueError, OSError) as exc:
         print(f"{PROG}: error: {exc}", file=sys.stderr)
         return 2
-    stop = threading.Event()
-    _install_signals(stop)
+    _install_signals(server)
     print(
         f"{PROG}: {args.autopilot} vehicle on {args.mavlink} (local {server.mavlink_address[0]}:"
         f"{server.mavlink_address[1]}), speedup {args.speedup:g}",
@@ -359,9 +374,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         flush=True,
     )
     try:
-        return _serve(server, args, stop)
+        return _serve(server, args)
     except KeyboardInterrupt:
-        server.stop(timeout_s=1.0)
         print(f"{PROG}: forced exit", file=sys.stderr)
         return 130
 

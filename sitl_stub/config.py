@@ -126,6 +126,8 @@ class SitlConfig:
         models: the vehicle's models.
         vehicle_id: id in detection messages and the Zenoh key.
         zenoh_listen / zenoh_connect: Zenoh endpoints of the camera's session.
+        max_catchup_s: simulated seconds the loop may fall behind and catch up in a burst;
+            beyond, simulated time pauses (a counted slip), see sitl_stub.server.
     """
 
     mavlink: str = "udpout:127.0.0.1:14540"
@@ -141,6 +143,7 @@ class SitlConfig:
     vehicle_id: str = "uav1"
     zenoh_listen: tuple[str, ...] = ()
     zenoh_connect: tuple[str, ...] = ()
+    max_catchup_s: float = 0.25
 
     def __post_init__(self) -> None:
         if self.autopilot not in FLAVOURS:
@@ -165,6 +168,10 @@ class SitlConfig:
             raise ValueError(
                 f"SitlConfig.home must be LAT,LON,ALT within [-89, 89] deg, [-180, 180] deg and "
                 f"[-500, 9000] m AMSL, got {self.home!r}"
+            )
+        if not (math.isfinite(self.max_catchup_s) and self.physics_dt_s <= self.max_catchup_s <= 10.0):
+            raise ValueError(
+                f"SitlConfig.max_catchup_s must be in [physics_dt_s, 10] s, got {self.max_catchup_s!r}"
             )
         for ep in self.zenoh_listen:
             check_endpoint(ep, listen=True)

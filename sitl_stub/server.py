@@ -3,8 +3,11 @@
 Time: the simulation advances in fixed ``physics_dt_s`` steps so that simulated time runs
 ``speedup`` times faster than the wall clock (1 = real time). Between steps the loop waits in
 ``select`` on the MAVLink socket, so commands are handled as they arrive. If the machine
-cannot keep up, the simulation falls behind; when it is more than ``MAX_LAG_WALL_S`` behind,
-the clock is re-anchored (a *slip*, counted) instead of bursting to catch up. ``status()``
+cannot keep up (or the process is descheduled), the simulation falls behind; it catches up
+by at most ``SitlConfig.max_catchup_s`` of simulated time, beyond that the clock is
+re-anchored (a *slip*, counted): simulated time then pauses rather than jumping ahead in a
+burst the client could not react to, so a client that follows vehicle time never sees its
+control period stretched by more than that. ``status()``
 reports the speedup actually achieved.
 
 In-process use (tests, the demo)::
@@ -15,9 +18,11 @@ In-process use (tests, the demo)::
 
 from __future__ import annotations
 
+import math
 import select
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
@@ -29,9 +34,6 @@ from sitl_stub.config import SitlConfig
 from sitl_stub.dynamics import VehicleState
 from sitl_stub.link import UdpLink
 from sitl_stub.simulation import Simulation
-
-MAX_LAG_WALL_S = 0.1
-MAX_STEPS_PER_BATCH = 2000
 
 
 @dataclass(frozen=True)
@@ -72,6 +74,40 @@ def _copy(d: dict[Any, Any]) -> dict[Any, Any]:
         except RuntimeError:  # changed size during iteration: try again
             continue
     return {}
+
+
+class SimClock:
+    """Which simulated time the loop should have reached at a wall time (pure: times passed in).
+
+    Simulated time runs ``speedup`` times the wall clock from an anchor. A loop that has
+    fallen more than ``max_catchup_s`` behind catches up only that much: the rest is dropped
+    by moving the anchor (a slip), so simulated time pauses instead of jumping ahead.
+    """
+
+    def __init__(self, speedup: float, max_catchup_s: float, wall_s: float, sim_s: float = 0.0) -> None:
+        if not (speedup > 0 and max_catchup_s > 0):
+            raise ValueError(
+                f"SimClock needs speedup > 0 and max_catchup_s > 0, got {speedup}, {max_catchup_s}"
+            )
+        self.speedup, self.max_catchup_s = speedup, max_catchup_s
+        self.anchor = (wall_s, sim_s)
+        self.slips, self.slipped_s = 0, 0.0
+
+    def target(self, wall_s: float, sim_s: float) -> float:
+        """Simulated time to step up to at wall_s, the simulation being at sim_s."""
+        w0, s0 = self.anchor
+        t = s0 + self.speedup * (wall_s - w0)
+        if t - sim_s > self.max_catchup_s:
+            self.slips += 1
+            self.slipped_s += t - sim_s - self.max_catchup_s
+            t = sim_s + self.max_catchup_s
+            self.anchor = (wall_s, t)
+        return t
+
+    def wall_due(self, sim_s: float) -> float:
+        """Wall time at which simulated time sim_s is due."""
+        w0, s0 = self.anchor
+        return w0 + (sim_s - s0) / self.speedup
 
 
 class DetectionPublisher:
@@ -118,9 +154,7 @@ class SitlServer:
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
         self._wall_start = time.monotonic()
-        self._sim_anchor = (self._wall_start, 0.0)
-        self.slips = 0
-        self.slipped_s = 0.0
+        self.clock = SimClock(config.speedup, config.max_catchup_s, self._wall_start)
         self.error: BaseException | None = None
         if world is not None and (config.zenoh_listen or config.zenoh_connect):
             try:
@@ -170,27 +204,30 @@ class SitlServer:
         self.stop()
 
     # ----------------------------------------------------------------- the loop
-    def run(self) -> None:
-        """The blocking loop; returns when request_stop() / stop() is called."""
-        k, dt = self.config.speedup, self.config.physics_dt_s
+    def run(
+        self,
+        until_sim_s: float = math.inf,
+        every_wall_s: float = 0.0,
+        on_tick: Callable[[], None] | None = None,
+    ) -> None:
+        """The blocking loop, until request_stop() / stop() or simulated time until_sim_s.
+
+        on_tick, if given, is called from the loop every every_wall_s wall seconds (status lines).
+        """
+        dt = self.config.physics_dt_s
         self._wall_start = time.monotonic()
-        self._sim_anchor = (self._wall_start, self.sim.t_s)
-        while not self._stop.is_set():
+        self.clock = SimClock(self.config.speedup, self.config.max_catchup_s, self._wall_start, self.sim.t_s)
+        next_tick = self._wall_start + every_wall_s
+        while not self._stop.is_set() and self.sim.t_s < until_sim_s:
             now = time.monotonic()
-            wall0, sim0 = self._sim_anchor
-            target = sim0 + k * (now - wall0)
-            steps = 0
-            while self.sim.t_s + dt <= target + 1e-9 and steps < MAX_STEPS_PER_BATCH:
+            if on_tick is not None and now >= next_tick:
+                on_tick()
+                next_tick = max(next_tick + every_wall_s, now)
+            target = min(self.clock.target(now, self.sim.t_s), until_sim_s)
+            while self.sim.t_s + dt <= target + 1e-9 and not self._stop.is_set():
                 self._poll_input()
                 self._step_once()
-                steps += 1
-            behind_wall_s = (target - self.sim.t_s) / k
-            if behind_wall_s > MAX_LAG_WALL_S:
-                self.slips += 1
-                self.slipped_s += target - self.sim.t_s
-                self._sim_anchor = (time.monotonic(), self.sim.t_s)
-            wall0, sim0 = self._sim_anchor
-            wait_s = wall0 + (self.sim.t_s + dt - sim0) / k - time.monotonic()
+            wait_s = self.clock.wall_due(self.sim.t_s + dt) - time.monotonic()
             if wait_s > 0:
                 readable, _, _ = select.select([self.link.sock], [], [], min(wait_s, 0.05))
                 if readable:
@@ -230,8 +267,8 @@ class SitlServer:
             t_s=sim.t_s,
             wall_s=wall,
             achieved_speedup=sim.t_s / wall if wall > 0 else 0.0,
-            slips=self.slips,
-            slipped_s=self.slipped_s,
+            slips=self.clock.slips,
+            slipped_s=self.clock.slipped_s,
             vehicle=sim.vehicle,
             battery=sim.battery,
             mode=ap.mode.name,

@@ -78,14 +78,24 @@ def _setpoint(gcs: UdpClient, x: float) -> None:
     )
 
 
-def test_offboard_loss_failsafe_fires(vehicle: SitlServer, gcs: UdpClient) -> None:
+def test_offboard_loss_failsafe_fires(gcs: UdpClient, gcs_port: int) -> None:
+    # speedup 2: the 1 s (simulated) timeout is 0.5 s of wall time, far above this test's 50 ms stream period
+    vehicle = SitlServer(SitlConfig(mavlink=f"udpout:127.0.0.1:{gcs_port}", speedup=2.0)).start()
+    try:
+        _fly_offboard_then_stop(vehicle, gcs)
+    finally:
+        vehicle.stop()
+    assert vehicle.error is None
+
+
+def _fly_offboard_then_stop(vehicle: SitlServer, gcs: UdpClient) -> None:
     assert gcs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == 0
     assert gcs.command(mavlink2.MAV_CMD_NAV_TAKEOFF, *([NAN] * 7)).result == 0
     loiter = px4_custom_mode(4, 3)
     assert gcs.wait_for("HEARTBEAT", 10.0, lambda m: m.custom_mode == loiter) is not None
     _setpoint(gcs, 2.0)
     assert gcs.command(mavlink2.MAV_CMD_DO_SET_MODE, 1, 6).result == 0
-    for _ in range(20):  # 20 Hz wall = 4 Hz simulated at speedup 5: above PX4's 2 Hz
+    for _ in range(20):  # 20 Hz wall = 10 Hz simulated at speedup 2: above PX4's 2 Hz
         _setpoint(gcs, 2.0)
         time.sleep(0.05)
     assert vehicle.status().mode == "OFFBOARD"
