@@ -175,6 +175,14 @@ def trainer_rate(config: TrainConfig, steps: int) -> tuple[float, float]:
     return result.counters.env_steps / wall, wall
 
 
+def print_latency(rows: list[dict[str, Any]]) -> None:
+    print(f"{'planner':<30} {'decisions':>9} {'p50 ms':>9} {'p99 ms':>9} {'mean ms':>9} {'p50/ours':>9} "
+          f"{'mean/ours':>9}")
+    for r in rows:
+        print(f"{r['name']:<30} {r['decisions']:>9} {r['p50_ms']:>9.3f} {r['p99_ms']:>9.3f} "
+              f"{r['mean_ms']:>9.3f} {r['p50_vs_ours']:>8.1f}x {r['mean_vs_ours']:>8.1f}x")
+
+
 def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--policy", default=None, help="exported policy folder (default: shipped ours-lstm)")
@@ -194,11 +202,7 @@ def main(argv: list[str] | None = None) -> int:
             folder, note = random_weights_policy(Path(tmp)), "random weights (no shipped ours-lstm)"
         print(f"decision latency: policy {note}; {args.worlds} worlds x up to {args.decisions} decisions")
         rows = latency(folder, args.planners, args.worlds, args.decisions)
-    print(f"{'planner':<30} {'decisions':>9} {'p50 ms':>9} {'p99 ms':>9} {'mean ms':>9} {'p50/ours':>9} "
-          f"{'mean/ours':>9}")
-    for r in rows:
-        print(f"{r['name']:<30} {r['decisions']:>9} {r['p50_ms']:>9.3f} {r['p99_ms']:>9.3f} "
-              f"{r['mean_ms']:>9.3f} {r['p50_vs_ours']:>8.1f}x {r['mean_vs_ours']:>8.1f}x")
+    print_latency(rows)
     config = TrainConfig.from_yaml(shipped_config("train_lstm"))
     n, T = config.envs_per_worker, config.rollout_steps
     print(f"\ntraining throughput (train_lstm.yaml: {n} worlds per worker, {T}-step rollouts); "

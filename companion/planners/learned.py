@@ -259,12 +259,6 @@ class LoadedPolicy:
         except PolicyError as exc:
             raise PolicyError(f"{self.folder}: {exc}") from None
 
-    def describe(self) -> str:
-        d = self.manifest.data
-        lat = d["lattice"]
-        return (f"{d['variant']} policy ({self.folder}), trained on lattice {lat['name']!r} with cells of "
-                f"{d['cell_m']:g} m, torch {d['torch_version']}")
-
 
 def _check_golden(policy: LoadedPolicy) -> None:
     path = _check_file(policy.manifest, GOLDEN_FILE)

@@ -49,7 +49,7 @@ from policies.train.checkpoint import (
     save_checkpoint,
 )
 from policies.train.config import TrainConfig
-from policies.train.monitor import Monitor
+from policies.train.monitor import Monitor, curves_markdown
 from policies.train.rollout import UpdateStats
 from policies.train.schedule import lr_at
 from policies.train.shared_adam import AdamState, adam_step
@@ -153,6 +153,10 @@ class Session:
                    "episodes": self.counters.episodes, "wall_time_s": self.counters.wall_time_s,
                    **self.monitor.close(self.lr)}
         (self.run_dir / "summary.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
+        c = self.counters
+        title = (f"# {self.config.name}: {c.env_steps} environment steps, {c.episodes} episodes, "
+                 f"{c.wall_time_s:.0f} s of training (sampled policy, {self.config.workers} workers)\n\n")
+        (self.run_dir / "curves.md").write_text(title + curves_markdown(self.monitor.csv_path))
         return TrainResult(self.run_dir, checkpoint, self.counters, summary)
 
 

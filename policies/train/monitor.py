@@ -10,7 +10,8 @@ per global update. Writes, under the run directory:
   ``train/return_mean`` averaged over ``log_every_s``; ``train/lr`` and
   ``throughput/env_steps_per_s``.
 * ``episodes.csv``: one row per finished episode (for curves without TensorBoard), appended
-  across resumes.
+  across resumes; ``curves_markdown`` bins it into the table a training note quotes
+  (``curves.md``, written when a start ends).
 
 The progress bar counts environment steps toward ``total_env_steps`` and shows the mean
 return and search efficiency of the last ``window`` episodes.
@@ -35,6 +36,31 @@ _LOSS_TAGS = {"loss": "loss/total", "policy_loss": "loss/policy", "value_loss": 
               "advantage_mean": "train/advantage_mean", "return_mean": "train/return_mean"}
 
 
+def curves_markdown(csv_path: Path, bins: int = 10) -> str:
+    """A markdown table of the training curves: episodes binned by environment steps, the mean
+    return, search efficiency, coverage, entropy reduction and episode length per bin."""
+    with csv_path.open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    if not rows:
+        return "no finished episodes yet\n"
+    steps = [int(r["env_steps"]) for r in rows]
+    top = max(steps)
+    width = max(1, -(-top // bins))
+    lines = ["| env steps | episodes | return | search efficiency (%) | coverage (%) | entropy reduction (%) "
+             "| steps / episode |", "|---|---|---|---|---|---|---|"]
+    keys = ("episode_return", "search_efficiency_pct", "coverage_pct", "entropy_reduction_pct", "steps")
+    for b in range(bins):
+        lo, hi = b * width, (b + 1) * width
+        sel = [r for r, s in zip(rows, steps, strict=True) if lo < s <= hi or (b == 0 and s == 0)]
+        if not sel:
+            continue
+        mean = {k: sum(float(r[k]) for r in sel) / len(sel) for k in keys}
+        lines.append(f"| {b * width}-{(b + 1) * width} | {len(sel)} | {mean['episode_return']:.2f} | "
+                     f"{mean['search_efficiency_pct']:.1f} | {mean['coverage_pct']:.1f} | "
+                     f"{mean['entropy_reduction_pct']:.1f} | {mean['steps']:.1f} |")
+    return "\n".join(lines) + "\n"
+
+
 class Monitor:
     """Progress bar + TensorBoard + CSV for one start of a run (module docstring).
 
@@ -53,6 +79,7 @@ class Monitor:
         self.writer = SummaryWriter(str(run_dir / "tb"))
         csv_path = run_dir / "episodes.csv"
         new = not csv_path.exists()
+        self.csv_path = csv_path
         self._csv_file = csv_path.open("a", newline="")
         self._csv = csv.writer(self._csv_file)
         if new:

@@ -9,12 +9,14 @@ import sys
 from pathlib import Path
 
 import pytest
+import torch
 import yaml
 
 from companion.cli import main
 from companion.planners.learned import load_policy
-from policies.train.a3c import Session, train
+from policies.train.a3c import Session, current_lr, train, worker_seed
 from policies.train.checkpoint import load_checkpoint
+from policies.train.monitor import EPISODE_FIELDS, curves_markdown
 from tests.learning.conftest import REPO, smoke_config
 
 
@@ -44,6 +46,7 @@ def test_tiny_run_checkpoints_logs_resumes_and_exports(tmp_path: Path) -> None:
     assert tags <= _tb_tags(run / "tb")
     assert (run / "episodes.csv").read_text().count("\n") > 1
     assert yaml.safe_load((run / "summary.yaml").read_text())["updates"] == first.counters.updates
+    assert "| env steps | episodes | return |" in (run / "curves.md").read_text()
 
     out = _companion("train", "train_smoke", "--run-dir", str(run), "--no-progress", "--resume",
                      "--total-env-steps", "512")
@@ -58,6 +61,28 @@ def test_tiny_run_checkpoints_logs_resumes_and_exports(tmp_path: Path) -> None:
     assert main(["export", str(run), "-o", str(tmp_path / "policy")]) == 0
     policy = load_policy(tmp_path / "policy")
     assert policy.recurrent and policy.manifest.data["training"]["updates"] == second.counters.updates
+
+
+def test_resume_restores_weights_optimizer_counters_and_lr(gru_checkpoint: Path, tmp_path: Path) -> None:
+    ckpt = load_checkpoint(gru_checkpoint)
+    config = dataclasses.replace(ckpt.config, run_dir=str(tmp_path / "resumed"), total_env_steps=10_000)
+    session = Session(config, gru_checkpoint, progress=False)
+    assert session.counters.env_steps == ckpt.counters.env_steps > 0 and session.counters.starts == 2
+    assert session.lr == pytest.approx(current_lr(config, ckpt.counters.env_steps))
+    assert session.lr < config.optim.lr, "the schedule continues from the saved step count, not from 0"
+    assert all(torch.equal(session.model.state_dict()[k], v) for k, v in ckpt.model.items())
+    assert int(session.adam.step) == int(ckpt.adam["step"]) == ckpt.counters.updates
+    assert session.seed_of(0) != worker_seed(config, 0, 0), "a resumed start draws fresh worlds"
+
+
+def test_curves_table_bins_the_episodes(tmp_path: Path) -> None:
+    path = tmp_path / "episodes.csv"
+    header = ",".join(EPISODE_FIELDS)
+    data = ((100, 1.0, 10.0), (150, 3.0, 30.0), (1000, 9.0, 90.0))
+    rows = [f"{s},0,{r},{e},10.0,20.0,5,1,10" for s, r, e in data]
+    path.write_text("\n".join([header, *rows]) + "\n")
+    table = curves_markdown(path, bins=2)
+    assert "| 0-500 | 2 | 2.00 | 20.0 |" in table and "| 500-1000 | 1 | 9.00 | 90.0 |" in table
 
 
 def test_a_run_dir_with_checkpoints_is_not_overwritten(gru_checkpoint: Path) -> None:
