@@ -96,28 +96,13 @@ def _write_mission(args: argparse.Namespace, zenoh_port: int) -> tuple[Path, dic
 def _start_sitl(
     args: argparse.Namespace, mav_port: int, zenoh_port: int, log_path: Path
 ) -> subprocess.Popen[bytes]:
-    cmd = [
-        sys.executable,
-        "-m",
-        "sitl_stub",
-        "--mavlink",
-        f"udpout:127.0.0.1:{mav_port}",
-        "--autopilot",
-        "px4",
-        "--speedup",
-        f"{args.speedup:g}",
-        "--world",
-        str(args.out / "world.npz"),
-        "--zenoh-connect",
-        f"tcp/127.0.0.1:{zenoh_port}",
-        "--seed",
-        str(args.seed),
-        "--status-interval-s",
-        "5",
-        "--sensor-config",
-        str(args.out / "sensor.yaml"),
-    ]
+    cmd = [sys.executable, "-m", "sitl_stub", "--mavlink", f"udpout:127.0.0.1:{mav_port}",
+           "--autopilot", "px4", "--speedup", f"{args.speedup:g}", "--world", str(args.out / "world.npz"),
+           "--zenoh-connect", f"tcp/127.0.0.1:{zenoh_port}", "--seed", str(args.seed),
+           "--status-interval-s", "5", "--sensor-config", str(args.out / "sensor.yaml")]
     with open(log_path, "wb") as log:
+        log.write((" ".join(cmd) + "\n").encode())
+        log.flush()
         return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
 
 

@@ -3,15 +3,20 @@
 A checkpoint is one ``.npz`` file: the belief's ``to_arrays()`` fields prefixed ``belief_``,
 plus ``version``, ``lattice_identity`` (the primitive library it was flown with), ``spent_j``
 (energy spent so far), ``vertex`` / ``node_ne_m`` (the lattice node), ``found_cells`` (K, 2) /
-``found_t_s`` (K,), ``decisions`` and ``t_vehicle_s``. It is written to a temporary file in
-the same folder, flushed to disk and renamed over the old one (``os.replace``), so a crash at
-any moment leaves either the previous or the new checkpoint, never a torn one.
-``companion run --resume`` loads it and continues without losing what was learned.
+``found_t_s`` (K,), ``decisions``, ``t_vehicle_s``, and ``battery_baseline_j`` / ``carried_j``
+(the battery's consumed-energy reading at arming and the spend carried into it, so that a
+resumed mission also counts what the battery drew after the checkpoint).
+
+It is written to a temporary file in the same folder, flushed to disk and renamed over the old
+one (``os.replace``), so a crash at any moment leaves either the previous or the new
+checkpoint, never a torn one. ``companion run --resume`` loads it and continues without losing
+what was learned.
 """
 
 from __future__ import annotations
 
 import io
+import math
 import os
 import tempfile
 from dataclasses import dataclass
@@ -46,6 +51,8 @@ class Checkpoint:
     found_t_s: FloatArray
     decisions: int
     t_vehicle_s: float
+    battery_baseline_j: float = math.nan
+    carried_j: float = 0.0
 
     def to_arrays(self) -> dict[str, Any]:
         arrays: dict[str, Any] = {f"belief_{k}": v for k, v in self.belief.to_arrays().items()}
@@ -59,6 +66,8 @@ class Checkpoint:
             found_t_s=np.asarray(self.found_t_s, dtype=np.float64).reshape(-1),
             decisions=np.array(self.decisions, dtype=np.int64),
             t_vehicle_s=np.array(self.t_vehicle_s),
+            battery_baseline_j=np.array(self.battery_baseline_j, dtype=np.float64),
+            carried_j=np.array(self.carried_j, dtype=np.float64),
         )
         return arrays
 
@@ -130,6 +139,8 @@ def load_checkpoint(path: Path) -> Checkpoint:
         times.astype(np.float64),
         int(_field(arrays, "decisions", path)),
         float(_field(arrays, "t_vehicle_s", path)),
+        float(arrays.get("battery_baseline_j", math.nan)),
+        float(arrays.get("carried_j", 0.0)),
     )
 
 

@@ -133,10 +133,11 @@ class MissionDaemon(DaemonCore):
             tlog_path=self.log_dir / "flight.tlog",
             signing_key_path=self.signing_key_path,
         )
+        events = self.link.events()  # subscribed now, before any await: CONNECTED cannot be missed
+        self.spawn(self._link_events(events), "link-events")
         await asyncio.get_running_loop().run_in_executor(self.io_executor, _warm_up_io)
         if starting is not None:
             await starting
-        self.spawn(self._link_events(), "link-events")
         self.spawn(self._detections(), "detections")
         self.spawn(self._monitor(), "monitor")
 
@@ -149,7 +150,7 @@ class MissionDaemon(DaemonCore):
         self.session.belief = ckpt.belief
         self.intake.restore_found(ckpt.found_cells, ckpt.found_t_s)
         self.session.decisions = ckpt.decisions
-        self.carried_j = ckpt.spent_j
+        self.resumed_from = ckpt
         log.info(
             "resumed from %s: %d decisions, %.0f J spent, %d targets found",
             path,

@@ -15,7 +15,7 @@ import asyncio
 import contextlib
 import logging
 import time
-from collections.abc import Coroutine
+from collections.abc import AsyncIterator, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -26,8 +26,9 @@ from companion.belief import BeliefMap
 from companion.mission.assets import MissionAssets
 from companion.mission.checkpoint import Checkpoint, save_checkpoint
 from companion.mission.detections_intake import DetectionIntake, write_record
-from companion.mission.energy_monitor import EnergyMonitor
+from companion.mission.energy_monitor import EnergyMonitor, resumed_spend_j
 from companion.mission.link import MavlinkLink
+from companion.mission.mav_types import LinkEvent
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
 from companion.mission.search_loop import SearchSession
@@ -71,7 +72,7 @@ class DaemonCore:
         self.resume = resume
         self.signing_key_path = signing_key_path
         self._build_cores()
-        self.carried_j = 0.0
+        self.resumed_from: Checkpoint | None = None
         self.link: MavlinkLink | None = None
         self.bridge: ZenohBridge | None = None
         self.mlog: MissionLog | None = None
@@ -151,6 +152,13 @@ class DaemonCore:
         with contextlib.suppress(asyncio.CancelledError, TimeoutError, Exception):
             await asyncio.wait_for(task, self.config.timeouts.shutdown_grace_s)
 
+    def carried_j(self, consumed_now_j: float) -> float:
+        """Spend carried into this run at arming (J): 0, or a resumed mission's (see resumed_spend_j)."""
+        c = self.resumed_from
+        if c is None:
+            return 0.0
+        return resumed_spend_j(c.spent_j, c.battery_baseline_j, c.carried_j, consumed_now_j)
+
     def _on_transition(self, tr: Transition) -> None:
         log.info("mission: %s -> %s (%s)", tr.source.value, tr.target.value, tr.reason)
         if self.mlog is not None:
@@ -163,11 +171,9 @@ class DaemonCore:
             write_record(self._record_fh, payload)
 
     # ------------------------------------------------------------------ background tasks
-    async def _link_events(self) -> None:
+    async def _link_events(self, events: AsyncIterator[LinkEvent]) -> None:
         assert self.link is not None
-        from companion.mission.mav_types import LinkEvent
-
-        async for ev in self.link.events():
+        async for ev in events:
             self.event("link", link_event=ev.value, counters=self.link.counters.as_dict())
             if ev is LinkEvent.LOST:
                 self.link_back.clear()
@@ -265,6 +271,8 @@ class DaemonCore:
             times,
             self.session.decisions,
             self.t,
+            self.monitor.baseline_j,
+            self.monitor.carried_j,
         )
 
     def _saved(self, ckpt: Checkpoint, why: str, error: BaseException | None) -> None:

@@ -79,6 +79,11 @@ class EnergyMonitor:
     def started(self) -> bool:
         return self._baseline_j is not None
 
+    @property
+    def baseline_j(self) -> float:
+        """The battery's consumed energy at arming (J; nan before start)."""
+        return math.nan if self._baseline_j is None else self._baseline_j
+
     def observe_battery(self, consumed_j: float, t_s: float) -> None:
         """The battery's consumed energy since its boot (J), read at vehicle time t_s."""
         self._advance(t_s)
@@ -184,3 +189,13 @@ class EnergyMonitor:
             "left_j": self.left_j,
             "min_margin_j": self.min_margin_j if math.isfinite(self.min_margin_j) else math.nan,
         }
+
+
+def resumed_spend_j(spent_j: float, battery_baseline_j: float, carried_j: float,
+                    consumed_now_j: float) -> float:
+    """Spend to carry into a resumed mission (J): the checkpoint's, or more when the battery (same count,
+    not restarted) says more was drawn since the checkpointed mission armed -- e.g. after the checkpoint."""
+    since = consumed_now_j - battery_baseline_j
+    if math.isfinite(since) and since >= 0:
+        return max(spent_j, carried_j + since)
+    return spent_j

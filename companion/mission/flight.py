@@ -26,6 +26,8 @@ from companion.mission.state_machine import (
     preflight_problems,
     reassess,
 )
+from companion.mission.stream_task import stream_setpoints
+from companion.mission.streamer import Setpoint
 from companion.mission.trajectory import HoldSegment
 
 S = MissionState
@@ -55,7 +57,7 @@ class FlightController(SearchPhases):
         await self.link.request_telemetry(TELEMETRY_HZ)
         st = await self._telemetry_ready()
         if st.armed and st.in_air:
-            d.monitor.start(st.battery_consumed_j, d.carried_j)
+            d.monitor.start(st.battery_consumed_j, d.carried_j(st.battery_consumed_j))
             self.to(S.STARTING_OFFBOARD, "vehicle already flying (resumed mission)")
             mode = "resume"
         else:
@@ -90,7 +92,7 @@ class FlightController(SearchPhases):
         d = self.d
         st = self.link.state
         self.to(S.ARMING, f"preflight ok: battery {st.battery_remaining_pct:.0f} %, home set")
-        d.monitor.start(st.battery_consumed_j, d.carried_j)
+        d.monitor.start(st.battery_consumed_j, d.carried_j(st.battery_consumed_j))
         await self.link.arm()
         self.to(S.TAKING_OFF, f"armed; climbing to {self.alt:g} m")
         await self.link.takeoff(self.alt)
@@ -168,25 +170,14 @@ class FlightController(SearchPhases):
         )
 
     async def _stream(self) -> None:
-        """Send one setpoint every 1 / rate_hz vehicle s, on an absolute schedule."""
+        """The setpoint stream (``stream_task``); geofence clamps are logged now and then."""
         d = self.d
-        period = 1.0 / self.cfg.stream.rate_hz
-        d.gaps.start_run()
-        next_t = d.t
-        last_clamps = d.streamer.clamps
-        while True:
-            now = d.t
-            sp = d.streamer.setpoint_at(now)
-            self.link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-            d.gaps.sent_at(now)
-            if sp.clamped and d.streamer.clamps - last_clamps >= 1 and d.streamer.clamps % 50 == 1:
+
+        def sent(t_s: float, sp: Setpoint) -> None:
+            if sp.clamped and d.streamer.clamps % 50 == 1:
                 d.event("geofence", clamps=d.streamer.clamps, pos_ned_m=sp.pos_ned_m)
-            last_clamps = d.streamer.clamps
-            next_t += period
-            if next_t < now:
-                d.gaps.overruns += 1
-                next_t = now + period
-            await self.link.sleep_vehicle(max(next_t - d.t, 0.0))
+
+        await stream_setpoints(self.link, d.streamer, d.gaps, self.cfg.stream.rate_hz, sent)
 
     async def _transit(self) -> None:
         d = self.d

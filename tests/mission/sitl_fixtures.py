@@ -15,17 +15,21 @@ import os
 import socket
 import subprocess
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.mission.status import MissionStatus, decode_status
 from companion.worlds import WorldConfig, generate_world, save_world
 from sitl_stub.config import SitlConfig
 from sitl_stub.server import SitlServer
 from tests.conftest import free_port
 from tests.mission.mission_helpers import CELL_M, SMALL_AREA
+from tests.mission.udp_relay import UdpRelay
 
 SPEEDUP = 4.0  # measured: the whole rig holds 50 Hz with < 100 ms vehicle-time gaps on 2 loaded cores
 WORLD_SEED = 9
@@ -58,12 +62,15 @@ class MissionRig:
         folder: Path,
         *,
         speedup: float = SPEEDUP,
-        budget_j: float = 22_000.0,
+        budget_j: float = 18_000.0,
         mission: dict[str, Any] | None = None,
         sitl: dict[str, Any] | None = None,
+        relay: bool = False,
     ) -> None:
         self.folder = folder
-        self.mav_port = free_port(socket.SOCK_DGRAM)
+        self.mav_port = free_port(socket.SOCK_DGRAM)  # the daemon listens here
+        self.relay = UdpRelay(self.mav_port) if relay else None
+        vehicle_sends_to = self.relay.vehicle_port if self.relay is not None else self.mav_port
         self.zenoh_port = free_port(socket.SOCK_STREAM)
         cfg = WorldConfig(rows=12, cols=12, cell_m=CELL_M, origin_n_m=-5.0, origin_e_m=-5.0)
         self.world = generate_world(WORLD_SEED, cfg)
@@ -83,7 +90,7 @@ class MissionRig:
         self.mission_path = folder / "mission.yaml"
         self.mission_path.write_text(yaml.safe_dump(data))
         self.config = SitlConfig(
-            mavlink=f"udpout:127.0.0.1:{self.mav_port}",
+            mavlink=f"udpout:127.0.0.1:{vehicle_sends_to}",
             speedup=speedup,
             seed=3,
             zenoh_connect=(f"tcp/127.0.0.1:{self.zenoh_port}",),
@@ -116,6 +123,8 @@ class MissionRig:
         return server
 
     def __enter__(self) -> MissionRig:
+        if self.relay is not None:
+            self.relay.start()
         self.server.start()
         return self
 
@@ -124,6 +133,8 @@ class MissionRig:
             self.proc.kill()
             self.proc.wait()
         self.server.stop()
+        if self.relay is not None:
+            self.relay.stop()
 
     def daemon_cmd(self, *extra: str) -> list[str]:
         return [
@@ -150,3 +161,36 @@ class MissionRig:
         out, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
         self.last_stdout = out
         return subprocess.CompletedProcess(proc.args, proc.returncode, out, "")
+
+
+class StatusWatcher:
+    """Follows the daemon's live status on Zenoh (a peer connected to the daemon's endpoint)."""
+
+    def __init__(self, zenoh_port: int, vehicle_id: str = "uav1") -> None:
+        from companion.zenoh_session import open_session
+
+        self.latest: MissionStatus | None = None
+        self.states: list[str] = []
+        self._session = open_session(connect=[f"tcp/127.0.0.1:{zenoh_port}"])
+        self._sub = self._session.declare_subscriber(f"uav/{vehicle_id}/mission/status", self._on)
+
+    def _on(self, sample: Any) -> None:
+        st = decode_status(sample.payload.to_bytes())
+        self.latest = st
+        if not self.states or self.states[-1] != st.state:
+            self.states.append(st.state)
+
+    def wait_for(
+        self, predicate: Callable[[MissionStatus], bool], timeout_s: float, what: str
+    ) -> MissionStatus:
+        deadline = time.monotonic() + timeout_s
+        while time.monotonic() < deadline:
+            st = self.latest
+            if st is not None and predicate(st):
+                return st
+            time.sleep(0.02)
+        raise AssertionError(f"status never showed {what} within {timeout_s} s (states {self.states})")
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._session.close()

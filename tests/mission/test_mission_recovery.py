@@ -1,0 +1,109 @@
+"""Recovery, end to end on an ArduPilot-flavoured SITL: a radio dropout mid-search, then a daemon crash.
+
+1. The link goes silent (a UDP relay drops everything) longer than the heartbeat timeout: the
+   daemon must stop planning and streaming (the autopilot's offboard-loss failsafe takes over),
+   and when the heartbeats come back re-assess and resume the search.
+2. The daemon is then killed (SIGKILL: no shutdown at all) and started again with ``--resume``:
+   it must find the vehicle flying and keep what the checkpoint holds (belief, decisions, spend).
+3. The operator stops the resumed mission (SIGTERM): the search ends, the vehicle returns home,
+   lands and disarms.
+"""
+
+from __future__ import annotations
+
+import json
+import shutil
+import signal
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.mission.checkpoint import load_checkpoint
+from companion.mission.mission_log import read_log
+from tests.mission.sitl_fixtures import DAEMON_WALL_TIMEOUT_S, MissionRig, StatusWatcher
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+HEARTBEAT_TIMEOUT_S = 1.0
+DROPOUT_WALL_S = 2.5
+
+
+@pytest.fixture
+def rig(tmp_path: Path) -> Iterator[MissionRig]:
+    mission = {
+        "timeouts": {"heartbeat_s": HEARTBEAT_TIMEOUT_S, "link_lost_give_up_s": 60.0},
+        "checkpoint_interval_s": 2.0,
+    }
+    with MissionRig(
+        tmp_path, relay=True, budget_j=24_000.0, mission=mission, sitl={"autopilot": "ardupilot"}
+    ) as r:
+        yield r
+
+
+def test_link_dropout_then_crash_resume_and_operator_stop(rig: MissionRig) -> None:
+    assert rig.relay is not None
+    watcher = StatusWatcher(rig.zenoh_port)
+    try:
+        rig.start_daemon()
+        watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
+        rig.relay.blocked.set()  # the radio drops out
+        watcher_states_before = len(watcher.states)
+        time.sleep(DROPOUT_WALL_S)
+        rig.relay.blocked.clear()
+        watcher.wait_for(lambda s: s.state == "searching" and s.link == "up", 120, "searching again")
+        assert rig.relay.dropped > 0 and len(watcher.states) > watcher_states_before
+        resumed_at = watcher.latest.decisions if watcher.latest else 0
+        watcher.wait_for(lambda s: s.decisions >= resumed_at + 2, 120, "two more decisions")
+        time.sleep(1.0)  # a periodic checkpoint after the resumed decisions (every 2 s of vehicle time)
+        assert rig.proc is not None
+        rig.proc.send_signal(signal.SIGKILL)  # the daemon crashes: nothing is flushed, no report
+        rig.proc.wait(30)
+        shutil.copy(rig.log_dir / "checkpoint.npz", rig.folder / "at_crash.npz")
+        assert not (rig.log_dir / "report.json").exists()
+        crashed_at = load_checkpoint(rig.folder / "at_crash.npz").decisions
+        watcher.latest = None  # forget the crashed daemon's last status
+        proc = rig.start_daemon("--resume")
+        watcher.wait_for(lambda s: s.state == "searching" and s.decisions > crashed_at, 120, "resumed search")
+        proc.send_signal(signal.SIGTERM)  # the operator ends the mission: return home and land
+        stdout, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
+    finally:
+        watcher.close()
+    assert proc.returncode == 0, stdout[-3000:]
+    _assert_link_loss_handled(rig)
+    _assert_resumed_without_loss(rig)
+
+
+def _assert_link_loss_handled(rig: MissionRig) -> None:
+    events = read_log(rig.log_dir / "mission.jsonl")
+    targets = [e["to"] for e in events if e["event"] == "transition"]
+    i = targets.index("link_lost")
+    assert targets[i - 1] == "searching"
+    assert targets[i + 1 : i + 4] == ["starting_offboard", "transit", "searching"]
+    links = [e["link_event"] for e in events if e["event"] == "link"]
+    assert links[:3] == ["connected", "lost", "reconnected"]
+    reassess = next(e for e in events if e["event"] == "reassess")
+    assert reassess["verdict"] == "resume" and reassess["in_air"] is True
+    # while the link was down nothing was streamed: the vehicle's own failsafe flew it
+    lost_t = next(e["t_vehicle_s"] for e in events if e.get("link_event") == "lost")
+    back_t = next(e["t_vehicle_s"] for e in events if e.get("link_event") == "reconnected")
+    arrivals = np.asarray(rig.setpoint_arrivals_s)
+    assert not np.any((arrivals > lost_t + 0.5) & (arrivals < back_t))
+
+
+def _assert_resumed_without_loss(rig: MissionRig) -> None:
+    report = json.loads((rig.log_dir / "report.json").read_text())
+    assert report["mission"]["resumed"] is True and report["mission"]["autopilot"] == "ardupilot"
+    assert report["outcome"] == "aborted_by_operator" and "SIGINT/SIGTERM" in report["reason"]
+    assert [t["to"] for t in report["transitions"]][:3] == ["preflight", "starting_offboard", "transit"]
+    assert "already flying" in report["transitions"][1]["reason"]
+    status = rig.server.status()
+    assert not status.armed and status.landed_state == 1
+    crash = load_checkpoint(rig.folder / "at_crash.npz")
+    final = load_checkpoint(rig.log_dir / "checkpoint.npz")
+    assert np.all(final.belief.coverage >= crash.belief.coverage)  # every reading before the crash kept
+    assert final.belief.coverage.sum() > crash.belief.coverage.sum()
+    assert report["decisions"] > crash.decisions >= 4
+    assert report["energy"]["spent_j"] > crash.spent_j
+    assert report["energy"]["reserve_held"] is True
