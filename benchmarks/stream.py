@@ -124,9 +124,10 @@ def _print(results: dict[str, dict[str, float]], rate_hz: float) -> None:
     cols = ("sent", "p50 ms", "p99 ms", "max ms", "gap ms")
     print(f"{'phase':<36} " + " ".join(f"{c:>8}" for c in cols) + f" {'p99 ratio':>10}")
     for name, r in results.items():
-        keys = ("setpoints", "jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms", "max_gap_vehicle_ms")
+        keys = ("jitter_p50_ms", "jitter_p99_ms", "jitter_max_ms", "max_gap_vehicle_ms")
         ratio = r["jitter_p99_ms"] / base
-        print(f"{name:<36} " + " ".join(f"{r[k]:>8.2f}" for k in keys) + f" {ratio:>9.2f}x")
+        cells = " ".join(f"{r[k]:>8.2f}" for k in keys)
+        print(f"{name:<36} {r['setpoints']:>8.0f} {cells} {ratio:>9.2f}x")
 
 
 def main(argv: list[str] | None = None) -> int:

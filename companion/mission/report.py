@@ -114,7 +114,7 @@ def plot_report(
 
     o_n, o_e = grid.origin_ne_m
     s_n, s_e = grid.size_m
-    fig, ax = plt.subplots(figsize=(7, 6), dpi=110)
+    fig, ax = plt.subplots(figsize=(7, 6.8), dpi=110)
     try:
         img = ax.imshow(
             prob,
@@ -155,7 +155,7 @@ def plot_report(
         ax.set_xlabel("east (m)")
         ax.set_ylabel("north (m)")
         ax.set_title(title)
-        ax.legend(loc="upper right", fontsize=8)
+        ax.legend(loc="upper center", bbox_to_anchor=(0.5, -0.12), ncol=2, fontsize=8, facecolor="0.6")
         ax.set_aspect("equal")
         fig.tight_layout()
         fig.savefig(path)

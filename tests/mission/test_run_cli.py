@@ -70,3 +70,19 @@ def test_help_lists_run_and_validate(capsys: pytest.CaptureFixture[str]) -> None
         main(["--help"])
     out = capsys.readouterr().out
     assert "run " in out and "validate" in out
+
+
+def test_the_flight_path_imports_no_training_or_simulation_code() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys, companion.run_cli as r\n"
+        "from companion.configs import default_config_path\n"
+        "from companion.mission import daemon, flight, planner_worker\n"
+        "r.load(default_config_path('mission'))\n"
+        "print(sorted({m.split('.')[0] for m in sys.modules} & {'policies', 'sitl_stub', 'gymnasium'}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True,
+                         timeout=120)
+    assert out.stdout.strip() == "[]"
