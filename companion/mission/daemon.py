@@ -94,6 +94,8 @@ class MissionDaemon(DaemonCore):
                 self.sm.finish(MissionOutcome.FAILED, "forced stop (second SIGINT)", self.t)
         except Exception as exc:
             log.exception("mission failed")
+            if self.sm.airborne:  # we were flying it: do not leave it to the offboard-loss failsafe alone
+                await self.hold_vehicle(f"mission failed: {exc}")
             if self.sm.outcome is None:
                 self.sm.finish(MissionOutcome.FAILED, f"{type(exc).__name__}: {exc}", self.t)
         finally:
@@ -182,9 +184,6 @@ class MissionDaemon(DaemonCore):
             ["flight"] if "flight" in self._tasks else []
         ):
             await self.cancel(name, "mission shutdown")
-        if self.link is not None and self.sm.airborne and self.force_requested.is_set():
-            with contextlib.suppress(Exception):
-                await asyncio.wait_for(self.link.hold(), 1.0)
         if self.sm.outcome is None:
             self.sm.finish(MissionOutcome.FAILED, "the flight ended without an outcome", self.t)
         self.write_checkpoint("final")

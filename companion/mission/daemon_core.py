@@ -152,6 +152,18 @@ class DaemonCore:
         with contextlib.suppress(asyncio.CancelledError, TimeoutError, Exception):
             await asyncio.wait_for(task, self.config.timeouts.shutdown_grace_s)
 
+    async def hold_vehicle(self, why: str, timeout_s: float = 2.0) -> bool:
+        """Best effort: tell the autopilot to hold position (PX4 AUTO.LOITER, ArduPilot BRAKE)."""
+        if self.link is None:
+            return False
+        try:
+            await asyncio.wait_for(self.link.hold(), timeout_s)
+        except Exception as exc:  # CommandError, timeout, link down: logged, nothing else to do
+            self.event("hold", why=why, ok=False, error=str(exc))
+            return False
+        self.event("hold", why=why, ok=True)
+        return True
+
     def carried_j(self, consumed_now_j: float) -> float:
         """Spend carried into this run at arming (J): 0, or a resumed mission's (see resumed_spend_j)."""
         c = self.resumed_from

@@ -58,7 +58,7 @@ class FlightController(SearchPhases):
         st = await self._telemetry_ready()
         if st.armed and st.in_air:
             d.monitor.start(st.battery_consumed_j, d.carried_j(st.battery_consumed_j))
-            self.to(S.STARTING_OFFBOARD, "vehicle already flying (resumed mission)")
+            self.to(S.STARTING_OFFBOARD, "vehicle already flying: taken over where it is")
             mode = "resume"
         else:
             problems = preflight_problems(
@@ -117,14 +117,26 @@ class FlightController(SearchPhases):
                 )
                 return
             if why == "force":
-                self.finish(
-                    MissionOutcome.ABORTED_BY_OPERATOR, "forced stop (second SIGINT): vehicle told to hold"
-                )
+                await self._forced_stop()
                 return
             next_mode = await self._after_link_loss()
             if next_mode is None:
                 return
             mode = next_mode
+
+    async def _forced_stop(self) -> None:
+        """Second SIGINT: stop at once -- hold where it is, or let the autopilot finish a landing."""
+        if self.d.sm.state in (S.LANDING, S.DISARMING):
+            self.finish(
+                MissionOutcome.ABORTED_BY_OPERATOR,
+                "forced stop during the landing: the autopilot completes it",
+            )
+            return
+        held = await self.d.hold_vehicle("forced stop")
+        self.finish(
+            MissionOutcome.ABORTED_BY_OPERATOR,
+            "forced stop (second SIGINT): " + ("vehicle told to hold" if held else "hold command failed"),
+        )
 
     async def _supervised(self, coro: Any) -> str:
         """Run the airborne coroutine; 'done', or why it was cancelled: 'link', 'battery', 'force'."""

@@ -107,3 +107,25 @@ def _assert_resumed_without_loss(rig: MissionRig) -> None:
     assert report["decisions"] > crash.decisions >= 4
     assert report["energy"]["spent_j"] > crash.spent_j
     assert report["energy"]["reserve_held"] is True
+
+
+def test_battery_critical_aborts_to_land(tmp_path: Path) -> None:
+    from sitl_stub.battery import BatteryConfig
+    from sitl_stub.config import VehicleModels
+
+    # the pack starts just above the mission's critical 10 % (the autopilot's own thresholds below it)
+    models = VehicleModels(
+        battery=BatteryConfig(start_pct=10.6, low_pct=5.0, critical_pct=3.0, emergency_pct=2.0)
+    )
+    with MissionRig(tmp_path, budget_j=60_000.0, sitl={"models": models}) as rig:
+        out = rig.run_daemon()
+        assert out.returncode == 1, out.stdout[-3000:]  # not a normal landing at home
+        report = json.loads((rig.log_dir / "report.json").read_text())
+        assert report["outcome"] == "aborted_battery_critical"
+        targets = [t["to"] for t in report["transitions"]]
+        assert targets[-3:] == ["landing", "disarming", "done"] and "returning" not in targets
+        assert report["vehicle"]["battery_pct"] <= 10.0
+        status = rig.server.status()
+        assert not status.armed and status.landed_state == 1
+        events = read_log(rig.log_dir / "mission.jsonl")
+        assert any(e["event"] == "battery" and e["critical"] for e in events)
