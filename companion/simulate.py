@@ -31,9 +31,14 @@ FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
-# 72 primitives of the paper-scale lattice at its mean edge energy (~0.83 kJ): the reference's
-# "about 72 primitives per episode".
-DEFAULT_BUDGET_J = 60_000.0
+# The default battery for the paper-scale setting (30 x 30 cells of 1 m, paper lattice, 5 x 5
+# footprint): 40 kJ, about 180 s of flight, lets a boustrophedon lawnmower cover ~80 % of the
+# area -- the paper's regime (its Table 1 coverage is 66-80 %), where the battery cannot cover
+# everything and a good planner must choose where to look. Measured on seeds 100-115:
+# lawnmower 81 % coverage / 76 % search efficiency, coverage planner 85 / 75, DP 86 / 85.
+# (At 60 kJ, ~60 primitives, the lawnmower covers 98 % and finds 93 % of the targets: every
+# planner converges on "look everywhere" and the comparison says little.)
+DEFAULT_BUDGET_J = 40_000.0
 
 
 @dataclass(frozen=True)

@@ -8,7 +8,7 @@ invalid_action: noop            # noop: fly nothing, charge reward.invalid_actio
 world_files: []                 # world files to cycle through; empty: generate a world per episode
 
 search:                         # companion.simulate.SearchConfig
-  budget_j: 60000.0             # energy budget of one search (J): ~72 primitives of the paper lattice
+  budget_j: 40000.0             # energy budget of one search (J); why 40 kJ: companion/simulate.py
   altitude_m: null              # search altitude (m above ground); null: the sensor's reference altitude
   found_threshold: 0.95         # belief at which a target cell counts as found
 

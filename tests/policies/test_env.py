@@ -12,7 +12,7 @@ from gymnasium.utils.env_checker import check_env
 from companion.observation import observation_from_context
 from companion.planners.base import PlanningContext
 from companion.search import EdgeTable
-from companion.simulate import SearchConfig
+from companion.simulate import DEFAULT_BUDGET_J, SearchConfig
 from companion.worlds import WorldConfig, generate_world, save_world
 from policies.env import ENV_ID, SearchEnv
 from policies.env_config import EnvConfig
@@ -42,7 +42,8 @@ def test_spaces_follow_the_lattice(table: EdgeTable, short_config: EnvConfig) ->
 def test_episode_runs_until_the_budget_is_spent(table: EdgeTable) -> None:
     env = SearchEnv(EnvConfig(), table=table)  # the paper's budget
     obs, info = env.reset(seed=3)
-    assert info["steps"] == 0 and info["budget_left_j"] == 60000.0 and obs["previous_action"].sum() == 0
+    assert info["steps"] == 0 and info["budget_left_j"] == DEFAULT_BUDGET_J
+    assert obs["previous_action"].sum() == 0
     rng = np.random.default_rng(0)
     total, steps, terms = 0.0, 0, 0.0
     while True:
@@ -57,9 +58,9 @@ def test_episode_runs_until_the_budget_is_spent(table: EdgeTable) -> None:
         if terminated:
             break
         assert not truncated
-    assert not info["action_mask"].any() and 40 < steps < 120
+    assert not info["action_mask"].any() and 25 < steps < 120
     assert info["budget_left_j"] < table.energy_j.max() and info["steps"] == steps
-    assert info["energy_used_j"] == pytest.approx(60000.0 - info["budget_left_j"])
+    assert info["energy_used_j"] == pytest.approx(DEFAULT_BUDGET_J - info["budget_left_j"])
     assert total == pytest.approx(terms)
     assert 0 <= info["found"] <= info["n_targets"]
     assert info["search_efficiency_pct"] == pytest.approx(100.0 * info["found"] / info["n_targets"])
