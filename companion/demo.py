@@ -16,6 +16,8 @@ mission's log folder (report.json, report.png, mission.jsonl, flight.tlog, ...).
 from __future__ import annotations
 
 import argparse
+import contextlib
+import os
 import signal
 import socket
 import subprocess
@@ -30,6 +32,7 @@ import yaml
 from companion.configs import default_config_path, load_yaml_mapping
 
 DEFAULT_SPEEDUP = 8.0
+REALTIME_PRIORITY = 10
 
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
@@ -53,6 +56,22 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
         default=default_config_path("mission"),
         help="mission file to start from (default: the shipped companion/configs/mission.yaml)",
     )
+
+
+def _realtime_allowed() -> bool:
+    """Whether this process may use SCHED_RR (tried on this thread, then given back)."""
+    try:
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(REALTIME_PRIORITY))
+        os.sched_setscheduler(0, os.SCHED_OTHER, os.sched_param(0))
+    except (OSError, AttributeError):
+        return False
+    return True
+
+
+def _sitl_realtime() -> None:
+    """preexec_fn of the SITL: the simulated vehicle must not fall behind (an autopilot has its own CPU)."""
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(REALTIME_PRIORITY))
 
 
 def _free_port(kind: int) -> int:
@@ -84,6 +103,8 @@ def _write_mission(args: argparse.Namespace, zenoh_port: int) -> tuple[Path, dic
     mission["log_dir"] = str(args.out.resolve() / "mission")
     if args.planner:
         mission["planner"] = {"name": args.planner, "params": {}}
+    if _realtime_allowed():  # on a machine that allows it, keep other load from delaying the stream
+        mission.setdefault("stream", {})["realtime_priority"] = REALTIME_PRIORITY
     if args.budget_j:
         mission.setdefault("energy", {})["budget_j"] = args.budget_j
     path = args.out / "mission.yaml"
@@ -103,7 +124,8 @@ def _start_sitl(
     with open(log_path, "wb") as log:
         log.write((" ".join(cmd) + "\n").encode())
         log.flush()
-        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT)
+        return subprocess.Popen(cmd, stdout=log, stderr=subprocess.STDOUT,
+                                preexec_fn=_sitl_realtime if _realtime_allowed() else None)
 
 
 def _stop(proc: subprocess.Popen[bytes]) -> None:

@@ -28,11 +28,17 @@ from companion.mission.checkpoint import Checkpoint, save_checkpoint
 from companion.mission.detections_intake import DetectionIntake, write_record
 from companion.mission.energy_monitor import EnergyMonitor, resumed_spend_j
 from companion.mission.link import MavlinkLink
-from companion.mission.mav_types import LinkEvent
+from companion.mission.mav_types import LinkEvent, VehicleState
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
 from companion.mission.search_loop import SearchSession
-from companion.mission.state_machine import MissionStateMachine, Transition
+from companion.mission.state_machine import (
+    UNDER_OUR_CONTROL,
+    MissionStateMachine,
+    ModeKind,
+    Transition,
+    classify_mode,
+)
 from companion.mission.status import MissionStatus
 from companion.mission.streamer import GapStats, Geofence, SetpointStreamer
 from companion.mission.zenoh_bridge import ZenohBridge
@@ -84,6 +90,8 @@ class DaemonCore:
         self.link_lost = asyncio.Event()
         self.link_back = asyncio.Event()
         self.battery_critical = asyncio.Event()
+        self.offboard_lost = asyncio.Event()
+        self._foreign_mode_passes = 0
         self.search_started = False
         self.report: dict[str, Any] = {}
         self.flight: Any = None
@@ -221,13 +229,8 @@ class DaemonCore:
             st = self.link.state
             now = self.t
             self.monitor.observe_battery(st.battery_consumed_j, now)
-            if (
-                self.sm.airborne
-                and not self.battery_critical.is_set()
-                and self.monitor.battery_critical(st.battery_remaining_pct)
-            ):
-                self.event("battery", critical=True, remaining_pct=st.battery_remaining_pct)
-                self.battery_critical.set()
+            self._watch_battery(st)
+            self._watch_mode(st)
             if now >= next_path and st.in_air:
                 self.path.append((now, st.position_ned_m[0], st.position_ned_m[1]))
                 next_path = now + PATH_PERIOD_S
@@ -239,6 +242,22 @@ class DaemonCore:
                     await self.write_checkpoint_async("periodic")
                 next_ckpt = now + self.config.checkpoint_interval_s
             await self.link.sleep_vehicle(MONITOR_PERIOD_S)
+
+    def _watch_battery(self, st: VehicleState) -> None:
+        if (self.sm.airborne and not self.battery_critical.is_set()
+                and self.monitor.battery_critical(st.battery_remaining_pct)):
+            self.event("battery", critical=True, remaining_pct=st.battery_remaining_pct)
+            self.battery_critical.set()
+
+    def _watch_mode(self, st: VehicleState) -> None:
+        """Flag OFFBOARD_LOST when the vehicle has left our mode on two passes in a row while we fly it."""
+        if self.sm.state not in UNDER_OUR_CONTROL or classify_mode(st.mode_name) is ModeKind.OURS:
+            self._foreign_mode_passes = 0
+            return
+        self._foreign_mode_passes += 1
+        if self._foreign_mode_passes == 2 and not self.offboard_lost.is_set():
+            self.event("offboard_lost", mode=st.mode_name, kind=classify_mode(st.mode_name).value)
+            self.offboard_lost.set()
 
     # ------------------------------------------------------------------ outputs
     def found(self) -> tuple[Any, Any]:

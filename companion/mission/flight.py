@@ -22,7 +22,9 @@ from companion.mission.flight_phases import SearchPhases
 from companion.mission.state_machine import (
     MissionOutcome,
     MissionState,
+    ModeKind,
     Reassessment,
+    classify_mode,
     preflight_problems,
     reassess,
 )
@@ -42,6 +44,7 @@ TELEMETRY_HZ = {
 }
 STREAM_WARMUP_S = 0.3  # setpoints streamed (vehicle s) before asking for offboard
 ALTITUDE_TOLERANCE_M = 1.0
+MAX_RETAKES = 3  # offboard-loss failsafes the daemon recovers from before it stands back
 
 
 class FlightController(SearchPhases):
@@ -119,7 +122,7 @@ class FlightController(SearchPhases):
             if why == "force":
                 await self._forced_stop()
                 return
-            next_mode = await self._after_link_loss()
+            next_mode = await (self._after_offboard_loss() if why == "offboard" else self._after_link_loss())
             if next_mode is None:
                 return
             mode = next_mode
@@ -139,10 +142,15 @@ class FlightController(SearchPhases):
         )
 
     async def _supervised(self, coro: Any) -> str:
-        """Run the airborne coroutine; 'done', or why it was cancelled: 'link', 'battery', 'force'."""
+        """Run the airborne coroutine; "done", or why it was cancelled: link, offboard, battery, force."""
         d = self.d
         task = d.spawn(coro, "airborne")
-        watch = {"link": d.link_lost, "battery": d.battery_critical, "force": d.force_requested}
+        watch = {
+            "link": d.link_lost,
+            "offboard": d.offboard_lost,
+            "battery": d.battery_critical,
+            "force": d.force_requested,
+        }
         waits = {name: asyncio.ensure_future(ev.wait()) for name, ev in watch.items()}
         try:
             done, _ = await asyncio.wait({task, *waits.values()}, return_when=asyncio.FIRST_COMPLETED)
@@ -178,8 +186,9 @@ class FlightController(SearchPhases):
         await self.link.sleep_vehicle(STREAM_WARMUP_S)
         await self.link.start_offboard()
         await self.link.wait_until(
-            lambda s: s.mode_name in ("OFFBOARD", "GUIDED"), d.wall_for(3.0) + 1.0, "offboard mode"
+            lambda s: classify_mode(s.mode_name) is ModeKind.OURS, d.wall_for(3.0) + 1.0, "offboard mode"
         )
+        d.offboard_lost.clear()  # ours again: an older flag (e.g. raised while the link was failing) is void
 
     async def _stream(self) -> None:
         """The setpoint stream (``stream_task``); geofence clamps are logged now and then."""
@@ -243,17 +252,53 @@ class FlightController(SearchPhases):
             return None
         await asyncio.sleep(d.wall_for(1.0))  # let fresh telemetry arrive
         st = self.link.state
+        return await self._resume_after(st, "link back", MissionOutcome.LINK_LOST)
+
+    async def _after_offboard_loss(self) -> str | None:
+        """The vehicle left our mode: take it back from a hold (an offboard-loss failsafe), a few times at
+        most; a return, a landing or a pilot's mode is not fought: stand back until it has landed."""
+        d = self.d
+        st = self.link.state
+        kind = classify_mode(st.mode_name)
+        d.offboard_lost.clear()
+        self.to(
+            S.OFFBOARD_LOST,
+            f"vehicle switched to {st.mode_name} ({kind.value}); planning and streaming stopped",
+        )
+        if kind is ModeKind.HOLD and self.retakes < MAX_RETAKES:
+            self.retakes += 1
+            why = f"retaking control from {st.mode_name} ({self.retakes} of {MAX_RETAKES})"
+            return await self._resume_after(st, why, MissionOutcome.TAKEN_OVER)
+        await self._stand_back(st.mode_name, kind)
+        return None
+
+    async def _stand_back(self, mode: str, kind: ModeKind) -> None:
+        who = "the autopilot" if kind is ModeKind.RETURN_OR_LAND else "the pilot / ground station"
+        try:
+            await self.link.wait_until(
+                lambda s: s.landed is True and not s.armed,
+                self.d.wall_for(self.cfg.timeouts.land_s),
+                "landed and disarmed",
+            )
+        except TimeoutError:
+            self.finish(
+                MissionOutcome.TAKEN_OVER, f"{who} took control ({mode}); still flying, the daemon stops"
+            )
+            return
+        self.to(S.DISARMING, f"landed and disarmed by {who}")
+        self.finish(MissionOutcome.TAKEN_OVER, f"{who} took control ({mode}) and landed the vehicle")
+
+    async def _resume_after(self, st: Any, why: str, on_ground: MissionOutcome) -> str | None:
+        """Re-assess and continue: the next airborne mode ('resume' / 'return'), or None (mission over)."""
         verdict = self._reassess(st)
         if verdict is Reassessment.ON_GROUND:
-            self.to(S.DISARMING, "vehicle on the ground after the link came back")
-            self.finish(
-                MissionOutcome.LINK_LOST, f"vehicle on the ground ({st.mode_name}) after the link came back"
-            )
+            self.to(S.DISARMING, f"{why}: vehicle on the ground")
+            self.finish(on_ground, f"{why}: vehicle on the ground ({st.mode_name})")
             return None
         if verdict is Reassessment.LAND:
-            await self._land_here(MissionOutcome.ABORTED_BATTERY_CRITICAL, "battery critical after link loss")
+            await self._land_here(MissionOutcome.ABORTED_BATTERY_CRITICAL, f"{why}: battery critical")
             return None
-        self.to(S.STARTING_OFFBOARD, f"link back, vehicle in {st.mode_name}: {verdict.value}")
+        self.to(S.STARTING_OFFBOARD, f"{why}, vehicle in {st.mode_name}: {verdict.value}")
         if verdict is Reassessment.RETURN:
             self.return_reason = self._stop_reason() or self._no_valid_reason()
         return "resume" if verdict is Reassessment.RESUME else "return"

@@ -46,6 +46,7 @@ class SearchPhases:
         self.planner_errors = 0
         self.planner_wall_s: list[float] = []
         self.left_at_home_j: float | None = None
+        self.retakes = 0  # times control was taken back after an offboard-loss failsafe
 
     @property
     def link(self) -> Any:

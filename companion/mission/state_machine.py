@@ -5,7 +5,9 @@ The nominal flight::
     CONNECTING -> PREFLIGHT -> ARMING -> TAKING_OFF -> STARTING_OFFBOARD -> TRANSIT -> SEARCHING
         -> RETURNING -> LANDING -> DISARMING -> DONE
 
-with the detours the daemon takes: LINK_LOST from any airborne state (and back to
+with the detours the daemon takes: OFFBOARD_LOST when the vehicle leaves our control mode
+(an autopilot failsafe or a pilot; back to STARTING_OFFBOARD when it merely holds, else the
+daemon stands back until it has landed: outcome TAKEN_OVER), LINK_LOST from any airborne state (and back to
 STARTING_OFFBOARD / RETURNING / LANDING after re-assessment), LANDING straight from any
 airborne state (battery critical, operator), DONE from anywhere (with an outcome). A resumed
 mission whose vehicle is already flying goes PREFLIGHT -> STARTING_OFFBOARD.
@@ -32,6 +34,7 @@ class MissionState(enum.Enum):
     LANDING = "landing"
     DISARMING = "disarming"
     LINK_LOST = "link_lost"
+    OFFBOARD_LOST = "offboard_lost"
     DONE = "done"
 
 
@@ -43,6 +46,7 @@ class MissionOutcome(enum.Enum):
     ABORTED_BATTERY_CRITICAL = "aborted_battery_critical"  # landed where it was
     ABORTED_BY_OPERATOR = "aborted_by_operator"  # SIGINT/SIGTERM: returned and landed (or forced)
     LINK_LOST = "link_lost"  # the link did not come back, or the vehicle was down
+    TAKEN_OVER = "taken_over"  # the pilot or the autopilot's own return / land took control: we stood back
     PREFLIGHT_FAILED = "preflight_failed"  # never took off
     FAILED = "failed"  # a command was refused / an internal error
 
@@ -63,12 +67,13 @@ ALLOWED: dict[MissionState, frozenset[MissionState]] = {
     S.ARMING: frozenset({S.TAKING_OFF, S.DISARMING}),
     S.TAKING_OFF: frozenset({S.STARTING_OFFBOARD, S.LANDING, S.LINK_LOST}),
     S.STARTING_OFFBOARD: frozenset({S.TRANSIT, S.RETURNING, S.LANDING, S.LINK_LOST}),
-    S.TRANSIT: frozenset({S.SEARCHING, S.RETURNING, S.LANDING, S.LINK_LOST}),
-    S.SEARCHING: frozenset({S.RETURNING, S.LANDING, S.LINK_LOST}),
-    S.RETURNING: frozenset({S.LANDING, S.LINK_LOST}),
+    S.TRANSIT: frozenset({S.SEARCHING, S.RETURNING, S.LANDING, S.LINK_LOST, S.OFFBOARD_LOST}),
+    S.SEARCHING: frozenset({S.RETURNING, S.LANDING, S.LINK_LOST, S.OFFBOARD_LOST}),
+    S.RETURNING: frozenset({S.LANDING, S.LINK_LOST, S.OFFBOARD_LOST}),
     S.LANDING: frozenset({S.DISARMING, S.LINK_LOST}),
     S.DISARMING: frozenset({S.LINK_LOST}),
     S.LINK_LOST: frozenset({S.STARTING_OFFBOARD, S.RETURNING, S.LANDING, S.DISARMING}),
+    S.OFFBOARD_LOST: frozenset({S.STARTING_OFFBOARD, S.LANDING, S.DISARMING, S.LINK_LOST}),
     S.DONE: frozenset(),
 }
 
@@ -189,3 +194,28 @@ def preflight_problems(
     if not home_set:
         problems.append("home position not set (HOME_POSITION)")
     return problems
+
+
+class ModeKind(enum.Enum):
+    """What the vehicle's flight mode says about who flies it."""
+
+    OURS = "ours"  # PX4 OFFBOARD / ArduPilot GUIDED: our setpoints
+    HOLD = "hold"  # holding position (an offboard-loss failsafe): we may take it back
+    RETURN_OR_LAND = "return_or_land"  # the autopilot brings it down by itself: stand back
+    PILOT = "pilot"  # any other mode: a pilot or ground station flies it: stand back
+
+
+UNDER_OUR_CONTROL = frozenset({MissionState.TRANSIT, MissionState.SEARCHING, MissionState.RETURNING})
+_HOLD_MODES = frozenset({"AUTO.LOITER", "BRAKE"})
+_DOWN_MODES = frozenset({"AUTO.RTL", "AUTO.LAND", "AUTO.PRECLAND", "RTL", "LAND", "SMART_RTL", "AUTO_RTL"})
+
+
+def classify_mode(mode_name: str) -> ModeKind:
+    """ModeKind of a mode name as the link reports it (e.g. "OFFBOARD", "AUTO.LOITER", "BRAKE")."""
+    if mode_name in ("OFFBOARD", "GUIDED"):
+        return ModeKind.OURS
+    if mode_name in _HOLD_MODES:
+        return ModeKind.HOLD
+    if mode_name in _DOWN_MODES:
+        return ModeKind.RETURN_OR_LAND
+    return ModeKind.PILOT

@@ -129,3 +129,33 @@ def test_battery_critical_aborts_to_land(tmp_path: Path) -> None:
         assert not status.armed and status.landed_state == 1
         events = read_log(rig.log_dir / "mission.jsonl")
         assert any(e["event"] == "battery" and e["critical"] for e in events)
+
+
+def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Path) -> None:
+    """The daemon process is frozen (SIGSTOP) long enough for PX4's offboard-loss failsafe to hold the
+    vehicle, but not for a link loss: once thawed it must notice, take control back and finish."""
+    with MissionRig(tmp_path, budget_j=16_000.0) as rig:
+        watcher = StatusWatcher(rig.zenoh_port)
+        try:
+            proc = rig.start_daemon()
+            watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
+            proc.send_signal(signal.SIGSTOP)
+            time.sleep(0.8)  # 3.2 s of vehicle time at 4x: beyond the 1 s failsafe, within the 3 s heartbeat
+            proc.send_signal(signal.SIGCONT)
+            stdout, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
+        finally:
+            watcher.close()
+        assert proc.returncode == 0, stdout[-3000:]
+        report = json.loads((rig.log_dir / "report.json").read_text())
+        targets = [t["to"] for t in report["transitions"]]
+        i = targets.index("offboard_lost")
+        assert targets[i - 1] == "searching" and targets[i + 1 : i + 4] == [
+            "starting_offboard",
+            "transit",
+            "searching",
+        ]
+        assert "retaking control from AUTO.LOITER" in report["transitions"][i + 1]["reason"]
+        assert (
+            report["outcome"] in ("returned_on_reserve", "completed") and report["vehicle"]["landed"] is True
+        )
+        assert "link_lost" not in targets

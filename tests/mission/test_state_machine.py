@@ -9,8 +9,10 @@ from companion.mission.state_machine import (
     MissionOutcome,
     MissionState,
     MissionStateMachine,
+    ModeKind,
     Reassessment,
     Transition,
+    classify_mode,
     preflight_problems,
     reassess,
 )
@@ -105,3 +107,37 @@ def test_preflight_problems_are_readable() -> None:
             autopilot_known=True, battery_pct=None, critical_pct=10.0, landed_state_known=True, home_set=True
         )[0]
     )
+
+
+@pytest.mark.parametrize(
+    ("mode", "kind"),
+    [
+        ("OFFBOARD", ModeKind.OURS),
+        ("GUIDED", ModeKind.OURS),
+        ("AUTO.LOITER", ModeKind.HOLD),
+        ("BRAKE", ModeKind.HOLD),
+        ("AUTO.RTL", ModeKind.RETURN_OR_LAND),
+        ("AUTO.LAND", ModeKind.RETURN_OR_LAND),
+        ("SMART_RTL", ModeKind.RETURN_OR_LAND),
+        ("POSCTL", ModeKind.PILOT),
+        ("LOITER", ModeKind.PILOT),
+        ("", ModeKind.PILOT),
+    ],
+)
+def test_mode_kinds(mode: str, kind: ModeKind) -> None:
+    assert classify_mode(mode) is kind
+
+
+def test_offboard_lost_detour() -> None:
+    sm = MissionStateMachine()
+    for state in NOMINAL[:6]:
+        sm.to(state, "", 0.0)
+    sm.to(S.OFFBOARD_LOST, "vehicle switched to AUTO.LOITER", 1.0)
+    sm.to(S.STARTING_OFFBOARD, "retaking control", 2.0)
+    with pytest.raises(IllegalTransitionError):
+        sm.to(S.OFFBOARD_LOST, "not flying our setpoints yet", 3.0)
+    sm.to(S.TRANSIT, "", 3.0)
+    sm.to(S.OFFBOARD_LOST, "vehicle switched to AUTO.RTL", 4.0)
+    sm.to(S.DISARMING, "landed by the autopilot", 5.0)
+    sm.finish(MissionOutcome.TAKEN_OVER, "the autopilot took control", 6.0)
+    assert not MissionOutcome.TAKEN_OVER.landed_normally
