@@ -292,8 +292,8 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
 
 def _server(args: argparse.Namespace) -> Any:
     from companion.sensor import SensorConfig, SensorModel
+    from companion.signing import load_signing_key
     from companion.worlds import load_world
-    from sitl_stub.link import load_signing_key
     from sitl_stub.server import SitlServer
 
     config = config_from_args(args)

@@ -17,7 +17,6 @@ import dataclasses
 import socket
 import time
 from dataclasses import dataclass
-from pathlib import Path
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -46,27 +45,6 @@ class LinkCounters:
 
     def as_dict(self) -> dict[str, int]:
         return dataclasses.asdict(self)
-
-
-def load_signing_key(path: str | Path) -> bytes:
-    """The 32-byte secret key in a file: 32 raw bytes, or 64 hex digits (whitespace ignored).
-
-    Raises ValueError naming the file and what is wrong with it.
-    """
-    p = Path(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise ValueError(f"signing key file {p}: cannot read ({exc.strerror or exc})") from None
-    if len(data) == 32:
-        return data
-    text = data.decode("ascii", errors="replace").strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    raise ValueError(f"signing key file {p}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes")
 
 
 class MavlinkCodec:

@@ -43,11 +43,12 @@ from typing import Any
 from companion.mission.link_events import LinkEventStream
 from companion.mission.link_health import LinkMonitor, LinkStatus
 from companion.mission.link_io import LinkIO
-from companion.mission.mav_codec import MavlinkCodec, load_signing_key, mavlink2
+from companion.mission.mav_codec import MavlinkCodec, mavlink2
 from companion.mission.mav_modes import HOLD_MODE, OFFBOARD_MODE, mode_params
 from companion.mission.mav_tlog import TlogWriter
 from companion.mission.mav_transport import open_transport, parse_url
 from companion.mission.mav_types import Autopilot, LinkCounters, LinkEvent, VehicleState
+from companion.signing import load_signing_key
 
 log = logging.getLogger(__name__)
 

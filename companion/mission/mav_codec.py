@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import os
 import time
-from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -32,27 +31,6 @@ from companion.mission.mav_types import LinkCounters
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
 ALWAYS_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
-
-
-def load_signing_key(path: Path) -> bytes:
-    """The 32-byte secret in a key file: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored).
-
-    Raises ValueError naming the file and what is wrong with it.
-    """
-    try:
-        data = Path(path).read_bytes()
-    except OSError as exc:
-        raise ValueError(f"signing key file {path}: cannot read it ({exc.strerror or exc})") from None
-    if len(data) == 32:
-        return data
-    text = data.decode("ascii", errors="replace").strip()
-    if len(text) == 64:
-        try:
-            return bytes.fromhex(text)
-        except ValueError:
-            pass
-    raise ValueError(f"signing key file {path}: expected 32 raw bytes or 64 hex digits, "
-                     f"got {len(data)} bytes")
 
 
 def signing_timestamp_now() -> int:

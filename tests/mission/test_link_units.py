@@ -16,10 +16,11 @@ from companion.mission import Autopilot, CommandError, LinkCounters, LinkEvent, 
 from companion.mission.link_commands import CommandChannel
 from companion.mission.link_health import LinkMonitor, LinkStatus
 from companion.mission.mav_clock import VehicleClock, stamp_of
-from companion.mission.mav_codec import MavlinkCodec, load_signing_key, mavlink2, signing_timestamp_now
+from companion.mission.mav_codec import MavlinkCodec, mavlink2, signing_timestamp_now
 from companion.mission.mav_modes import custom_mode_of, mode_name, mode_params, px4_custom_mode
 from companion.mission.mav_telemetry import TelemetryTracker
 from companion.mission.mav_tlog import TlogWriter
+from companion.signing import load_signing_key
 
 
 def _vehicle_codec(key: bytes | None = None) -> MavlinkCodec:

@@ -9,7 +9,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_stub.link import MavlinkCodec, load_signing_key, parse_mavlink_url
+from companion.signing import load_signing_key
+from sitl_stub.link import MavlinkCodec, parse_mavlink_url
 from tests.sitl.helpers import Client, acks, sim
 
 KEY = bytes(range(32))

@@ -1,0 +1,26 @@
+"""MAVLink 2 signing key files, shared by the companion's link and the SITL stub."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+
+def load_signing_key(path: str | Path) -> bytes:
+    """The 32-byte secret in a key file: 32 raw bytes, or 64 hex digits (surrounding whitespace ignored).
+
+    Raises ValueError naming the file and what is wrong with it.
+    """
+    p = Path(path)
+    try:
+        data = p.read_bytes()
+    except OSError as exc:
+        raise ValueError(f"signing key file {p}: cannot read it ({exc.strerror or exc})") from None
+    if len(data) == 32:
+        return data
+    text = data.decode("ascii", errors="replace").strip()
+    if len(text) == 64:
+        try:
+            return bytes.fromhex(text)
+        except ValueError:
+            pass
+    raise ValueError(f"signing key file {p}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes")
