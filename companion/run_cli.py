@@ -60,7 +60,7 @@ def load(path: Path) -> tuple[Any, Any]:
     try:
         config = load_mission(path)
         assets = load_assets(config)
-        planner = make_planner(config)
+        planner = make_planner(config, assets)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     problems = feasibility_problems(assets)

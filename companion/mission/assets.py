@@ -10,6 +10,7 @@ mission cannot fly as configured (e.g. a budget that cannot even reach the area 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -106,12 +107,27 @@ def load_assets(config: MissionConfig) -> MissionAssets:
     return MissionAssets(config, grid, lattice, table, sensor, prior, obstacles, seed)
 
 
-def make_planner(config: MissionConfig) -> Any:
-    """The configured planner (``companion.planners.registry``), reset with the mission's seed."""
+def make_planner(config: MissionConfig, assets: MissionAssets | None = None) -> Any:
+    """The configured planner (``companion.planners.registry``), reset with the mission's seed.
+
+    A ``policy`` parameter given as a relative path is resolved against the mission file's folder
+    (like every other path in it) when it exists there. With ``assets``, a planner that can check
+    itself against the mission (``check_compatible(lattice, grid)``, e.g. a learned policy pinned
+    to a lattice and cell size) is checked now, so a mismatch fails before takeoff.
+    """
     from companion.planners.registry import make_planner as registry_make
 
+    params = dict(config.planner.params)
+    policy = params.get("policy")
+    if isinstance(policy, str) and config.source is not None and not Path(policy).is_absolute():
+        candidate = config.source.parent / policy
+        if candidate.exists():
+            params["policy"] = str(candidate)
     try:
-        planner = registry_make(config.planner.name, dict(config.planner.params))
+        planner = registry_make(config.planner.name, params)
+        check = getattr(planner, "check_compatible", None)
+        if assets is not None and check is not None:
+            check(assets.lattice, assets.grid)
     except (KeyError, ValueError, TypeError) as exc:
         raise _fail(config, "planner", str(exc).strip("'\"")) from None
     planner.reset(config.search.seed)

@@ -49,7 +49,7 @@ def _worker_main(conn: Connection, config: MissionConfig) -> None:
         from companion.mission.assets import load_assets, make_planner
 
         assets = load_assets(config)
-        planner = make_planner(config)
+        planner = make_planner(config, assets)
     except Exception as exc:
         conn.send(("error", f"{type(exc).__name__}: {exc}"))
         return
