@@ -100,12 +100,15 @@ def test_mismatched_lattice_is_refused(gru_policy: Path, tmp_path: Path, edit: o
 def test_corrupt_module_is_refused(gru_policy: Path, tmp_path: Path) -> None:
     folder = _copy(gru_policy, tmp_path)
     data = bytearray((folder / "policy.pt").read_bytes())
-    data[len(data) // 2: len(data) // 2 + 64] = b"\0" * 64
+    # Damage the archive's central directory (its last bytes): zeroing bytes in the middle can
+    # land in a weight tensor that leaves the golden action unchanged, so the test would pass
+    # or fail with the trained weights.
+    data[-64:] = b"\0" * 64
     (folder / "policy.pt").write_bytes(bytes(data))
     with pytest.raises(PolicyError, match="SHA-256 differs"):
         load_policy(folder)
     _edit_manifest(folder, lambda m: m["files"].update({"policy.pt": sha256_file(folder / "policy.pt")}))
-    with pytest.raises(PolicyError, match=r"not a loadable TorchScript module|golden"):
+    with pytest.raises(PolicyError, match=r"not a loadable TorchScript module"):
         load_policy(folder)
 
 
