@@ -84,9 +84,15 @@ def _inject_when_searching(
         sub.undeclare()
 
 
+# The e2e test asserts gaps of at most 100 ms of vehicle time, i.e. 100 / K ms of wall time. At
+# K = 4 (the rig's default) a clean CI clone saw 106 ms once, with two training processes
+# loading both cores; at K = 2 the same guarantee leaves 50 ms of wall-time slack.
+E2E_SPEEDUP = 2.0
+
+
 @pytest.fixture
 def rig(tmp_path: Path) -> Iterator[MissionRig]:
-    with MissionRig(tmp_path) as r:
+    with MissionRig(tmp_path, speedup=E2E_SPEEDUP) as r:
         yield r
 
 
