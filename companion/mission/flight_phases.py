@@ -29,6 +29,10 @@ PLAN_GUARD_S = 0.1  # a decision must be ready this long (vehicle s) before the 
 HOME_TOLERANCE_M = 2.0  # close enough to home to land ...
 SETTLED_SPEED_M_S = 0.5  # ... and slow enough
 MAX_PLANNER_ERRORS = 3
+# Deadlines the planner may miss in a row before the search is given up: each miss flies a brake /
+# hover fallback, so a planner that can never keep up (e.g. DP at a high SITL speedup) would
+# otherwise hover the whole battery away.
+MAX_CONSECUTIVE_LATE = 20
 
 
 class SearchPhases:
@@ -43,6 +47,7 @@ class SearchPhases:
         self.search_t0: float | None = None
         self.return_reason: tuple[MissionOutcome, str] | None = None
         self.planner_late = 0
+        self.planner_late_run = 0
         self.planner_errors = 0
         self.planner_wall_s: list[float] = []
         self.left_at_home_j: float | None = None
@@ -91,7 +96,8 @@ class SearchPhases:
         while True:
             stop = self._stop_reason()
             if stop is not None:
-                self.return_reason = stop
+                # a reason set with the stop request (planner failures) names the real cause
+                self.return_reason = self.return_reason or stop
                 return
             d.refresh_energy()
             ctx = d.session.context()
@@ -155,9 +161,18 @@ class SearchPhases:
             timer.cancel()
         if fut not in done:
             self.planner_late += 1
+            self.planner_late_run += 1
             fut.add_done_callback(lambda f: f.exception())  # the late answer is discarded
             self._fallback("planner missed the deadline")
+            if self.planner_late_run >= MAX_CONSECUTIVE_LATE:
+                d.stop_requested.set()
+                self.return_reason = (
+                    MissionOutcome.FAILED,
+                    f"planner missed {self.planner_late_run} deadlines in a row: too slow for these "
+                    "primitives at this vehicle-clock rate",
+                )
             return None
+        self.planner_late_run = 0
         self.planner_wall_s.append(loop.time() - t_wall)
         try:
             return int(fut.result())

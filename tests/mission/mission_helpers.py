@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from pathlib import Path
 from typing import Any
 
@@ -91,3 +92,18 @@ class FirstValid:
 
     def choose(self, ctx: Any) -> int:
         return int(ctx.valid_actions()[0])
+
+
+class TooSlow(FirstValid):
+    """A planner that can never meet a decision deadline (the daemon must give the search up)."""
+
+    name = "too_slow"
+
+    def choose(self, ctx: Any) -> int:
+        time.sleep(5.0)
+        return super().choose(ctx)
+
+
+def too_slow(params: Any = None) -> TooSlow:
+    """Registry plug-in factory (``tests.mission.mission_helpers:too_slow``)."""
+    return TooSlow()
