@@ -1,0 +1,25 @@
+"""The policies shipped in policies/ load, pass their golden check and fit the shipped lattices."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+from companion.frames import GridSpec
+from companion.planners.learned import SHIPPED_POLICIES, load_policy
+from primitives.lattice import Lattice
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.mark.parametrize("name", ["ours-lstm", "ours-nolstm"])
+def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
+    folder = Path(SHIPPED_POLICIES) / name
+    assert folder.is_dir(), f"{folder} is not shipped"
+    policy = load_policy(folder)  # checksum, manifest, layout and golden input/output
+    assert policy.recurrent == (name == "ours-lstm")
+    paper = Lattice.load(ROOT / "primitives" / "data" / "paper.json")
+    agile = Lattice.load(ROOT / "primitives" / "data" / "agile.json")
+    assert policy.check_compatible(paper, GridSpec((30, 30), 1.0)) == pytest.approx(1.0)
+    assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
