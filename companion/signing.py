@@ -1,8 +1,10 @@
-"""MAVLink 2 signing key files, shared by the companion's link and the SITL stub."""
+"""MAVLink helpers shared by the companion's link and the SITL stub: signing key files and the
+parser reset both codecs need."""
 
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 
 def load_signing_key(path: str | Path) -> bytes:
@@ -24,3 +26,14 @@ def load_signing_key(path: str | Path) -> bytes:
         except ValueError:
             pass
     raise ValueError(f"signing key file {p}: expected 32 raw bytes or 64 hex digits, got {len(data)} bytes")
+
+
+def reset_parser(mav: Any) -> None:
+    """Drop any partial frame held by a pymavlink ``MAVLink`` parser (start of a new datagram,
+    or a reopened stream). Touches pymavlink's private parser state, hence one place for it."""
+    from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
+    mav.buf = bytearray()
+    mav.buf_index = 0
+    mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
+    mav.have_prefix_error = False

@@ -21,6 +21,8 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.signing import reset_parser
+
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # MAVLink signing timestamps count 10 us from 2015-01-01
 ALLOWED_UNSIGNED = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
 MAX_DATAGRAM = 65_535
@@ -82,11 +84,7 @@ class MavlinkCodec:
         return allowed
 
     def _reset_parser(self) -> None:
-        mav = self._mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        mav.have_prefix_error = False
+        reset_parser(self._mav)
 
     def decode(self, datagram: bytes) -> list[Any]:
         """Messages in one datagram; everything rejected is counted, nothing raises."""

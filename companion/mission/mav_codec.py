@@ -28,6 +28,7 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mission.mav_types import LinkCounters
+from companion.signing import reset_parser as reset_mavlink_parser
 
 SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
 ALWAYS_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
@@ -85,11 +86,7 @@ class MavlinkCodec:
 
     def reset_parser(self) -> None:
         """Drop any partial frame (start of a new datagram, or a reopened stream)."""
-        mav = self._mav
-        mav.buf = bytearray()
-        mav.buf_index = 0
-        mav.expected_length = mavlink2.HEADER_LEN_V1 + 2
-        mav.have_prefix_error = False
+        reset_mavlink_parser(self._mav)
 
     def decode(self, data: bytes, datagram: bool = True) -> list[Any]:
         """The messages in data (one UDP datagram, or the next chunk of a stream); rejects counted."""
