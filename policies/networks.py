@@ -14,6 +14,17 @@ Encoders (the reference implementation's sizes by default, ~0.75 M parameters)::
     previous_action (B, A)   -> Linear + ReLU (aux_hidden)
     concat -> Linear + ReLU (core_size) -> core -> heads
 
+Action heads (``NetworkConfig.action_head``):
+
+* ``"index"`` (the paper): Linear(core_size, A) logits, one per action index;
+* ``"edge"``: the index logits plus a score of each action from what it does
+  (``policies.action_features``: the edge's geometry and energy, and sums of the 1x window's
+  unseen cells, belief, entropy and obstacles over the cells its footprint sweeps)::
+
+      h_a = ReLU(W2 ReLU(W_s features + W_f f_a)) -> logit_a += w_p . h_a, valid_a += w_v . h_a
+
+  The same observation, the same outputs: only the head differs.
+
 Heads (all (B, A) or (B,)): ``logits`` of the policy (unmasked: masking is
 ``policies.losses.masked_logits``), ``valid_logits`` (the valid-action prediction, a sigmoid
 per action, trained by the asymmetric BCE), ``value`` (the critic).
@@ -38,8 +49,11 @@ from torch import Tensor, nn
 
 from companion.configs import config_from_dict
 from companion.observation import ObservationLayout
+from companion.search import EdgeTable
+from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
 CORES = ("ff", "gru", "lstm")
+ACTION_HEADS = ("index", "edge")
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 
 
@@ -52,12 +66,17 @@ class NetworkConfig:
         map_hidden: widths of the map encoder's dense layers (at least one).
         aux_hidden: width of the position, vertex and previous-action encoders.
         core_size: width of the fused features and of the core (the recurrent hidden size).
+        action_head: "index" (the paper's logits per action index) or "edge" (scored from each
+            action's edge; module docstring).
+        action_hidden: width of the edge head's hidden layers.
     """
 
     core: str = "ff"
     map_hidden: tuple[int, ...] = (256, 128, 64, 64)
     aux_hidden: int = 32
     core_size: int = 128
+    action_head: str = "index"
+    action_hidden: int = 64
 
     def __post_init__(self) -> None:
         if self.core not in CORES:
@@ -67,7 +86,10 @@ class NetworkConfig:
             raise ValueError(f"NetworkConfig.map_hidden must be a non-empty list of positive integers, "
                              f"got {hidden!r}")
         object.__setattr__(self, "map_hidden", tuple(int(h) for h in hidden))
-        for name in ("aux_hidden", "core_size"):
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"NetworkConfig.action_head must be one of {ACTION_HEADS}, "
+                             f"got {self.action_head!r}")
+        for name in ("aux_hidden", "core_size", "action_hidden"):
             if not _pos_int(getattr(self, name)):
                 raise ValueError(f"NetworkConfig.{name} must be a positive integer, "
                                  f"got {getattr(self, name)!r}")
@@ -141,6 +163,62 @@ class LSTMCore(nn.Module):
         return h, torch.cat([h, c], dim=1)
 
 
+class NoEdgeHead(nn.Module):
+    """The "index" head's edge term: zeros."""
+
+    def __init__(self, n_actions: int) -> None:
+        super().__init__()
+        self.n_actions = n_actions
+
+    def forward(self, features: Tensor, maps: Tensor, vertex: Tensor) -> tuple[Tensor, Tensor]:
+        zeros = features.new_zeros(features.shape[0], self.n_actions)
+        return zeros, zeros
+
+
+class EdgeHead(nn.Module):
+    """Per-action scores from each action's features (module docstring, policies.action_features).
+
+    Args:
+        geometry: the lattice's static features (V, A, F) and sweeps (V, A, w*w).
+        channels: indices in maps of the 1x window's belief, obstacle and coverage channels.
+    """
+
+    def __init__(self, geometry: EdgeGeometry, channels: tuple[int, int, int], core_size: int,
+                 hidden: int) -> None:
+        super().__init__()
+        self.static: Tensor
+        self.sweep: Tensor
+        self.register_buffer("static", torch.from_numpy(np.array(geometry.static, dtype=np.float32)))
+        self.register_buffer("sweep", torch.from_numpy(np.array(geometry.sweep, dtype=np.float32)))
+        self.belief_ch, self.obstacle_ch, self.coverage_ch = channels
+        self.cells_scale = float(CELLS_SCALE)
+        n_features = geometry.static.shape[2] + len(DYNAMIC_FEATURES)
+        self.state_in = nn.Linear(core_size, hidden)
+        self.action_in = nn.Linear(n_features, hidden)
+        self.hidden = nn.Linear(hidden, hidden)
+        self.policy_out = nn.Linear(hidden, 1)
+        self.valid_out = nn.Linear(hidden, 1)
+
+    def action_features(self, maps: Tensor, vertex: Tensor) -> Tensor:
+        """(B, A, F) features of the actions at each observation's vertex."""
+        v = vertex.argmax(dim=1)
+        sweep = self.sweep[v]
+        b = maps[:, self.belief_ch].flatten(1)
+        obstacle = maps[:, self.obstacle_ch].flatten(1)
+        unseen = (1.0 - maps[:, self.coverage_ch].flatten(1)) * (1.0 - obstacle)
+        p = b.clamp(1e-6, 1.0 - 1e-6)
+        entropy = -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p)) * (1.0 - obstacle)
+        per_cell = torch.stack([unseen, unseen * b, b, entropy, obstacle], dim=2)
+        dynamic = torch.bmm(sweep, per_cell) / self.cells_scale
+        return torch.cat([self.static[v], dynamic], dim=2)
+
+    def forward(self, features: Tensor, maps: Tensor, vertex: Tensor) -> tuple[Tensor, Tensor]:
+        f = self.action_features(maps, vertex)
+        h = torch.relu(self.state_in(features).unsqueeze(1) + self.action_in(f))
+        h = torch.relu(self.hidden(h))
+        return self.policy_out(h).squeeze(2), self.valid_out(h).squeeze(2)
+
+
 def _mlp(sizes: list[int]) -> nn.Sequential:
     layers: list[nn.Module] = []
     for a, b in itertools.pairwise(sizes):
@@ -154,10 +232,13 @@ class PolicyNet(nn.Module):
     Args:
         config: the sizes and the variant.
         map_shape: (C, w, w) of the observation's maps; n_actions: A; n_vertices: V.
+        geometry, edge_channels: the edge head's action features and the indices of the 1x
+            belief, obstacle and coverage channels in maps (required with action_head "edge").
     """
 
     def __init__(self, config: NetworkConfig, map_shape: tuple[int, int, int], n_actions: int,
-                 n_vertices: int) -> None:
+                 n_vertices: int, geometry: EdgeGeometry | None = None,
+                 edge_channels: tuple[int, int, int] | None = None) -> None:
         super().__init__()
         self.config = config
         self.map_shape = tuple(int(s) for s in map_shape)
@@ -175,13 +256,40 @@ class PolicyNet(nn.Module):
         self.policy_head = nn.Linear(config.core_size, self.n_actions)
         self.valid_head = nn.Linear(config.core_size, self.n_actions)
         self.value_head = nn.Linear(config.core_size, 1)
+        self.edge_head: nn.Module
+        if config.action_head == "edge":
+            if geometry is None or edge_channels is None:
+                raise ValueError("NetworkConfig.action_head 'edge' needs the lattice's edge geometry "
+                                 "(build the network with PolicyNet.for_layout(..., table=...))")
+            want = (self.n_vertices, self.n_actions, self.map_shape[1] * self.map_shape[2])
+            if geometry.sweep.shape != want:
+                raise ValueError(f"edge geometry has sweeps of shape {geometry.sweep.shape}, "
+                                 f"the observation needs {want}")
+            self.edge_head = EdgeHead(geometry, edge_channels, config.core_size, config.action_hidden)
+        else:
+            self.edge_head = NoEdgeHead(self.n_actions)
         self._init_weights()
 
     @classmethod
-    def for_layout(cls, config: NetworkConfig, layout: ObservationLayout) -> PolicyNet:
-        """The network for observations of ``layout`` (companion.observation)."""
+    def for_layout(cls, config: NetworkConfig, layout: ObservationLayout, table: EdgeTable | None = None,
+                   radius_cells: int = 2, cell_m: float = 1.0) -> PolicyNet:
+        """The network for observations of ``layout`` (companion.observation); the edge head also
+        needs the lattice's edge table, the sensor footprint radius and the cell size."""
         shape = layout.shapes()["maps"]
-        return cls(config, (shape[0], shape[1], shape[2]), layout.n_actions, layout.n_vertices)
+        geometry, channels = None, None
+        if config.action_head == "edge":
+            if table is None:
+                raise ValueError("NetworkConfig.action_head 'edge' needs the lattice's edge table")
+            names = layout.map_channels
+            need = ("belief@1x", "obstacle@1x", "coverage@1x")
+            missing = [n for n in need if n not in names]
+            if missing:
+                raise ValueError(f"NetworkConfig.action_head 'edge' needs the observation channels {missing} "
+                                 f"(the observation has {list(names)})")
+            channels = (names.index(need[0]), names.index(need[1]), names.index(need[2]))
+            geometry = edge_geometry(table, shape[1], radius_cells, cell_m)
+        return cls(config, (shape[0], shape[1], shape[2]), layout.n_actions, layout.n_vertices,
+                   geometry, channels)
 
     def _init_weights(self) -> None:
         """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
@@ -192,6 +300,8 @@ class PolicyNet(nn.Module):
                 nn.init.zeros_(module.bias)
         nn.init.orthogonal_(self.policy_head.weight, gain=0.01)
         nn.init.orthogonal_(self.value_head.weight, gain=1.0)
+        if isinstance(self.edge_head, EdgeHead):
+            nn.init.orthogonal_(self.edge_head.policy_out.weight, gain=0.01)
 
     def initial_state(self, batch: int) -> Tensor:
         """The state (batch, state_size) of a fresh search: zeros."""
@@ -203,7 +313,8 @@ class PolicyNet(nn.Module):
         x = torch.cat([self.map_encoder(maps.flatten(1)), self.position_encoder(position),
                        self.vertex_encoder(vertex), self.action_encoder(previous_action)], dim=1)
         features, new_state = self.core(self.fuse(x), state)
-        return NetOutput(self.policy_head(features), self.valid_head(features),
+        edge_logits, edge_valid = self.edge_head(features, maps, vertex)
+        return NetOutput(self.policy_head(features) + edge_logits, self.valid_head(features) + edge_valid,
                          self.value_head(features).squeeze(1), new_state)
 
     def forward_obs(self, obs: typing.Mapping[str, Tensor], state: Tensor) -> NetOutput:

@@ -27,6 +27,7 @@ from typing import Any
 import torch
 
 from companion.observation import ObservationLayout, observation_layout
+from companion.sensor import SensorModel
 from policies.networks import PolicyNet
 from policies.train.config import TrainConfig
 from policies.train.shared_adam import AdamState
@@ -75,8 +76,12 @@ def layout_for(config: TrainConfig) -> ObservationLayout:
 
 
 def build_model(config: TrainConfig) -> PolicyNet:
-    """A freshly initialised network for the run (seeded by the caller)."""
-    return PolicyNet.for_layout(config.network, layout_for(config))
+    """A freshly initialised network for the run (seeded by the caller); the edge head's action
+    features come from the run's lattice, sensor footprint and cell size."""
+    env = config.env
+    table = env.edge_table() if config.network.action_head == "edge" else None
+    radius = SensorModel(env.sensor).radius_cells(env.search.altitude_m, env.world.cell_m)
+    return PolicyNet.for_layout(config.network, layout_for(config), table, radius, env.world.cell_m)
 
 
 def checkpoint_dir(run_dir: Path | str) -> Path:

@@ -1,0 +1,93 @@
+"""What each action *is*, for the edge-conditioned policy head (``NetworkConfig.action_head: edge``).
+
+An action index means a different primitive at every lattice vertex (action 7 at vertex 0 is
+not action 7 at vertex 3), so a head that maps features to 80 fixed logits must learn the
+lattice's whole action table from rewards. The edge head instead scores every action from
+what the action does, so what it learns about one primitive carries over to similar ones:
+
+* static features of the edge behind action a at vertex v (``EdgeGeometry.static`` (V, A, F)):
+  whether the slot holds an edge, its displacement in cells, its end velocity and acceleration
+  (over the lattice's limits), its duration and its energy;
+* the sweep of the edge (``EdgeGeometry.sweep`` (V, A, w*w)): the cells of the observation's
+  1x window (w = ``window_cells``, the vehicle in cell (w//2, w//2)) that the sensor footprint
+  (radius ``radius_cells``) covers along the edge, started from the centre of the vehicle's
+  cell. The network sums observation channels over the sweep (unseen cells, their belief, the
+  belief and its entropy, obstacles), a fixed linear read-out of the observation; cells of a
+  sweep beyond the window are dropped (about 1 % of the paper lattice's edges reach past it).
+
+Both are fixed by the lattice, the sensor radius and the cell size, so they are buffers of the
+network and travel inside the exported TorchScript module; the policy manifest's lattice check
+guarantees that a flight lattice has the same actions (a scaled twin on proportionally larger
+cells has the same geometry in cells).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import numpy.typing as npt
+
+from companion.search import EdgeTable
+
+STATIC_FEATURES = ("exists", "disp_n_cells", "disp_e_cells", "end_v_n", "end_v_e", "end_a_n", "end_a_e",
+                   "duration", "energy", "sweep_cells")
+DYNAMIC_FEATURES = ("unseen", "unseen_belief", "belief", "entropy_bits", "obstacle")
+DISP_SCALE_CELLS = 8.0
+DURATION_SCALE_S = 5.0
+ENERGY_SCALE_J = 1000.0
+CELLS_SCALE = 25.0  # one 5 x 5 footprint
+
+
+@dataclass(frozen=True)
+class EdgeGeometry:
+    """static (V, A, len(STATIC_FEATURES)) and sweep (V, A, w*w), float32; zeros in empty slots."""
+
+    static: npt.NDArray[np.float32]
+    sweep: npt.NDArray[np.float32]
+    window_cells: int
+
+
+def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m: float) -> EdgeGeometry:
+    """The action features of ``table``'s lattice for windows of ``window_cells`` cells of
+    ``cell_m`` metres and a footprint of radius ``radius_cells`` (module docstring)."""
+    if window_cells < 1 or radius_cells < 0 or not cell_m > 0:
+        raise ValueError(f"need window_cells >= 1, radius_cells >= 0, cell_m > 0; got {window_cells}, "
+                         f"{radius_cells}, {cell_m}")
+    lattice = table.lattice
+    if lattice.dims != 2:
+        raise ValueError(f"the edge head needs a 2-D lattice, got dims={lattice.dims}")
+    actions = table.action_table
+    n_v, n_a = actions.shape
+    w, c = int(window_cells), int(window_cells) // 2
+    static = np.zeros((n_v, n_a, len(STATIC_FEATURES)), dtype=np.float32)
+    sweep = np.zeros((n_v, n_a, w * w), dtype=np.float32)
+    states = lattice.vertex_states
+    v_max = max(float(lattice.v_max_m_s), 1e-9)
+    a_max = max(float(lattice.a_max_m_s2), 1e-9)
+    r = int(radius_cells)
+    for v in range(n_v):
+        for a in range(n_a):
+            e = int(actions[v, a])
+            if e < 0:
+                continue
+            samples = table.offsets_m[e, : int(table.n_samples[e])] / cell_m
+            cells = np.unique(np.floor(0.5 + samples).astype(np.int64), axis=0) + c
+            grid = np.zeros((w + 2 * r, w + 2 * r), dtype=bool)
+            for dr in range(-r, r + 1):
+                for dc in range(-r, r + 1):
+                    rr, cc = cells[:, 0] + dr + r, cells[:, 1] + dc + r
+                    ok = (rr >= 0) & (rr < w + 2 * r) & (cc >= 0) & (cc < w + 2 * r)
+                    grid[rr[ok], cc[ok]] = True
+            window = grid[r: r + w, r: r + w]
+            sweep[v, a] = window.reshape(-1)
+            end = states[int(lattice.edge_to[e])]
+            disp = table.displacement_m[e] / cell_m
+            static[v, a] = (1.0, disp[0] / DISP_SCALE_CELLS, disp[1] / DISP_SCALE_CELLS,
+                            end[2] / v_max, end[3] / v_max,
+                            (end[4] / a_max) if end.shape[0] > 4 else 0.0,
+                            (end[5] / a_max) if end.shape[0] > 5 else 0.0,
+                            float(lattice.duration_s[e]) / DURATION_SCALE_S,
+                            float(table.energy_j[e]) / ENERGY_SCALE_J,
+                            float(window.sum()) / CELLS_SCALE)
+    return EdgeGeometry(static, sweep, w)

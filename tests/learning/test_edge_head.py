@@ -1,0 +1,137 @@
+"""The edge-conditioned action head: its action features match the search core's sensing rule, it
+scores actions by what they do, and it exports and reloads like the index head."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from companion.frames import GridSpec
+from companion.observation import ObservationConfig, observation_layout
+from companion.search import sample_cells
+from policies.action_features import STATIC_FEATURES, edge_geometry
+from policies.env_config import EnvConfig
+from policies.export import script_policy
+from policies.networks import NetworkConfig, PolicyNet
+
+TABLE = EnvConfig().edge_table()
+LATTICE = TABLE.lattice
+LAYOUT = observation_layout(ObservationConfig(), LATTICE.max_edges_per_vertex, LATTICE.n_vertices)
+W, R = 16, 2
+
+
+@pytest.fixture(scope="module")
+def geometry():
+    return edge_geometry(TABLE, W, R, 1.0)
+
+
+def _sensed_window(edge: int) -> np.ndarray:
+    """Cells of the 16 x 16 window that the footprint covers when `edge` is flown from the centre
+    of cell (20, 20) of a large grid, by the search core's own sampling rule."""
+    grid = GridSpec((40, 40), 1.0, (0.0, 0.0))
+    flat, _ = sample_cells(TABLE, grid, np.array([edge]), np.array([[20.5, 20.5]]))
+    centres = flat[0][flat[0] >= 0]
+    out = np.zeros((W, W), dtype=bool)
+    for cell in centres:
+        r, c = divmod(int(cell), 40)
+        for dr in range(-R, R + 1):
+            for dc in range(-R, R + 1):
+                wr, wc = r + dr - 20 + W // 2, c + dc - 20 + W // 2
+                if 0 <= wr < W and 0 <= wc < W:
+                    out[wr, wc] = True
+    return out
+
+
+def test_sweeps_are_the_cells_the_sensing_rule_covers(geometry) -> None:
+    rng = np.random.default_rng(0)
+    vertices = rng.integers(0, LATTICE.n_vertices, size=12)
+    for v in vertices:
+        edges = LATTICE.edges_from(int(v))
+        for a in rng.choice(edges.size, size=min(5, edges.size), replace=False):
+            got = geometry.sweep[v, a].reshape(W, W) > 0.5
+            want = _sensed_window(int(edges[a]))
+            np.testing.assert_array_equal(got, want, err_msg=f"vertex {v} action {a}")
+
+
+def test_static_features_describe_the_edge_and_empty_slots_are_zero(geometry) -> None:
+    actions = LATTICE.action_table
+    exists = STATIC_FEATURES.index("exists")
+    np.testing.assert_array_equal(geometry.static[..., exists] > 0.5, actions >= 0)
+    assert not geometry.static[actions < 0].any() and not geometry.sweep[actions < 0].any()
+    v, a = 0, 0
+    e = int(actions[v, a])
+    disp = TABLE.displacement_m[e] / 8.0
+    np.testing.assert_allclose(geometry.static[v, a, 1:3], disp, rtol=1e-6)
+    # every sweep contains the footprint around the start cell
+    start = np.zeros((W, W), dtype=bool)
+    start[W // 2 - R: W // 2 + R + 1, W // 2 - R: W // 2 + R + 1] = True
+    assert np.all(geometry.sweep[actions >= 0].reshape(-1, W, W)[:, start] > 0.5)
+
+
+def test_bad_geometry_arguments_are_refused() -> None:
+    with pytest.raises(ValueError, match="radius_cells"):
+        edge_geometry(TABLE, W, -1, 1.0)
+    with pytest.raises(ValueError, match="edge table"):
+        PolicyNet.for_layout(NetworkConfig(action_head="edge"), LAYOUT)
+    with pytest.raises(ValueError, match="action_head"):
+        NetworkConfig(action_head="attention")
+    no_coverage = observation_layout(ObservationConfig(channels=("belief", "obstacle")),
+                                     LATTICE.max_edges_per_vertex, LATTICE.n_vertices)
+    with pytest.raises(ValueError, match="coverage@1x"):
+        PolicyNet.for_layout(NetworkConfig(action_head="edge"), no_coverage, TABLE)
+
+
+def _obs(vertex: int, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    vert = torch.zeros(1, LATTICE.n_vertices)
+    vert[0, vertex] = 1.0
+    maps = torch.rand(1, 9, W, W, generator=g)
+    maps[:, 1::3] = 0.0  # no obstacles
+    maps[:, 2::3] = (maps[:, 2::3] > 0.5).float()  # coverage seen / unseen
+    return {"maps": maps, "position": torch.rand(1, 2, generator=g),
+            "previous_action": torch.zeros(1, LATTICE.max_edges_per_vertex), "vertex": vert}
+
+
+def test_unseen_counts_follow_the_coverage_channel() -> None:
+    torch.manual_seed(0)
+    net = PolicyNet.for_layout(NetworkConfig(action_head="edge"), LAYOUT, TABLE)
+    obs = _obs(0)
+    feats = net.edge_head.action_features(obs["maps"], obs["vertex"])
+    n_static = len(STATIC_FEATURES)
+    unseen = (1.0 - obs["maps"][0, 2]).flatten()
+    sweep = net.edge_head.sweep[0]
+    np.testing.assert_allclose(feats[0, :, n_static].numpy(), (sweep @ unseen / 25.0).numpy(), rtol=1e-5)
+    # covering the whole window leaves nothing unseen under any action
+    obs["maps"][:, 2] = 1.0
+    feats = net.edge_head.action_features(obs["maps"], obs["vertex"])
+    assert float(feats[0, :, n_static].abs().max()) == 0.0
+
+
+@pytest.mark.parametrize("core", ["ff", "gru"])
+def test_edge_head_scripts_and_reloads_with_identical_actions(core: str, tmp_path) -> None:
+    torch.manual_seed(1)
+    net = PolicyNet.for_layout(NetworkConfig(core=core, action_head="edge"), LAYOUT, TABLE).eval()
+    with torch.no_grad():
+        for p in net.edge_head.policy_out.parameters():
+            p.normal_(0.0, 1.0)  # make the edge term matter
+    scripted = script_policy(net)
+    path = tmp_path / "policy.pt"
+    scripted.save(str(path))
+    loaded = torch.jit.load(str(path))
+    for vertex in (0, 3, 11):
+        obs = _obs(vertex, seed=vertex)
+        mask = torch.ones(1, LATTICE.max_edges_per_vertex)
+        mask[0, LATTICE.edges_from(vertex).size:] = 0.0
+        state = net.initial_state(1)
+        with torch.no_grad():
+            want = net.forward_obs(obs, state).logits.masked_fill(mask < 0.5, -1e9).argmax(1)
+        got = loaded(obs, mask) if core == "ff" else loaded(obs, mask, state)[0]
+        assert int(got[0]) == int(want[0])
+
+
+def test_index_head_state_dict_has_no_edge_weights() -> None:
+    net = PolicyNet.for_layout(NetworkConfig(), LAYOUT)
+    assert not any(k.startswith("edge_head") for k in net.state_dict())
+    edge = PolicyNet.for_layout(NetworkConfig(action_head="edge"), LAYOUT, TABLE)
+    assert {"edge_head.static", "edge_head.sweep"} <= set(edge.state_dict())
