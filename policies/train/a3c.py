@@ -26,8 +26,10 @@ updates stale, as in A3C.
 
 from __future__ import annotations
 
+import os
 import queue
 import signal
+import threading
 import time
 import traceback
 from dataclasses import dataclass
@@ -204,6 +206,7 @@ def _run_processes(session: Session) -> TrainResult:
              for i in range(config.workers)]
     for p in procs:
         p.start()
+    previous = _stop_on_sigterm()
     try:
         session.monitor  # noqa: B018 (opens the logs while the workers start up)
         _drain(session, procs, messages, lock)
@@ -212,8 +215,24 @@ def _run_processes(session: Session) -> TrainResult:
         _join(procs)
         _save_locked(session, lock)
         raise
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     _join(procs)
     return _save_locked(session, lock)
+
+
+def _stop_on_sigterm() -> Any:
+    """Make SIGTERM stop the run like Ctrl-C (workers stopped, checkpoint saved) instead of
+    killing the main process and orphaning its workers; returns the previous handler (None when
+    not on the main thread, where handlers cannot be set)."""
+    if threading.current_thread() is not threading.main_thread():
+        return None
+
+    def handler(signum: int, frame: Any) -> None:
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    return signal.signal(signal.SIGTERM, handler)
 
 
 def _save_locked(session: Session, lock: Any) -> TrainResult:
@@ -267,12 +286,27 @@ def _worker_main(index: int, config_dict: dict[str, Any], global_model: PolicyNe
     """A worker process: rollouts, gradients, locked updates of the global network (module docstring)."""
     try:
         signal.signal(signal.SIGINT, signal.SIG_IGN)  # the main process stops the workers on Ctrl-C
+        _exit_with_parent()
         torch.set_num_threads(1)
         _worker_loop(index, TrainConfig.from_dict(config_dict), global_model, adam, lock, shared, messages,
                      stop, seed)
         messages.put(("done", index))
     except BaseException:
         messages.put(("error", index, traceback.format_exc()))
+
+
+def _exit_with_parent(poll_s: float = 2.0) -> None:
+    """A daemon thread that ends this worker when the main process is gone (killed with SIGKILL,
+    say): a worker left running would go on training into a shared network nobody reads."""
+    parent = os.getppid()
+
+    def watch() -> None:
+        while True:
+            time.sleep(poll_s)
+            if os.getppid() != parent:
+                os._exit(3)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def _worker_loop(index: int, config: TrainConfig, global_model: PolicyNet, adam: AdamState, lock: Any,

@@ -4,8 +4,10 @@ and the refusals that protect a run directory."""
 from __future__ import annotations
 
 import dataclasses
+import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -118,3 +120,53 @@ def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixtu
 def test_cli_overrides_are_validated(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["train", "train_smoke", "--workers", "0"]) == 2
     assert "workers" in capsys.readouterr().err
+
+
+def _children(pid: int) -> list[int]:
+    kids = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid:
+            kids.append(int(stat.parent.name))
+    return kids
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_sigterm_stops_the_workers_and_saves_a_checkpoint(tmp_path: Path) -> None:
+    """`kill PID` of a training run: it used to kill only the main process and leave its workers
+    training on, orphaned; now the run stops like Ctrl-C, saves, and its workers exit."""
+    run = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "train", "train_smoke", "--run-dir", str(run),
+                             "--no-progress", "--total-env-steps", "100000000"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        csv = run / "episodes.csv"
+        while time.monotonic() < deadline and proc.poll() is None:
+            if csv.exists() and csv.read_text().count("\n") > 2:
+                break
+            time.sleep(0.5)
+        workers = _children(proc.pid)
+        assert proc.poll() is None and workers, "the run should be training"
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0, "an interrupted run does not claim success"
+    assert (run / "checkpoints" / "latest.pt").exists(), err
+    time.sleep(1.0)
+    alive = []
+    for pid in workers:
+        try:
+            state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if state != "Z":
+            alive.append(pid)
+    assert not alive, f"workers {alive} outlived the run"
+    assert load_checkpoint(run / "checkpoints" / "latest.pt").counters.env_steps > 0
