@@ -3,10 +3,12 @@
     companion benchmark --planners all --maps 100 --seed 0 --out DIR [--workers N]
                         [--config planners.yaml] [--world-config worlds.yaml]
                         [--sensor-config sensor.yaml] [--budget-j J] [--lattice FILE]
-                        [--trajectory-map SEED] [--no-progress]
+                        [--trajectory-map SEED] [--policy DIR] [--no-progress]
 
 ``--planners`` takes a comma-separated list of planner names (``all`` = every built-in
-baseline) or external factories ``package.module:callable``. DIR receives table.md, table.csv,
+baseline), the shipped policies ``ours-lstm`` / ``ours-nolstm``, ``learned`` (the exported
+policy folder given by ``--policy DIR``, e.g. a fresh ``companion export``) or external factories
+``package.module:callable``. DIR receives table.md, table.csv,
 results.json (every per-map result), kl_boxplot.png (Fig. 4) and trajectory.png (Fig. 3).
 """
 
@@ -43,6 +45,8 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
                         help="lattice file (default primitives/data/paper.json)")
     parser.add_argument("--trajectory-map", type=int, default=None,
                         help="seed of the world drawn in trajectory.png (default: the first)")
+    parser.add_argument("--policy", type=Path, default=None,
+                        help="exported policy folder flown as the 'learned' row (companion export)")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -106,8 +110,21 @@ def make_spec(args: argparse.Namespace) -> Any:
         search = SearchConfig() if args.budget_j is None else SearchConfig(budget_j=args.budget_j)
     except ValueError as exc:
         raise UsageError(f"--budget-j: {exc}") from None
+    learned = None
+    if "learned" in planners:
+        if args.policy is None:
+            raise UsageError("--planners learned needs --policy DIR (an exported policy folder)")
+        from companion.planners.learned import PolicyError, load_policy
+
+        try:
+            load_policy(args.policy)
+        except PolicyError as exc:
+            raise UsageError(f"--policy: {exc}") from None
+        learned = {"policy": str(args.policy.resolve())}
+    elif args.policy is not None:
+        raise UsageError("--policy is the 'learned' row's policy: add learned to --planners")
     return BenchmarkSpec(
-        planners=planners, world_seeds=seeds,
+        planners=planners, world_seeds=seeds, learned_params=learned,
         planner_config=_load("--config", args.config, PlannersConfig.from_yaml) or PlannersConfig.from_yaml(),
         world_config=_load("--world-config", args.world_config, WorldConfig.from_yaml) or WorldConfig(),
         sensor_config=_load("--sensor-config", args.sensor_config, SensorConfig.from_yaml) or SensorConfig(),

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import multiprocessing as mp
 import time
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -56,6 +56,7 @@ class BenchmarkSpec:
         world_config, sensor_config, search: worlds, camera model and episode settings.
         lattice_path: the primitive library file.
         snapshot_seed: the world whose belief snapshots (Fig. 3) are kept (None = none).
+        learned_params: the ``learned`` row's parameters ({policy: DIR, sample: bool}).
     """
 
     planners: tuple[str, ...]
@@ -66,6 +67,7 @@ class BenchmarkSpec:
     search: SearchConfig = field(default_factory=SearchConfig)
     lattice_path: str = str(DEFAULT_LATTICE)
     snapshot_seed: int | None = None
+    learned_params: Mapping[str, Any] | None = None
 
 
 @dataclass
@@ -178,6 +180,8 @@ class _Worker:
 
 
 def _planner_params(spec: BenchmarkSpec, name: str) -> Any:
+    if name == "learned":
+        return dict(spec.learned_params or {})
     return None if ":" in name else spec.planner_config
 
 

@@ -66,6 +66,10 @@ def test_bad_planner_name_fails_in_a_subprocess_with_the_known_names(tmp_path: P
     (["--budget-j", "-5"], "--budget-j: SearchConfig.budget_j must be positive"),
     (["--config", "missing.yaml"], "--config missing.yaml: no such file"),
     (["--lattice", "missing.json"], "--lattice missing.json: no such file"),
+    (["--planners", "learned"], "--planners learned needs --policy DIR"),
+    (["--policy", "policies/ours-lstm"], "--policy is the 'learned' row's policy: add learned to --planners"),
+    (["--planners", "learned", "--policy", "no-such-policy"],
+     "--policy: no-such-policy: no such policy folder"),
 ])
 def test_bad_flags_are_refused_with_a_clear_error(args: list[str], message: str, tmp_path: Path,
                                                   capsys: pytest.CaptureFixture[str]) -> None:
@@ -100,3 +104,14 @@ def test_unknown_flags_and_missing_out_are_argparse_errors(capsys: pytest.Captur
     with pytest.raises(SystemExit):
         main(["benchmark"])
     assert "the following arguments are required: --out" in capsys.readouterr().err
+
+
+def test_learned_row_flies_an_exported_policy_folder(tmp_path: Path, worlds_yaml: Path) -> None:
+    out = tmp_path / "out"
+    args = ["benchmark", "--planners", "learned,random", "--policy", str(ROOT / "policies" / "ours-nolstm"),
+            "--maps", "1", "--workers", "1", "--world-config", str(worlds_yaml), "--budget-j", "8000",
+            "--out", str(out), "--no-progress"]
+    assert main(args) == 0
+    assert "| Learned |" in (out / "table.md").read_text()
+    doc = json.loads((out / "results.json").read_text())
+    assert [r["planner"] for r in doc["results"]].count("learned") == 1
