@@ -5,8 +5,8 @@
         [--train-seconds 10] [--trainer-steps 16384] [--json out/bench/policy.json]
 
 Decision latency (one run, same worlds): every planner flies its own searches in the same
-seeded paper-setting worlds (30 x 30 cells, paper lattice, 60 kJ budget) and each ``choose``
-is timed: for the exported policy that is building the observation from the PlanningContext
+seeded paper-setting worlds (30 x 30 cells, paper lattice, train_lstm.yaml's 40 kJ budget) and
+each ``choose`` is timed: for the exported policy that is building the observation from the PlanningContext
 plus the TorchScript forward pass (also reported separately), for a baseline its planning time
 per decision (a planner that plans several primitives at once, like CMA-ES, is charged the plan
 at the decision that made it, so its mean is the fair figure). Printed: p50 / p99 / mean per

@@ -1,16 +1,17 @@
 # Ours-LSTM: the recurrent policy. Train:  companion train policies/configs/train_lstm.yaml
 # Resume after a stop:                     companion train policies/configs/train_lstm.yaml --resume
 # Export for flight:                       companion export runs/train_lstm/checkpoints/latest.pt -o policies/ours-lstm
-# Sized for a 2-core machine: 2 worker processes x 16 worlds each, 32-decision rollouts
-# (512 environment steps per update). 3.6 M steps = ~50,000 episodes of ~72 primitives, the
-# paper's training length. Every key is documented in policies/train/config.py.
+# The shipped policy's run (policies/SHIPPED.md): one worker process x 16 worlds, 32-decision
+# rollouts (512 environment steps per update), both variants trained at once on the 2-core
+# machine; training one variant alone, set workers: 2. Episodes are ~40 primitives at the 40 kJ
+# budget. Every key is documented in policies/train/config.py.
 name: train_lstm
 seed: 0
 run_dir: runs/train_lstm
-workers: 2
+workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 3600000
+total_env_steps: 8000000
 max_episodes: null
 checkpoint_every_updates: 500
 keep_checkpoints: 3
@@ -26,6 +27,8 @@ network:                    # policies.networks.NetworkConfig
   map_hidden: [256, 128, 64, 64]
   aux_hidden: 32
   core_size: 128
+  action_head: edge         # score actions from their primitives (policies/action_features.py)
+  action_hidden: 64
 
 loss:                       # policies.losses.LossConfig
   gamma: 0.9

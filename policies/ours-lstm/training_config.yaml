@@ -1,10 +1,12 @@
-name: train_lstm
+# The exact config of the run this policy was exported from (run as /tmp/exp/edge_gru on the
+# dev machine; policies/configs/train_lstm.yaml is the same config with the repo's name and run_dir).
+name: edge_gru
 seed: 0
-run_dir: runs/train_lstm
+run_dir: /tmp/exp/edge_gru
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 3000000
+total_env_steps: 8000000
 max_episodes: null
 checkpoint_every_updates: 500
 keep_checkpoints: 3
@@ -92,6 +94,8 @@ network:
   - 64
   aux_hidden: 32
   core_size: 128
+  action_head: edge
+  action_hidden: 64
 loss:
   gamma: 0.9
   value_lambda: 0.8

@@ -5,9 +5,11 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+import yaml
 
 from companion.frames import GridSpec
 from companion.planners.learned import SHIPPED_POLICIES, load_policy
+from policies.train.config import TrainConfig, shipped_config
 from primitives.lattice import Lattice
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -23,3 +25,12 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
     agile = Lattice.load(ROOT / "primitives" / "data" / "agile.json")
     assert policy.check_compatible(paper, GridSpec((30, 30), 1.0)) == pytest.approx(1.0)
     assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
+
+
+@pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm"), ("ours-nolstm", "train_ff")])
+def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
+    """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and folder."""
+    repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
+    ran = yaml.safe_load((Path(SHIPPED_POLICIES) / name / "training_config.yaml").read_text())
+    differ = sorted(k for k in set(repo) | set(ran) if repo.get(k) != ran.get(k))
+    assert differ == ["name", "run_dir"]

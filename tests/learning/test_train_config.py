@@ -95,7 +95,8 @@ def test_shipped_configs_load(name: str) -> None:
 def test_shipped_full_configs_fit_two_cores() -> None:
     for name in ("train_lstm", "train_ff"):
         c = TrainConfig.from_yaml(shipped_config(name))
-        assert c.workers == 2 and 8 <= c.envs_per_worker <= 16 and 16 <= c.rollout_steps <= 32
+        assert 1 <= c.workers <= 2 and 8 <= c.envs_per_worker <= 16 and 16 <= c.rollout_steps <= 32
+        assert c.network.action_head == "edge"
         assert 1e-4 <= c.optim.lr <= 3e-4 and c.optim.lr_final < c.optim.lr
         assert c.ray_address is None and c.env.invalid_action == "raise"
 
