@@ -88,6 +88,41 @@ def _inject_when_searching(
 # K = 4 (the rig's default) a clean CI clone saw 106 ms once, with two training processes
 # loading both cores; at K = 2 the same guarantee leaves 50 ms of wall-time slack.
 E2E_SPEEDUP = 2.0
+# The bound is on what the daemon adds: a virtual machine can freeze every thread of a process
+# for tens of milliseconds (a busy loop on an idle 2-core VM here saw 50 ms; 1 ms sleeps at
+# realtime priority overshot by 20 ms). A probe process at realtime priority measures the longest
+# such freeze during the mission, and the allowance grows by it (in vehicle time), capped at
+# half of PX4's default offboard-loss timeout (COM_OF_LOSS_T = 1 s).
+GAP_BOUND_S, GAP_CAP_S = 0.1, 0.5
+_PROBE = """
+import os, sys, time
+try:
+    os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
+except (AttributeError, PermissionError, OSError):
+    pass
+stop, worst = sys.argv[1], 0.0
+last = time.perf_counter()
+while not os.path.exists(stop):
+    time.sleep(0.002)
+    now = time.perf_counter()
+    worst = max(worst, now - last - 0.002)
+    last = now
+print(worst, flush=True)
+"""
+
+
+class StallProbe:
+    """The longest freeze (s, wall time) a realtime-priority process saw while the probe ran."""
+
+    def __init__(self, folder: Path) -> None:
+        self.stop_file = folder / "probe.stop"
+        self.proc = subprocess.Popen([sys.executable, "-c", _PROBE, str(self.stop_file)],
+                                     stdout=subprocess.PIPE, text=True)
+
+    def result(self) -> float:
+        self.stop_file.write_text("stop")
+        out, _ = self.proc.communicate(timeout=10)
+        return float(out.strip())
 
 
 @pytest.fixture
@@ -103,19 +138,21 @@ def test_whole_mission_at_speedup(rig: MissionRig) -> None:
         target=_inject_when_searching, args=(rig, rig.zenoh_port, sent, stop), daemon=True
     )
     injector.start()
+    probe = StallProbe(rig.folder)
     try:
         proc = rig.run_daemon()
     finally:
         stop.set()
         injector.join(10)
+        stall_s = probe.result()
     assert proc.returncode == 0, proc.stdout[-3000:]
     report = json.loads((rig.log_dir / "report.json").read_text())
-    _assert_flight(rig, report)
+    _assert_flight(rig, report, stall_s)
     _assert_detections(rig, report, sent)
     _assert_outputs(rig, report)
 
 
-def _assert_flight(rig: MissionRig, report: dict[str, Any]) -> None:
+def _assert_flight(rig: MissionRig, report: dict[str, Any], stall_s: float) -> None:
     assert report["outcome"] in ("returned_on_reserve", "completed"), report["reason"]
     assert [t["to"] for t in report["transitions"]] == NOMINAL
     status = rig.server.status()
@@ -125,13 +162,14 @@ def _assert_flight(rig: MissionRig, report: dict[str, Any]) -> None:
     energy = report["energy"]
     assert energy["reserve_held"] is True and energy["left_at_home_j"] >= energy["reserve_j"]
     assert energy["min_margin_j"] >= 0  # no primitive was ever committed into the reserve
-    # no setpoint gap over 100 ms of vehicle time, as the daemon sent them ...
-    assert report["setpoints"]["max_gap_s"] <= 0.1, report["setpoints"]
+    # no setpoint gap over 100 ms of vehicle time (+ the machine's own freezes), as the daemon sent them
+    bound = min(GAP_BOUND_S + stall_s * E2E_SPEEDUP, GAP_CAP_S)
+    assert report["setpoints"]["max_gap_s"] <= bound, (report["setpoints"], f"machine stall {stall_s:.3f} s")
     # ... and as they reached the vehicle: their stamps, and their number over the vehicle's own offboard time
     stamps = np.asarray(rig.setpoint_stamps_s)
     arrivals = np.asarray(rig.setpoint_arrivals_s)
     assert stamps.size == arrivals.size > 1000
-    assert float(np.diff(stamps).max()) <= 0.1
+    assert float(np.diff(stamps).max()) <= bound
     assert arrivals.size >= 0.95 * 50.0 * (arrivals[-1] - arrivals[0])
     assert status.failsafe == "none" and report["planner"]["late"] == 0
 
