@@ -28,7 +28,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.search import EdgeTable
+from companion.frames import GridSpec
+from companion.search import EdgeTable, sample_cells
 
 STATIC_FEATURES = ("exists", "disp_n_cells", "disp_e_cells", "end_v_n", "end_v_e", "end_a_n", "end_a_e",
                    "duration", "energy", "sweep_cells")
@@ -48,6 +49,28 @@ class EdgeGeometry:
     window_cells: int
 
 
+def _sweeps(table: EdgeTable, w: int, r: int, cell_m: float) -> npt.NDArray[np.float32]:
+    """(V, A, w*w) footprint sweeps of every action in the 1x window, by the search core's own
+    sampling rule (``companion.search.sample_cells``) from the centre of the vehicle's cell, on a
+    grid r cells wider than the window on every side so that frames just outside it count."""
+    g = w + 2 * r
+    grid = GridSpec((g, g), cell_m, (0.0, 0.0))
+    start = np.full(2, (w // 2 + r + 0.5) * cell_m)
+    flat, _ = sample_cells(table, grid, table.action_table, start)  # (V, A, S), -1 = none
+    n_v, n_a, n_s = flat.shape
+    owner = np.repeat(np.arange(n_v * n_a), n_s)
+    cells = flat.reshape(-1)
+    keep = cells >= 0
+    owner, (rows, cols) = owner[keep], np.divmod(cells[keep], g)
+    mask = np.zeros((n_v * n_a, g, g), dtype=bool)
+    for dr in range(-r, r + 1):
+        for dc in range(-r, r + 1):
+            rr, cc = rows + dr, cols + dc
+            ok = (rr >= 0) & (rr < g) & (cc >= 0) & (cc < g)
+            mask[owner[ok], rr[ok], cc[ok]] = True
+    return mask[:, r: r + w, r: r + w].reshape(n_v, n_a, w * w).astype(np.float32)
+
+
 def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m: float) -> EdgeGeometry:
     """The action features of ``table``'s lattice for windows of ``window_cells`` cells of
     ``cell_m`` metres and a footprint of radius ``radius_cells`` (module docstring)."""
@@ -59,28 +82,18 @@ def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m
         raise ValueError(f"the edge head needs a 2-D lattice, got dims={lattice.dims}")
     actions = table.action_table
     n_v, n_a = actions.shape
-    w, c = int(window_cells), int(window_cells) // 2
+    w = int(window_cells)
     static = np.zeros((n_v, n_a, len(STATIC_FEATURES)), dtype=np.float32)
-    sweep = np.zeros((n_v, n_a, w * w), dtype=np.float32)
     states = lattice.vertex_states
     v_max = max(float(lattice.v_max_m_s), 1e-9)
     a_max = max(float(lattice.a_max_m_s2), 1e-9)
     r = int(radius_cells)
+    sweep = _sweeps(table, w, r, cell_m)
     for v in range(n_v):
         for a in range(n_a):
             e = int(actions[v, a])
             if e < 0:
                 continue
-            samples = table.offsets_m[e, : int(table.n_samples[e])] / cell_m
-            cells = np.unique(np.floor(0.5 + samples).astype(np.int64), axis=0) + c
-            grid = np.zeros((w + 2 * r, w + 2 * r), dtype=bool)
-            for dr in range(-r, r + 1):
-                for dc in range(-r, r + 1):
-                    rr, cc = cells[:, 0] + dr + r, cells[:, 1] + dc + r
-                    ok = (rr >= 0) & (rr < w + 2 * r) & (cc >= 0) & (cc < w + 2 * r)
-                    grid[rr[ok], cc[ok]] = True
-            window = grid[r: r + w, r: r + w]
-            sweep[v, a] = window.reshape(-1)
             end = states[int(lattice.edge_to[e])]
             disp = table.displacement_m[e] / cell_m
             static[v, a] = (1.0, disp[0] / DISP_SCALE_CELLS, disp[1] / DISP_SCALE_CELLS,
@@ -89,5 +102,5 @@ def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m
                             (end[5] / a_max) if end.shape[0] > 5 else 0.0,
                             float(lattice.duration_s[e]) / DURATION_SCALE_S,
                             float(table.energy_j[e]) / ENERGY_SCALE_J,
-                            float(window.sum()) / CELLS_SCALE)
+                            float(sweep[v, a].sum()) / CELLS_SCALE)
     return EdgeGeometry(static, sweep, w)
