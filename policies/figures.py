@@ -22,6 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 import numpy.typing as npt
+from matplotlib.figure import Figure
 
 from companion.metrics import KL_BIN_EDGES
 from companion.planners.registry import display_name
@@ -74,7 +75,7 @@ def kl_boxplot(results: Sequence[EpisodeResult], planners: Sequence[str], path: 
     ax.set_ylabel("search efficiency (%)")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, ncol=min(4, n_pl), loc="lower left")
-    fig.tight_layout()
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
@@ -97,7 +98,14 @@ def _show(ax: plt.Axes, world: World, img: FloatArray, title: str, vmax: float |
 
 
 def trajectory_figure(results: Sequence[EpisodeResult], world: World, table: EdgeTable, path: Path) -> None:
-    """Fig. 3 for one world: one row per result that holds belief snapshots."""
+    """Fig. 3 for one world, written to ``path``: one row per result that holds belief snapshots."""
+    fig = draw_trajectories(results, world, table)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def draw_trajectories(results: Sequence[EpisodeResult], world: World, table: EdgeTable) -> Figure:
+    """The figure of ``trajectory_figure`` (open: the caller saves and closes it)."""
     rows = [r for r in results if r.snapshots and r.map_seed == world.seed]
     if not rows:
         raise ValueError(f"no result of world {world.seed} has belief snapshots to draw")
@@ -122,7 +130,8 @@ def trajectory_figure(results: Sequence[EpisodeResult], world: World, table: Edg
             ax[2 + j].plot(pts[0, 1], pts[0, 0], "o", color="lime", ms=4)
             ax[2 + j].plot(pts[-1, 1], pts[-1, 0], "o", color="red", ms=4)
         ax[-1].set_xlabel(f"found {r.found}/{r.n_targets}", fontsize=8)
-    fig.suptitle(f"world {world.seed}: belief and path at 70 %, 30 % and 0 % budget left", fontsize=10)
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    left = ", ".join(f"{frac:.0%}" for frac in SNAPSHOT_FRACTIONS)
+    fig.suptitle(f"world {world.seed}: belief and path at {left} budget left", fontsize=10)
+    # Keep 0.4 inch above the panels for the title (tight_layout alone lets the two overlap).
+    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
+    return fig

@@ -5,6 +5,7 @@ from __future__ import annotations
 import csv
 from pathlib import Path
 
+import matplotlib.pyplot as plt
 import numpy as np
 import pytest
 
@@ -16,7 +17,7 @@ from companion.simulate import SearchConfig
 from companion.worlds import WorldConfig, generate_world
 from policies.benchmark import BenchmarkSpec, run_benchmark, run_episode, tasks
 from policies.benchmark_report import markdown_table, summarise, write_csv
-from policies.figures import kl_bin_index, kl_boxplot, trajectory_figure
+from policies.figures import draw_trajectories, kl_bin_index, kl_boxplot, trajectory_figure
 from primitives.lattice import Lattice
 
 PAPER = Path(__file__).resolve().parents[2] / "primitives" / "data" / "paper.json"
@@ -104,6 +105,22 @@ def test_figures_are_written(table: EdgeTable, tmp_path: Path) -> None:
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     with pytest.raises(ValueError, match="no result of world 3 has belief snapshots"):
         trajectory_figure(results, generate_world(3, SMALL), table, tmp_path / "x.png")
+
+
+def test_trajectory_title_clears_the_panels(table: EdgeTable) -> None:
+    # Nine rows, as many as the benchmark's full table: plain tight_layout overlapped them.
+    results = [_episode(n, 2, table, keep=True) for n in ("greedy", "lawnmower", "random") * 3]
+    fig = draw_trajectories(results, generate_world(2, SMALL), table)
+    try:
+        renderer = fig.canvas.get_renderer()  # type: ignore[attr-defined]
+        (suptitle,) = fig.texts
+        title = suptitle.get_window_extent(renderer)
+        boxes = [ax.get_tightbbox(renderer) for ax in fig.axes]
+        top = max(b.y1 for b in boxes if b is not None)
+        assert title.y0 > top, f"title bottom {title.y0:.0f} px overlaps the panels' top {top:.0f} px"
+        assert "70%, 30%, 0% budget left" in suptitle.get_text()
+    finally:
+        plt.close(fig)
 
 
 def test_kl_bins_are_right_closed() -> None:
