@@ -4,7 +4,12 @@ One network class, two variants, chosen by ``NetworkConfig.core``:
 
 * ``"ff"`` (Ours-noLSTM): the encoded observation goes through one more dense layer;
 * ``"gru"`` / ``"lstm"`` (Ours-LSTM): a recurrent cell whose hidden state is carried from one
-  decision to the next within a search and reset (zeroed) when a new search starts.
+  decision to the next within a search and reset (zeroed) when a new search starts;
+* ``"ff_gru"`` (recurrent): the feed-forward core's layer with a GRU memory beside it,
+  ``y = ReLU(fc(x)); h' = GRU(y, h); out = y + proj(h')``, ``proj`` initialised to zero. Its
+  parameter names include the feed-forward core's, so it can start from a trained ``ff``
+  network (``TrainConfig.init_weights``) and compute exactly that network's outputs until the
+  memory has learned something worth adding.
 
 Encoders (the reference implementation's sizes by default, ~0.75 M parameters)::
 
@@ -52,7 +57,7 @@ from companion.observation import ObservationLayout
 from companion.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
-CORES = ("ff", "gru", "lstm")
+CORES = ("ff", "gru", "lstm", "ff_gru")
 ACTION_HEADS = ("index", "edge")
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 
@@ -62,7 +67,7 @@ class NetworkConfig:
     """Sizes of the actor-critic network.
 
     Attributes:
-        core: "ff" (feed-forward, Ours-noLSTM), "gru" or "lstm" (recurrent, Ours-LSTM).
+        core: "ff" (feed-forward, Ours-noLSTM), "gru", "lstm" or "ff_gru" (recurrent, Ours-LSTM).
         map_hidden: widths of the map encoder's dense layers (at least one).
         aux_hidden: width of the position, vertex and previous-action encoders.
         core_size: width of the fused features and of the core (the recurrent hidden size).
@@ -110,8 +115,9 @@ class NetworkConfig:
 
     @property
     def state_size(self) -> int:
-        """Width of the carried state: 0 (ff), core_size (gru), 2 * core_size (lstm)."""
-        return {"ff": 0, "gru": self.core_size, "lstm": 2 * self.core_size}[self.core]
+        """Width of the carried state: 0 (ff), core_size (gru, ff_gru), 2 * core_size (lstm)."""
+        size = self.core_size
+        return {"ff": 0, "gru": size, "lstm": 2 * size, "ff_gru": size}[self.core]
 
 
 def _pos_int(value: Any) -> bool:
@@ -161,6 +167,21 @@ class LSTMCore(nn.Module):
     def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         h, c = self.cell(x, (state[:, : self.size], state[:, self.size:]))
         return h, torch.cat([h, c], dim=1)
+
+
+class FFGRUCore(nn.Module):
+    """FFCore's layer plus a residual GRU memory (module docstring); state = h (B, size)."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.fc = nn.Linear(size, size)
+        self.cell = nn.GRUCell(size, size)
+        self.proj = nn.Linear(size, size)
+
+    def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        y = torch.relu(self.fc(x))
+        h = self.cell(y, state)
+        return y + self.proj(h), h
 
 
 class NoEdgeHead(nn.Module):
@@ -251,7 +272,8 @@ class PolicyNet(nn.Module):
         self.vertex_encoder = _mlp([self.n_vertices, aux])
         self.action_encoder = _mlp([self.n_actions, aux])
         self.fuse = _mlp([config.map_hidden[-1] + 3 * aux, config.core_size])
-        cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore}
+        cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore,
+                                             "ff_gru": FFGRUCore}
         self.core = cores[config.core](config.core_size)
         self.policy_head = nn.Linear(config.core_size, self.n_actions)
         self.valid_head = nn.Linear(config.core_size, self.n_actions)
@@ -293,7 +315,8 @@ class PolicyNet(nn.Module):
 
     def _init_weights(self) -> None:
         """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
-        policy (gain 0.01) and a unit-gain value head, the usual actor-critic start."""
+        policy (gain 0.01) and a unit-gain value head, the usual actor-critic start; the ff_gru
+        core's memory projection starts at zero (the core is then exactly the ff core)."""
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=float(np.sqrt(2.0)))
@@ -302,6 +325,8 @@ class PolicyNet(nn.Module):
         nn.init.orthogonal_(self.value_head.weight, gain=1.0)
         if isinstance(self.edge_head, EdgeHead):
             nn.init.orthogonal_(self.edge_head.policy_out.weight, gain=0.01)
+        if isinstance(self.core, FFGRUCore):
+            nn.init.zeros_(self.core.proj.weight)
 
     def initial_state(self, batch: int) -> Tensor:
         """The state (batch, state_size) of a fresh search: zeros."""

@@ -29,6 +29,7 @@ from __future__ import annotations
 import os
 import queue
 import signal
+import sys
 import threading
 import time
 import traceback
@@ -46,6 +47,7 @@ from policies.train.checkpoint import (
     Counters,
     build_model,
     check_resumable,
+    init_from_checkpoint,
     latest_checkpoint,
     load_checkpoint,
     save_checkpoint,
@@ -98,6 +100,10 @@ class Session:
         elif latest_checkpoint(self.run_dir) is not None:
             raise ValueError(f"{self.run_dir} already holds a run's checkpoints: resume it (--resume) "
                              "or choose another run_dir")
+        elif config.init_weights is not None:
+            copied, fresh = init_from_checkpoint(self.model, config, config.init_weights)
+            print(f"{config.name}: {len(copied)} tensors from {config.init_weights}, "
+                  f"{len(fresh)} freshly initialised {fresh}", file=sys.stderr)
         self.start_index = self.counters.starts
         self.counters.starts += 1
         self.run_dir.mkdir(parents=True, exist_ok=True)

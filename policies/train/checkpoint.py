@@ -147,6 +147,29 @@ def model_from_checkpoint(ckpt: Checkpoint) -> PolicyNet:
     return model
 
 
+def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
+                         path: Path | str) -> tuple[list[str], list[str]]:
+    """Copy into ``model`` every tensor of the checkpoint at ``path`` whose name and shape match
+    (``TrainConfig.init_weights``); returns (copied, kept fresh) tensor names. ValueError naming
+    the problem, with ``model`` untouched, when the checkpoint is unreadable, was trained on
+    another environment, has a same-named tensor of another shape, or shares no tensor at all."""
+    ckpt = load_checkpoint(path)
+    new, old = config.env.to_dict(), ckpt.config.env.to_dict()
+    if new != old:
+        keys = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
+        raise ValueError(f"init_weights {ckpt.path}: trained on another environment (env keys {keys} differ)")
+    own = model.state_dict()
+    clash = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in ckpt.model.items()
+             if k in own and tuple(v.shape) != tuple(own[k].shape)]
+    if clash:
+        raise ValueError(f"init_weights {ckpt.path}: tensors of other shapes than this network's: {clash}")
+    copied = [k for k in own if k in ckpt.model]
+    if not copied:
+        raise ValueError(f"init_weights {ckpt.path}: shares no tensor with this network")
+    model.load_state_dict({**own, **{k: ckpt.model[k] for k in copied}})
+    return copied, [k for k in own if k not in ckpt.model]
+
+
 def check_resumable(config: TrainConfig, saved: TrainConfig, where: Path) -> None:
     """ValueError naming the first section that differs in a way a resumed run cannot absorb
     (the environment, the network); budgets, loss and optimizer settings may change."""

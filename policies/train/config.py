@@ -15,13 +15,21 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     keep_checkpoints: 3
     log_every_s: 10.0           # TensorBoard scalars of the losses are averaged over this period
     ray_address: null           # null: torch.multiprocessing; "local", "auto" or an address: Ray actors
+    init_weights: null          # optional: a checkpoint whose weights start a new run (below)
     env: {...}                  # policies.env_config.EnvConfig, inline, or a path to an env YAML
     network: {...}              # policies.networks.NetworkConfig
     loss: {...}                 # policies.losses.LossConfig
     optim: {...}                # OptimConfig below
 
 Relative paths inside ``env`` (and an ``env`` path itself) are resolved against the YAML file's
-folder; ``run_dir`` against the working directory, so runs land where the command is run.
+folder; ``run_dir`` and ``init_weights`` against the working directory, so runs land where the
+command is run.
+
+``init_weights`` warm-starts a new run (not a resumed one, which restores its own checkpoint):
+every tensor of the network whose name and shape match one in that checkpoint is copied, the
+others keep their fresh initialisation; the optimizer, the counters and the LR schedule start
+from zero. Its environment section must equal this run's. The use it is made for: a recurrent
+``ff_gru`` network started from a trained feed-forward one (``policies.networks``).
 """
 
 from __future__ import annotations
@@ -109,6 +117,7 @@ class TrainConfig:
     keep_checkpoints: int = 3
     log_every_s: float = 10.0
     ray_address: str | None = None
+    init_weights: str | None = None
     env: EnvConfig = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -131,6 +140,9 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.log_every_s must be > 0 seconds, got {self.log_every_s!r}")
         if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address):
             raise ValueError(f"TrainConfig.ray_address must be null or an address, got {self.ray_address!r}")
+        init = self.init_weights
+        if init is not None and (not isinstance(init, str) or not init):
+            raise ValueError(f"TrainConfig.init_weights must be null or a checkpoint path, got {init!r}")
         if self.optim.warmup_env_steps >= self.total_env_steps:
             raise ValueError(f"optim.warmup_env_steps ({self.optim.warmup_env_steps}) must be below "
                              f"total_env_steps ({self.total_env_steps})")

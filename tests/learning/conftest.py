@@ -63,6 +63,20 @@ def ff_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 
 @pytest.fixture(scope="session")
+def ff_gru_checkpoint(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    return _checkpoint(tmp_path_factory.mktemp("ckpt"), "ff_gru")
+
+
+@pytest.fixture(scope="session")
+def ff_gru_policy(ff_gru_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from policies.export import export_policy
+
+    out = tmp_path_factory.mktemp("policy") / "ff_gru"
+    export_policy(ff_gru_checkpoint, out)
+    return out
+
+
+@pytest.fixture(scope="session")
 def gru_policy(gru_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> Path:
     from policies.export import export_policy
 

@@ -108,7 +108,7 @@ def test_unseen_counts_follow_the_coverage_channel() -> None:
     assert float(feats[0, :, n_static].abs().max()) == 0.0
 
 
-@pytest.mark.parametrize("core", ["ff", "gru"])
+@pytest.mark.parametrize("core", ["ff", "gru", "ff_gru"])
 def test_edge_head_scripts_and_reloads_with_identical_actions(core: str, tmp_path) -> None:
     torch.manual_seed(1)
     net = PolicyNet.for_layout(NetworkConfig(core=core, action_head="edge"), LAYOUT, TABLE).eval()

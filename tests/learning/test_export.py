@@ -46,7 +46,7 @@ def test_manifest_records_what_the_brief_asks(gru_policy: Path) -> None:
     assert m["training"]["updates"] == 3
 
 
-@pytest.mark.parametrize("variant", ["gru", "ff"])
+@pytest.mark.parametrize("variant", ["gru", "ff", "ff_gru"])
 def test_exported_module_flies_like_the_trained_network(variant: str, request: pytest.FixtureRequest) -> None:
     """The TorchScript module's action = argmax of the masked logits of the checkpoint's network,
     over a whole episode with the state carried."""

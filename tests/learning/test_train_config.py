@@ -121,6 +121,8 @@ def test_env_section_may_be_a_path(tmp_path: Path) -> None:
     ("max_episodes: 0\n", "max_episodes"),
     ("loss: {gamma: 2.0}\n", "gamma"),
     ("network: null\n", "network"),
+    ("init_weights: ''\n", "init_weights"),
+    ("init_weights: 3\n", "init_weights"),
 ])
 def test_bad_configs_are_rejected_naming_the_key(tmp_path: Path, text: str, match: str) -> None:
     path = tmp_path / "train.yaml"

@@ -1,0 +1,100 @@
+"""Warm starts (``TrainConfig.init_weights``): a recurrent ff_gru network from a feed-forward
+checkpoint computes exactly that network, and every refusal leaves the new network untouched."""
+
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import pytest
+import torch
+
+from policies.env import SearchEnv
+from policies.networks import obs_to_tensors
+from policies.train.a3c import Session
+from policies.train.checkpoint import (
+    build_model,
+    init_from_checkpoint,
+    load_checkpoint,
+    model_from_checkpoint,
+)
+from policies.train.config import TrainConfig
+
+
+def _with_core(config: TrainConfig, core: str, **network: object) -> TrainConfig:
+    return dataclasses.replace(config, network=dataclasses.replace(config.network, core=core, **network))
+
+
+def _snapshot(model: torch.nn.Module) -> dict[str, torch.Tensor]:
+    return {k: v.clone() for k, v in model.state_dict().items()}
+
+
+def test_ff_gru_from_ff_weights_is_the_ff_network_over_an_episode(ff_checkpoint: Path) -> None:
+    ckpt = load_checkpoint(ff_checkpoint)
+    ff = model_from_checkpoint(ckpt).eval()
+    config = _with_core(ckpt.config, "ff_gru")
+    torch.manual_seed(5)
+    rec = build_model(config).eval()
+    copied, fresh = init_from_checkpoint(rec, config, ff_checkpoint)
+    assert sorted(fresh) == sorted(k for k in rec.state_dict() if k.startswith(("core.cell.", "core.proj.")))
+    assert set(copied) == set(ckpt.model)
+    env = SearchEnv(config.env)
+    obs, _ = env.reset(seed=3)
+    state = rec.initial_state(1)
+    done, steps = False, 0
+    while not done:
+        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
+        with torch.no_grad():
+            want = ff.forward_obs(x, ff.initial_state(1))
+            got = rec.forward_obs(x, state)
+        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
+        assert torch.equal(got.valid_logits, want.valid_logits)
+        state = got.state
+        steps += 1
+        assert steps == 1 or float(state.abs().sum()) > 0, "the memory runs even while it adds nothing"
+        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    assert steps > 3
+
+
+def test_refusals_name_the_problem_and_leave_the_network_untouched(ff_checkpoint: Path,
+                                                                   tmp_path: Path) -> None:
+    config = _with_core(load_checkpoint(ff_checkpoint).config, "ff_gru")
+    model = build_model(config)
+    before = _snapshot(model)
+    other_env = dataclasses.replace(config, env=dataclasses.replace(
+        config.env, search=dataclasses.replace(config.env.search, budget_j=config.env.search.budget_j + 1.0)))
+    with pytest.raises(ValueError, match=r"another environment \(env keys \['search'\]"):
+        init_from_checkpoint(model, other_env, ff_checkpoint)
+    wider = _with_core(config, "ff_gru", core_size=config.network.core_size * 2)
+    wide_model = build_model(wider)
+    wide_before = _snapshot(wide_model)
+    with pytest.raises(ValueError, match=r"other shapes than this network's: \['fuse"):
+        init_from_checkpoint(wide_model, wider, ff_checkpoint)
+    with pytest.raises(ValueError, match="no checkpoint at"):
+        init_from_checkpoint(model, config, tmp_path / "nope.pt")
+    (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
+    with pytest.raises(ValueError, match="not a readable checkpoint"):
+        init_from_checkpoint(model, config, tmp_path / "junk.pt")
+    for got, want in ((model, before), (wide_model, wide_before)):
+        assert all(torch.equal(v, want[k]) for k, v in got.state_dict().items())
+
+
+def test_a_new_run_starts_from_init_weights_and_a_resumed_one_ignores_them(
+        ff_checkpoint: Path, ff_gru_checkpoint: Path, tmp_path: Path) -> None:
+    ff = load_checkpoint(ff_checkpoint)
+    config = dataclasses.replace(_with_core(ff.config, "ff_gru"), run_dir=str(tmp_path / "warm"),
+                                 init_weights=str(ff_checkpoint))
+    session = Session(config, None, progress=False)
+    own = session.model.state_dict()
+    assert all(torch.equal(own[k], v) for k, v in ff.model.items())
+    assert session.counters.env_steps == 0 and int(session.adam.step) == 0
+    assert float(own["core.proj.weight"].abs().sum()) == 0.0
+
+    trained = load_checkpoint(ff_gru_checkpoint)
+    resumed_config = dataclasses.replace(trained.config, run_dir=str(tmp_path / "resumed"),
+                                         init_weights=str(ff_checkpoint))
+    resumed = Session(resumed_config, ff_gru_checkpoint, progress=False)
+    assert all(torch.equal(resumed.model.state_dict()[k], v) for k, v in trained.model.items())
+    assert resumed.counters.env_steps == trained.counters.env_steps > 0
