@@ -152,9 +152,11 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     """Copy into ``model`` every tensor of the checkpoint at ``path`` whose name and shape match
     (``TrainConfig.init_weights``); returns (copied, kept fresh) tensor names. ValueError naming
     the problem, with ``model`` untouched, when the checkpoint is unreadable, was trained on
-    another environment, has a same-named tensor of another shape, or shares no tensor at all."""
+    another environment (the reward may differ: it changes no input or output of the network),
+    has a same-named tensor of another shape, or shares no tensor at all."""
     ckpt = load_checkpoint(path)
     new, old = config.env.to_dict(), ckpt.config.env.to_dict()
+    new.pop("reward"), old.pop("reward")
     if new != old:
         keys = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
         raise ValueError(f"init_weights {ckpt.path}: trained on another environment (env keys {keys} differ)")

@@ -28,8 +28,9 @@ command is run.
 ``init_weights`` warm-starts a new run (not a resumed one, which restores its own checkpoint):
 every tensor of the network whose name and shape match one in that checkpoint is copied, the
 others keep their fresh initialisation; the optimizer, the counters and the LR schedule start
-from zero. Its environment section must equal this run's. The use it is made for: a recurrent
-``ff_gru`` network started from a trained feed-forward one (``policies.networks``).
+from zero. Its environment section must equal this run's, but for the reward (which changes no
+input or output of the network). Made for a recurrent ``ff_gru`` network started from a trained
+feed-forward one (``policies.networks``), or a policy fine-tuned on another reward.
 """
 
 from __future__ import annotations

@@ -67,6 +67,10 @@ def test_refusals_name_the_problem_and_leave_the_network_untouched(ff_checkpoint
         config.env, search=dataclasses.replace(config.env.search, budget_j=config.env.search.budget_j + 1.0)))
     with pytest.raises(ValueError, match=r"another environment \(env keys \['search'\]"):
         init_from_checkpoint(model, other_env, ff_checkpoint)
+    # the reward changes no input or output of the network: a warm start may change it
+    other_reward = dataclasses.replace(config, env=dataclasses.replace(
+        config.env, reward=dataclasses.replace(config.env.reward, target_bonus_total=300.0)))
+    assert init_from_checkpoint(build_model(other_reward), other_reward, ff_checkpoint)[0]
     wider = _with_core(config, "ff_gru", core_size=config.network.core_size * 2)
     wide_model = build_model(wider)
     wide_before = _snapshot(wide_model)
