@@ -1,9 +1,11 @@
-# Ours-LSTM: the recurrent policy. Train:  companion train policies/configs/train_lstm.yaml
+# Ours-LSTM: the recurrent policy, warm-started from the feed-forward run (init_weights below),
+# so train that first:                     companion train policies/configs/train_ff.yaml
+# Then train:                              companion train policies/configs/train_lstm.yaml
 # Resume after a stop:                     companion train policies/configs/train_lstm.yaml --resume
 # Export for flight:                       companion export runs/train_lstm/checkpoints/latest.pt -o policies/ours-lstm
 # The shipped policy's run (policies/SHIPPED.md): one worker process x 16 worlds, 32-decision
-# rollouts (512 environment steps per update), both variants trained at once on the 2-core
-# machine; training one variant alone, set workers: 2. Episodes are ~40 primitives at the 40 kJ
+# rollouts (512 environment steps per update), beside a side experiment on the 2-core
+# machine; training it alone, set workers: 2. Episodes are ~40 primitives at the 40 kJ
 # budget. Every key is documented in policies/train/config.py.
 name: train_lstm
 seed: 0
@@ -11,19 +13,21 @@ run_dir: runs/train_lstm
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 8000000
+total_env_steps: 6500000
 max_episodes: null
 checkpoint_every_updates: 500
 keep_checkpoints: 3
 log_every_s: 30.0
 ray_address: null
+init_weights: runs/train_ff/checkpoints/latest.pt   # the ff network's weights start this run
 
 env:                        # policies.env_config.EnvConfig: the paper's setting (policies/configs/env.yaml)
   lattice: paper
   invalid_action: raise     # sampling is masked: an invalid action is a bug and stops the run
 
 network:                    # policies.networks.NetworkConfig
-  core: gru                 # the reference's recurrent cell (GRU(64) there); lstm also works
+  core: ff_gru              # the ff core's layer plus a GRU memory through a zero-initialised
+                            # projection: starts as the ff policy (plain gru / lstm also work)
   map_hidden: [256, 128, 64, 64]
   aux_hidden: 32
   core_size: 128
@@ -41,9 +45,9 @@ loss:                       # policies.losses.LossConfig
   normalize_advantages: false
 
 optim:                      # policies.train.config.OptimConfig
-  lr: 2.0e-4
+  lr: 1.0e-4                # below the ff run's 2e-4: the network starts trained
   lr_final: 2.0e-5
-  schedule: linear          # 2e-4 -> 2e-5 over total_env_steps (never below lr_final)
+  schedule: linear          # 1e-4 -> 2e-5 over total_env_steps (never below lr_final)
   warmup_env_steps: 20000
   betas: [0.9, 0.99]
   eps: 1.0e-8

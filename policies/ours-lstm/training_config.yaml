@@ -1,17 +1,19 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/edge_gru on the
-# dev machine; policies/configs/train_lstm.yaml is the same config with the repo's name and run_dir).
-name: edge_gru
+# The exact config of the run this policy was exported from (run as /tmp/exp/ffgru on the
+# dev machine, warm-started from the ours-nolstm run's final checkpoint; policies/configs/train_lstm.yaml
+# is the same config with the repo's name, run_dir and the path of that checkpoint).
+name: ffgru
 seed: 0
-run_dir: /tmp/exp/edge_gru
+run_dir: /tmp/exp/ffgru
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 8000000
+total_env_steps: 6500000
 max_episodes: null
 checkpoint_every_updates: 500
 keep_checkpoints: 3
 log_every_s: 30.0
 ray_address: null
+init_weights: /tmp/exp/edge_ff/checkpoints/latest.pt
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -86,7 +88,7 @@ env:
     max_altitude_m: 60.0
   true_sensor: null
 network:
-  core: gru
+  core: ff_gru
   map_hidden:
   - 256
   - 128
@@ -106,7 +108,7 @@ loss:
   valid_valid_weight: 0.001
   normalize_advantages: false
 optim:
-  lr: 0.0002
+  lr: 0.0001
   lr_final: 2.0e-05
   schedule: linear
   warmup_env_steps: 20000

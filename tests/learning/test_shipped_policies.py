@@ -29,8 +29,13 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 
 @pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm"), ("ours-nolstm", "train_ff")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
-    """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and folder."""
+    """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
+    folder, and where the warm start's checkpoint lay (the recurrent run starts from the ff run's)."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = yaml.safe_load((Path(SHIPPED_POLICIES) / name / "training_config.yaml").read_text())
     differ = sorted(k for k in set(repo) | set(ran) if repo.get(k) != ran.get(k))
-    assert differ == ["name", "run_dir"]
+    if name == "ours-lstm":
+        assert differ == ["init_weights", "name", "run_dir"]
+        assert repo["init_weights"] == "runs/train_ff/checkpoints/latest.pt" and ran["init_weights"]
+    else:
+        assert differ == ["name", "run_dir"] and repo["init_weights"] is None
