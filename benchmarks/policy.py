@@ -166,9 +166,11 @@ def trainer_rate(config: TrainConfig, steps: int) -> tuple[float, float]:
     from policies.train.a3c import train
 
     with tempfile.TemporaryDirectory() as tmp:
+        # from fresh weights: the rate does not depend on them, and the warm start's checkpoint
+        # (train_lstm's init_weights, a train_ff run) need not exist on this machine
         run = dataclasses.replace(config, run_dir=str(Path(tmp) / "run"), total_env_steps=steps,
-                                  checkpoint_every_updates=10**6, optim=dataclasses.replace(config.optim,
-                                                                                            warmup_env_steps=0))
+                                  checkpoint_every_updates=10**6, init_weights=None,
+                                  optim=dataclasses.replace(config.optim, warmup_env_steps=0))
         t0 = time.perf_counter()
         result = train(run, progress=False)
         wall = time.perf_counter() - t0

@@ -154,7 +154,11 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     the problem, with ``model`` untouched, when the checkpoint is unreadable, was trained on
     another environment (the reward may differ: it changes no input or output of the network),
     has a same-named tensor of another shape, or shares no tensor at all."""
-    ckpt = load_checkpoint(path)
+    try:
+        ckpt = load_checkpoint(path)
+    except ValueError as exc:
+        raise ValueError(f"init_weights: {exc} (the run this one starts from must have finished "
+                         "first)") from None
     new, old = config.env.to_dict(), ckpt.config.env.to_dict()
     new.pop("reward"), old.pop("reward")
     if new != old:

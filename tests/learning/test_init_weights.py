@@ -76,7 +76,7 @@ def test_refusals_name_the_problem_and_leave_the_network_untouched(ff_checkpoint
     wide_before = _snapshot(wide_model)
     with pytest.raises(ValueError, match=r"other shapes than this network's: \['fuse"):
         init_from_checkpoint(wide_model, wider, ff_checkpoint)
-    with pytest.raises(ValueError, match="no checkpoint at"):
+    with pytest.raises(ValueError, match=r"init_weights: no checkpoint at .*nope\.pt \(the run .* first"):
         init_from_checkpoint(model, config, tmp_path / "nope.pt")
     (tmp_path / "junk.pt").write_bytes(b"not a checkpoint")
     with pytest.raises(ValueError, match="not a readable checkpoint"):
