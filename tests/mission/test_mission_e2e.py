@@ -100,29 +100,33 @@ try:
     os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(10))
 except (AttributeError, PermissionError, OSError):
     pass
-stop, worst = sys.argv[1], 0.0
+stop, worst, lost = sys.argv[1], 0.0, 0.0
 last = time.perf_counter()
 while not os.path.exists(stop):
     time.sleep(0.002)
     now = time.perf_counter()
-    worst = max(worst, now - last - 0.002)
+    late = now - last - 0.002
+    worst = max(worst, late)
+    lost += late if late > 0.005 else 0.0
     last = now
-print(worst, flush=True)
+print(worst, lost, flush=True)
 """
 
 
 class StallProbe:
-    """The longest freeze (s, wall time) a realtime-priority process saw while the probe ran."""
+    """The longest freeze and the total time lost to freezes over 5 ms (s, wall time) that a
+    realtime-priority process saw while the probe ran."""
 
     def __init__(self, folder: Path) -> None:
         self.stop_file = folder / "probe.stop"
         self.proc = subprocess.Popen([sys.executable, "-c", _PROBE, str(self.stop_file)],
                                      stdout=subprocess.PIPE, text=True)
 
-    def result(self) -> float:
+    def result(self) -> tuple[float, float]:
         self.stop_file.write_text("stop")
         out, _ = self.proc.communicate(timeout=10)
-        return float(out.strip())
+        worst, lost = out.split()
+        return float(worst), float(lost)
 
 
 @pytest.fixture
@@ -144,15 +148,15 @@ def test_whole_mission_at_speedup(rig: MissionRig) -> None:
     finally:
         stop.set()
         injector.join(10)
-        stall_s = probe.result()
+        stall_s, lost_s = probe.result()
     assert proc.returncode == 0, proc.stdout[-3000:]
     report = json.loads((rig.log_dir / "report.json").read_text())
-    _assert_flight(rig, report, stall_s)
+    _assert_flight(rig, report, stall_s, lost_s)
     _assert_detections(rig, report, sent)
     _assert_outputs(rig, report)
 
 
-def _assert_flight(rig: MissionRig, report: dict[str, Any], stall_s: float) -> None:
+def _assert_flight(rig: MissionRig, report: dict[str, Any], stall_s: float, lost_s: float) -> None:
     assert report["outcome"] in ("returned_on_reserve", "completed"), report["reason"]
     assert [t["to"] for t in report["transitions"]] == NOMINAL
     status = rig.server.status()
@@ -170,7 +174,10 @@ def _assert_flight(rig: MissionRig, report: dict[str, Any], stall_s: float) -> N
     arrivals = np.asarray(rig.setpoint_arrivals_s)
     assert stamps.size == arrivals.size > 1000
     assert float(np.diff(stamps).max()) <= bound
-    assert arrivals.size >= 0.95 * 50.0 * (arrivals[-1] - arrivals[0])
+    # 95 % of 50 Hz over the offboard time, less the vehicle time the machine itself stood still
+    frozen = lost_s * E2E_SPEEDUP
+    want = 0.95 * 50.0 * (arrivals[-1] - arrivals[0] - frozen)
+    assert arrivals.size >= want, f"machine froze {lost_s:.3f} s"
     assert status.failsafe == "none" and report["planner"]["late"] == 0
 
 
