@@ -161,8 +161,8 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
                          "first)") from None
     new, old = config.env.to_dict(), ckpt.config.env.to_dict()
     new.pop("reward"), old.pop("reward")
-    if new != old:
-        keys = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
+    keys = _differing_keys(new, old)
+    if keys:
         raise ValueError(f"init_weights {ckpt.path}: trained on another environment (env keys {keys} differ)")
     own = model.state_dict()
     clash = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in ckpt.model.items()
@@ -180,8 +180,12 @@ def check_resumable(config: TrainConfig, saved: TrainConfig, where: Path) -> Non
     """ValueError naming the first section that differs in a way a resumed run cannot absorb
     (the environment, the network); budgets, loss and optimizer settings may change."""
     for name in ("env", "network"):
-        new, old = getattr(config, name).to_dict(), getattr(saved, name).to_dict()
-        if new != old:
-            keys = sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
+        keys = _differing_keys(getattr(config, name).to_dict(), getattr(saved, name).to_dict())
+        if keys:
             raise ValueError(f"cannot resume from {where}: the config's {name} section differs from the "
                              f"checkpoint's (keys {keys}); start a new run_dir instead")
+
+
+def _differing_keys(new: dict[str, Any], old: dict[str, Any]) -> list[str]:
+    """Sorted keys whose values differ between two config mappings (present in only one counts)."""
+    return sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))
