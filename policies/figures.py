@@ -75,7 +75,7 @@ def kl_boxplot(results: Sequence[EpisodeResult], planners: Sequence[str], path: 
     ax.set_ylabel("search efficiency (%)")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, ncol=min(4, n_pl), loc="lower left")
-    fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
+    fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
 
