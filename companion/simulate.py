@@ -77,6 +77,8 @@ class StepResult(NamedTuple):
     newly_found: IntArray
     n_frames: IntArray
     done: BoolArray
+    footprint_open_mass: FloatArray | None = None  # the part of footprint_prior_mass in cells
+    # whose belief was below found_threshold (not yet declared found)
 
 
 class _Footprints(NamedTuple):
@@ -188,7 +190,7 @@ class SearchBatch:
         centres, _ = sample_cells(self.table, self.grid, edges, self.position_ne_m)
         fp = self.footprints(centres)
         h_before = self.entropy_bits()
-        prior_mass = self._footprint_mass(fp.flat)
+        prior_mass, open_mass = self._footprint_mass(fp.flat)
         delta = self._draw_readings(fp)
         apply_readings(self.log_odds, fp.flat, delta, limit=LOG_ODDS_LIMIT, inplace=True)
         valid = fp.flat >= 0
@@ -207,16 +209,20 @@ class SearchBatch:
         self.steps += moving
         done = np.asarray(~self.valid_mask().any(axis=1), dtype=bool)
         return StepResult(edges, energy, cost, h_before, self.entropy_bits(), prior_mass, newly,
-                          (centres >= 0).sum(axis=1), done)
+                          (centres >= 0).sum(axis=1), done, open_mass)
 
-    def _footprint_mass(self, flat: IntArray) -> FloatArray:
-        """Current belief mass over the union of the cells each world is about to see (N,)."""
+    def _footprint_mass(self, flat: IntArray) -> tuple[FloatArray, FloatArray]:
+        """Current belief mass over the union of the cells each world is about to see (N,), and
+        the part of it in cells still below the found threshold (N,)."""
         seen = np.zeros((self.n, self.grid.n_cells), dtype=bool)
         rows = np.broadcast_to(np.arange(self.n)[:, None], flat.shape)
         valid = flat >= 0
         seen[rows[valid], flat[valid]] = True
+        log_odds = self.log_odds.reshape(self.n, -1)
         prob = self.prob.reshape(self.n, -1)
-        return np.asarray((prob * seen).sum(axis=1))
+        mass = prob * seen
+        open_cells = log_odds < _logit(self.config.found_threshold)
+        return np.asarray(mass.sum(axis=1)), np.asarray((mass * open_cells).sum(axis=1))
 
     def _draw_readings(self, fp: _Footprints) -> FloatArray:
         """Log-odds increments (N, S*K): readings drawn per world from its own generator."""

@@ -12,7 +12,10 @@ Per world and step, with every coefficient in ``RewardConfig``::
   reduction averaged over the map's cells); the paper's weight is 10.
 * ``footprint_mass`` is the belief mass, just before this step's readings, of the cells this
   primitive's frames see (each cell once); ``initial_mass`` is the prior's total mass
-  (``SearchBatch.prior_mass``); weight 15.
+  (``SearchBatch.prior_mass``); weight 15. With ``coverage_counts_found: false`` it leaves out
+  the cells whose belief already reached the found threshold (``StepResult.footprint_open_mass``):
+  the paper's term pays as much for flying over a target already found as for looking again at
+  a detection not yet confirmed, and only the second can still raise the search efficiency.
 * ``primitive_cost`` is the lattice's edge cost (jerk integral + rho * duration), scaled by
   1e-4 as the reference does; ``energy_weight_per_j`` (default 0) optionally charges the power
   model's energy of the edge instead or as well.
@@ -51,6 +54,8 @@ class RewardConfig:
         energy_weight_per_j: per joule of edge energy (penalty), 0 = off.
         target_bonus_total: bonus for finding every target of a map, split equally.
         invalid_action_penalty: charged for an invalid action treated as a no-op (>= 0).
+        coverage_counts_found: true (the paper): the coverage term counts the belief of every
+            cell seen; false: only of cells below the found threshold (module docstring).
     """
 
     entropy_weight: float = 10.0
@@ -59,9 +64,15 @@ class RewardConfig:
     energy_weight_per_j: float = 0.0
     target_bonus_total: float = 100.0
     invalid_action_penalty: float = 0.0
+    coverage_counts_found: bool = True
 
     def __post_init__(self) -> None:
+        if not isinstance(self.coverage_counts_found, bool):
+            raise ValueError(f"RewardConfig.coverage_counts_found must be true or false, "
+                             f"got {self.coverage_counts_found!r}")
         for f in dataclasses.fields(self):
+            if f.name == "coverage_counts_found":
+                continue
             value = getattr(self, f.name)
             if not math.isfinite(value):
                 raise ValueError(f"RewardConfig.{f.name} must be finite, got {value!r}")
@@ -114,7 +125,14 @@ def compute_reward(config: RewardConfig, result: StepResult, n_cells: int, initi
         raise ValueError(f"n_targets must be ({n},) positive counts, got {targets!r}")
     bad = np.zeros(n, dtype=bool) if invalid is None else np.asarray(invalid, dtype=bool).reshape(n)
     entropy = config.entropy_weight * (result.entropy_before_bits - result.entropy_after_bits) / n_cells
-    coverage = config.coverage_weight * result.footprint_prior_mass / mass
+    if config.coverage_counts_found:
+        seen_mass = result.footprint_prior_mass
+    elif result.footprint_open_mass is None:
+        raise ValueError("coverage_counts_found: false needs the step's footprint_open_mass, which this "
+                         "StepResult does not carry")
+    else:
+        seen_mass = result.footprint_open_mass
+    coverage = config.coverage_weight * seen_mass / mass
     cost = -(config.cost_weight * result.cost + config.energy_weight_per_j * result.energy_j)
     target = config.target_bonus_total / targets * result.newly_found
     penalty = np.where(bad, -config.invalid_action_penalty, 0.0)

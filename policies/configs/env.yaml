@@ -27,6 +27,7 @@ reward:                         # policies.reward.RewardConfig
   energy_weight_per_j: 0.0      # x edge energy in J (penalty); 0: off
   target_bonus_total: 100.0     # for finding all of a map's targets, split equally among them
   invalid_action_penalty: 0.0   # per invalid action under invalid_action: noop
+  coverage_counts_found: true   # the coverage term counts cells already found (the paper); false: not
 
 world: {}                       # companion.worlds.WorldConfig overrides for generated worlds
                                 # (defaults: companion/configs/worlds.yaml, the paper's 30 x 30 maps)

@@ -68,6 +68,43 @@ def test_a_simulated_step_is_rewarded_from_the_belief_it_changed(table: EdgeTabl
     assert terms.cost[0] == pytest.approx(-table.lattice.cost[edge] / 1e4)
 
 
+def test_coverage_can_leave_out_cells_already_found() -> None:
+    res = step_result(footprint_open_mass=np.array([5.0, 0.0]))
+    mass, targets = np.array([400.0, 300.0]), np.array([10, 20])
+    paper = compute_reward(RewardConfig(), res, 900, mass, targets)
+    np.testing.assert_allclose(paper.coverage, [15 * 12 / 400, 0.0])
+    open_only = compute_reward(RewardConfig(coverage_counts_found=False), res, 900, mass, targets)
+    np.testing.assert_allclose(open_only.coverage, [15 * 5 / 400, 0.0])
+    np.testing.assert_allclose(open_only.total - paper.total, open_only.coverage - paper.coverage)
+    with pytest.raises(ValueError, match="footprint_open_mass"):
+        compute_reward(RewardConfig(coverage_counts_found=False), step_result(), 900, mass, targets)
+    with pytest.raises(ValueError, match="coverage_counts_found must be true or false, got 'no'"):
+        RewardConfig.from_dict({"coverage_counts_found": "no"})
+
+
+def test_a_simulated_step_counts_open_mass_below_the_found_threshold(table: EdgeTable) -> None:
+    world = generate_world(11)
+    sb = SearchBatch([world], table, SensorModel(), [np.random.default_rng(0)])
+    action = int(np.flatnonzero(sb.valid_mask()[0])[5])
+    edge = table.action_table[0, action]
+    centres, _ = sample_cells(table, world.grid, np.array([edge]), sb.position_ne_m)
+    seen = np.zeros((30, 30), dtype=bool)
+    for c in centres[0][centres[0] >= 0]:
+        i, j = divmod(int(c), 30)
+        seen[max(i - 2, 0):i + 3, max(j - 2, 0):j + 3] = True
+    rows, cols = np.nonzero(seen)
+    sb.log_odds[0, rows[:4], cols[:4]] = 5.0  # four seen cells already past 0.95 (logit 2.94)
+    sb.log_odds[0, rows[4], cols[4]] = 2.9  # one just below it
+    before = sb.prob[0].copy()
+    res = sb.step([action])
+    assert res.footprint_prior_mass[0] == pytest.approx(before[seen].sum(), rel=1e-12)
+    open_cells = seen & (before < 0.95)
+    assert open_cells.sum() == seen.sum() - 4
+    assert res.footprint_open_mass[0] == pytest.approx(before[open_cells].sum(), rel=1e-12)
+    terms = compute_reward(RewardConfig(coverage_counts_found=False), res, 900, sb.prior_mass, sb.n_targets)
+    assert terms.coverage[0] == pytest.approx(15 * before[open_cells].sum() / world.prior.sum(), rel=1e-9)
+
+
 def test_the_target_bonus_adds_up_to_100_for_all_targets(table: EdgeTable) -> None:
     perfect = SensorModel(SensorConfig(centre_error=0.001, error_per_m_from_centre=0.0, min_error_rate=0.001))
     world = generate_world(5, WorldConfig(targets_min=12, targets_max=12))
