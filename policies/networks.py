@@ -28,6 +28,13 @@ Action heads (``NetworkConfig.action_head``):
 
       h_a = ReLU(W2 ReLU(W_s features + W_f f_a)) -> logit_a += w_p . h_a, valid_a += w_v . h_a
 
+  With ``edge_seen_features`` the head also reads, per action, the sums over its sweep of the
+  *seen* cells' entropy and belief x entropy (``SEEN_FEATURES``): the detections not yet
+  confirmed that the primitive would look at again (the other sums cannot tell two found
+  targets under a sweep from three cells at belief 0.67). They enter through their own weight
+  matrix ``W_c`` (zero at initialisation), so a network with them can start from one without
+  (``TrainConfig.init_weights``) and computes exactly its outputs until ``W_c`` has learned.
+
   The same observation, the same outputs: only the head differs.
 
 Heads (all (B, A) or (B,)): ``logits`` of the policy (unmasked: masking is
@@ -58,6 +65,7 @@ from companion.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
 CORES = ("ff", "gru", "lstm", "ff_gru")
+SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy")
 ACTION_HEADS = ("index", "edge")
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 
@@ -74,6 +82,8 @@ class NetworkConfig:
         action_head: "index" (the paper's logits per action index) or "edge" (scored from each
             action's edge; module docstring).
         action_hidden: width of the edge head's hidden layers.
+        edge_seen_features: the edge head also reads the seen cells' uncertainty under each
+            action's sweep (module docstring; needs action_head "edge").
     """
 
     core: str = "ff"
@@ -82,6 +92,7 @@ class NetworkConfig:
     core_size: int = 128
     action_head: str = "index"
     action_hidden: int = 64
+    edge_seen_features: bool = False
 
     def __post_init__(self) -> None:
         if self.core not in CORES:
@@ -93,6 +104,12 @@ class NetworkConfig:
         object.__setattr__(self, "map_hidden", tuple(int(h) for h in hidden))
         if self.action_head not in ACTION_HEADS:
             raise ValueError(f"NetworkConfig.action_head must be one of {ACTION_HEADS}, "
+                             f"got {self.action_head!r}")
+        if not isinstance(self.edge_seen_features, bool):
+            raise ValueError(f"NetworkConfig.edge_seen_features must be true or false, "
+                             f"got {self.edge_seen_features!r}")
+        if self.edge_seen_features and self.action_head != "edge":
+            raise ValueError("NetworkConfig.edge_seen_features needs action_head 'edge', "
                              f"got {self.action_head!r}")
         for name in ("aux_hidden", "core_size", "action_hidden"):
             if not _pos_int(getattr(self, name)):
@@ -235,9 +252,37 @@ class EdgeHead(nn.Module):
 
     def forward(self, features: Tensor, maps: Tensor, vertex: Tensor) -> tuple[Tensor, Tensor]:
         f = self.action_features(maps, vertex)
-        h = torch.relu(self.state_in(features).unsqueeze(1) + self.action_in(f))
-        h = torch.relu(self.hidden(h))
+        return self.scores(self.state_in(features).unsqueeze(1) + self.action_in(f))
+
+    def scores(self, pre: Tensor) -> tuple[Tensor, Tensor]:
+        """(policy, valid) scores (B, A) from the first layer's pre-activations (B, A, hidden)."""
+        h = torch.relu(self.hidden(torch.relu(pre)))
         return self.policy_out(h).squeeze(2), self.valid_out(h).squeeze(2)
+
+
+class SeenEdgeHead(EdgeHead):
+    """EdgeHead plus the seen cells' uncertainty under each sweep (``SEEN_FEATURES``, module
+    docstring), through a zero-initialised weight matrix of its own."""
+
+    def __init__(self, geometry: EdgeGeometry, channels: tuple[int, int, int], core_size: int,
+                 hidden: int) -> None:
+        super().__init__(geometry, channels, core_size, hidden)
+        self.seen_in = nn.Linear(len(SEEN_FEATURES), hidden, bias=False)
+
+    def seen_features(self, maps: Tensor, vertex: Tensor) -> Tensor:
+        """(B, A, 2) sums over each action's sweep of seen cells' entropy and belief x entropy."""
+        sweep = self.sweep[vertex.argmax(dim=1)]
+        b = maps[:, self.belief_ch].flatten(1)
+        obstacle = maps[:, self.obstacle_ch].flatten(1)
+        seen = (maps[:, self.coverage_ch].flatten(1) > 0).to(b.dtype) * (1.0 - obstacle)
+        p = b.clamp(1e-6, 1.0 - 1e-6)
+        entropy = -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p)) * seen
+        return torch.bmm(sweep, torch.stack([entropy, b * entropy], dim=2)) / self.cells_scale
+
+    def forward(self, features: Tensor, maps: Tensor, vertex: Tensor) -> tuple[Tensor, Tensor]:
+        f = self.action_features(maps, vertex)
+        seen = self.seen_in(self.seen_features(maps, vertex))
+        return self.scores(self.state_in(features).unsqueeze(1) + self.action_in(f) + seen)
 
 
 def _mlp(sizes: list[int]) -> nn.Sequential:
@@ -287,7 +332,8 @@ class PolicyNet(nn.Module):
             if geometry.sweep.shape != want:
                 raise ValueError(f"edge geometry has sweeps of shape {geometry.sweep.shape}, "
                                  f"the observation needs {want}")
-            self.edge_head = EdgeHead(geometry, edge_channels, config.core_size, config.action_hidden)
+            head = SeenEdgeHead if config.edge_seen_features else EdgeHead
+            self.edge_head = head(geometry, edge_channels, config.core_size, config.action_hidden)
         else:
             self.edge_head = NoEdgeHead(self.n_actions)
         self._init_weights()
@@ -316,17 +362,21 @@ class PolicyNet(nn.Module):
     def _init_weights(self) -> None:
         """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
         policy (gain 0.01) and a unit-gain value head, the usual actor-critic start; the ff_gru
-        core's memory projection starts at zero (the core is then exactly the ff core)."""
+        core's memory projection and the edge head's seen-feature weights start at zero (the
+        network then computes what the one without them does)."""
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=float(np.sqrt(2.0)))
-                nn.init.zeros_(module.bias)
+                if module.bias is not None:
+                    nn.init.zeros_(module.bias)
         nn.init.orthogonal_(self.policy_head.weight, gain=0.01)
         nn.init.orthogonal_(self.value_head.weight, gain=1.0)
         if isinstance(self.edge_head, EdgeHead):
             nn.init.orthogonal_(self.edge_head.policy_out.weight, gain=0.01)
         if isinstance(self.core, FFGRUCore):
             nn.init.zeros_(self.core.proj.weight)
+        if isinstance(self.edge_head, SeenEdgeHead):
+            nn.init.zeros_(self.edge_head.seen_in.weight)
 
     def initial_state(self, batch: int) -> Tensor:
         """The state (batch, state_size) of a fresh search: zeros."""

@@ -80,6 +80,10 @@ def test_bad_geometry_arguments_are_refused() -> None:
                                      LATTICE.max_edges_per_vertex, LATTICE.n_vertices)
     with pytest.raises(ValueError, match="coverage@1x"):
         PolicyNet.for_layout(NetworkConfig(action_head="edge"), no_coverage, TABLE)
+    with pytest.raises(ValueError, match="edge_seen_features needs action_head 'edge'"):
+        NetworkConfig(edge_seen_features=True)
+    with pytest.raises(ValueError, match="edge_seen_features must be true or false"):
+        NetworkConfig(action_head="edge", edge_seen_features="yes")  # type: ignore[arg-type]
 
 
 def _obs(vertex: int, seed: int = 0) -> dict[str, torch.Tensor]:
@@ -108,13 +112,43 @@ def test_unseen_counts_follow_the_coverage_channel() -> None:
     assert float(feats[0, :, n_static].abs().max()) == 0.0
 
 
-@pytest.mark.parametrize("core", ["ff", "gru", "ff_gru"])
-def test_edge_head_scripts_and_reloads_with_identical_actions(core: str, tmp_path) -> None:
+def test_seen_features_sum_the_uncertainty_of_seen_cells_under_each_sweep() -> None:
+    net = PolicyNet.for_layout(NetworkConfig(action_head="edge", edge_seen_features=True), LAYOUT, TABLE)
+    assert float(net.edge_head.seen_in.weight.abs().max()) == 0.0, "starts as the head without them"
+    obs = _obs(3, seed=4)
+    got = net.edge_head.seen_features(obs["maps"], obs["vertex"])[0].numpy()
+    b = obs["maps"][0, 0].numpy().astype(np.float64).ravel()
+    seen = obs["maps"][0, 2].numpy().ravel() > 0
+    h = -(b * np.log2(b) + (1 - b) * np.log2(1 - b)) * seen
+    sweep = net.edge_head.sweep[3].numpy()
+    np.testing.assert_allclose(got[:, 0], sweep @ h / 25.0, rtol=1e-4)
+    np.testing.assert_allclose(got[:, 1], sweep @ (b * h) / 25.0, rtol=1e-4)
+    # a found target (belief ~1) and a cleared cell (~0) add almost nothing; a half-confirmed one does
+    maps = obs["maps"].clone()
+    maps[0, 2] = 1.0
+    maps[0, 0] = 0.999
+    maps[0, 0, W // 2, W // 2] = 0.74
+    n = LATTICE.edges_from(3).size
+    one = net.edge_head.seen_features(maps, obs["vertex"])[0, :n]
+    maps[0, 0, W // 2, W // 2] = 0.999
+    none = net.edge_head.seen_features(maps, obs["vertex"])[0, :n]
+    assert float(none.max()) < 0.04  # found cells: ~0.011 bits each, up to ~80 under a sweep, over 25
+    h74 = -(0.74 * np.log2(0.74) + 0.26 * np.log2(0.26))
+    # every sweep holds the start cell
+    np.testing.assert_allclose((one - none)[:, 1].numpy(), (0.74 * h74 - 0.999 * 0.0114) / 25.0, atol=2e-4)
+
+
+@pytest.mark.parametrize(("core", "seen"),
+                         [("ff", False), ("gru", False), ("ff_gru", False), ("ff_gru", True)])
+def test_edge_head_scripts_and_reloads_with_identical_actions(core: str, seen: bool, tmp_path) -> None:
     torch.manual_seed(1)
-    net = PolicyNet.for_layout(NetworkConfig(core=core, action_head="edge"), LAYOUT, TABLE).eval()
+    config = NetworkConfig(core=core, action_head="edge", edge_seen_features=seen)
+    net = PolicyNet.for_layout(config, LAYOUT, TABLE).eval()
     with torch.no_grad():
         for p in net.edge_head.policy_out.parameters():
             p.normal_(0.0, 1.0)  # make the edge term matter
+        if seen:
+            net.edge_head.seen_in.weight.normal_(0.0, 1.0)
     scripted = script_policy(net)
     path = tmp_path / "policy.pt"
     scripted.save(str(path))

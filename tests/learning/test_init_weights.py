@@ -17,8 +17,10 @@ from policies.train.checkpoint import (
     init_from_checkpoint,
     load_checkpoint,
     model_from_checkpoint,
+    save_checkpoint,
 )
 from policies.train.config import TrainConfig
+from tests.learning.conftest import smoke_config, train_in_process
 
 
 def _with_core(config: TrainConfig, core: str, **network: object) -> TrainConfig:
@@ -56,6 +58,36 @@ def test_ff_gru_from_ff_weights_is_the_ff_network_over_an_episode(ff_checkpoint:
         obs, _, terminated, truncated, _ = env.step(action)
         done = terminated or truncated
     assert steps > 3
+
+
+def test_seen_features_from_an_edge_network_are_that_network_over_an_episode(tmp_path: Path) -> None:
+    """A network with the edge head's seen-cell features, warm-started from one without them,
+    computes exactly its outputs (the new weights start at zero), and then learns them."""
+    config = smoke_config(tmp_path / "edge")
+    config = dataclasses.replace(config, network=dataclasses.replace(config.network, action_head="edge"))
+    model, adam, counters = train_in_process(config, updates=2)
+    path = save_checkpoint(config.run_dir, config, model, adam, counters, keep=1)
+    seen = dataclasses.replace(config, network=dataclasses.replace(config.network, edge_seen_features=True),
+                               run_dir=str(tmp_path / "seen"), init_weights=str(path))
+    torch.manual_seed(9)
+    net = build_model(seen).eval()
+    _, fresh = init_from_checkpoint(net, seen, path)
+    assert fresh == ["edge_head.seen_in.weight"]
+    base = model_from_checkpoint(load_checkpoint(path)).eval()
+    env = SearchEnv(config.env)
+    obs, _ = env.reset(seed=4)
+    state, base_state, done = net.initial_state(1), base.initial_state(1), False
+    while not done:
+        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
+        with torch.no_grad():
+            want, got = base.forward_obs(x, base_state), net.forward_obs(x, state)
+        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
+        state, base_state = got.state, want.state
+        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    trained, _, _ = train_in_process(dataclasses.replace(seen, init_weights=None), updates=2)
+    assert float(trained.state_dict()["edge_head.seen_in.weight"].abs().sum()) > 0, "its weights learn"
 
 
 def test_refusals_name_the_problem_and_leave_the_network_untouched(ff_checkpoint: Path,
