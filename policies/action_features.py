@@ -15,7 +15,11 @@ what the action does, so what it learns about one primitive carries over to simi
   belief and its entropy, obstacles), a fixed linear read-out of the observation; cells of a
   sweep beyond the window are dropped (about 1 % of the paper lattice's edges reach past it).
 
-Both are fixed by the lattice, the sensor radius and the cell size, so they are buffers of the
+* the reach of the edge (``EdgeGeometry.reach`` (V, A, w*w)): the window's cells within
+  ``REACH_CELLS`` (Chebyshev) of the cell the edge ends in, what the next primitives can look
+  at (read by the head's optional seen features, ``NetworkConfig.edge_seen_features``).
+
+All are fixed by the lattice, the sensor radius and the cell size, so they are buffers of the
 network and travel inside the exported TorchScript module; the policy manifest's lattice check
 guarantees that a flight lattice has the same actions (a scaled twin on proportionally larger
 cells has the same geometry in cells).
@@ -38,15 +42,18 @@ DISP_SCALE_CELLS = 8.0
 DURATION_SCALE_S = 5.0
 ENERGY_SCALE_J = 1000.0
 CELLS_SCALE = 25.0  # one 5 x 5 footprint
+REACH_CELLS = 4
 
 
 @dataclass(frozen=True)
 class EdgeGeometry:
-    """static (V, A, len(STATIC_FEATURES)) and sweep (V, A, w*w), float32; zeros in empty slots."""
+    """static (V, A, len(STATIC_FEATURES)), sweep (V, A, w*w) and reach (V, A, w*w), float32;
+    zeros in empty slots."""
 
     static: npt.NDArray[np.float32]
     sweep: npt.NDArray[np.float32]
     window_cells: int
+    reach: npt.NDArray[np.float32]
 
 
 def _sweeps(table: EdgeTable, w: int, r: int, cell_m: float) -> npt.NDArray[np.float32]:
@@ -89,6 +96,7 @@ def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m
     a_max = max(float(lattice.a_max_m_s2), 1e-9)
     r = int(radius_cells)
     sweep = _sweeps(table, w, r, cell_m)
+    reach = np.zeros((n_v, n_a, w, w), dtype=np.float32)
     for v in range(n_v):
         for a in range(n_a):
             e = int(actions[v, a])
@@ -96,6 +104,10 @@ def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m
                 continue
             end = states[int(lattice.edge_to[e])]
             disp = table.displacement_m[e] / cell_m
+            end_r, end_c = (int(np.floor(w // 2 + 0.5 + d)) for d in disp)
+            rows = slice(max(end_r - REACH_CELLS, 0), max(min(end_r + REACH_CELLS + 1, w), 0))
+            cols = slice(max(end_c - REACH_CELLS, 0), max(min(end_c + REACH_CELLS + 1, w), 0))
+            reach[v, a, rows, cols] = 1.0
             static[v, a] = (1.0, disp[0] / DISP_SCALE_CELLS, disp[1] / DISP_SCALE_CELLS,
                             end[2] / v_max, end[3] / v_max,
                             (end[4] / a_max) if end.shape[0] > 4 else 0.0,
@@ -103,4 +115,4 @@ def edge_geometry(table: EdgeTable, window_cells: int, radius_cells: int, cell_m
                             float(lattice.duration_s[e]) / DURATION_SCALE_S,
                             float(table.energy_j[e]) / ENERGY_SCALE_J,
                             float(sweep[v, a].sum()) / CELLS_SCALE)
-    return EdgeGeometry(static, sweep, w)
+    return EdgeGeometry(static, sweep, w, reach.reshape(n_v, n_a, w * w))

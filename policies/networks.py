@@ -31,7 +31,9 @@ Action heads (``NetworkConfig.action_head``):
   With ``edge_seen_features`` the head also reads, per action, the sums over its sweep of the
   *seen* cells' entropy and belief x entropy (``SEEN_FEATURES``): the detections not yet
   confirmed that the primitive would look at again (the other sums cannot tell two found
-  targets under a sweep from three cells at belief 0.67). They enter through their own weight
+  targets under a sweep from three cells at belief 0.67); and the same two plus the unseen
+  cells and their belief over the cells around where the primitive ends (``EdgeGeometry.reach``),
+  what the decisions after it can reach. They enter through their own weight
   matrix ``W_c`` (zero at initialisation), so a network with them can start from one without
   (``TrainConfig.init_weights``) and computes exactly its outputs until ``W_c`` has learned.
 
@@ -65,7 +67,9 @@ from companion.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
 CORES = ("ff", "gru", "lstm", "ff_gru")
-SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy")
+SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy",  # under the sweep
+                 "reach_seen_entropy_bits", "reach_seen_belief_x_entropy",  # around the end
+                 "reach_unseen", "reach_unseen_belief")
 ACTION_HEADS = ("index", "edge")
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 
@@ -261,23 +265,31 @@ class EdgeHead(nn.Module):
 
 
 class SeenEdgeHead(EdgeHead):
-    """EdgeHead plus the seen cells' uncertainty under each sweep (``SEEN_FEATURES``, module
-    docstring), through a zero-initialised weight matrix of its own."""
+    """EdgeHead plus the seen cells' uncertainty under each sweep and around each primitive's end
+    (``SEEN_FEATURES``, module docstring), through a zero-initialised weight matrix of its own."""
 
     def __init__(self, geometry: EdgeGeometry, channels: tuple[int, int, int], core_size: int,
                  hidden: int) -> None:
         super().__init__(geometry, channels, core_size, hidden)
+        self.reach: Tensor
+        self.register_buffer("reach", torch.from_numpy(np.array(geometry.reach, dtype=np.float32)))
         self.seen_in = nn.Linear(len(SEEN_FEATURES), hidden, bias=False)
 
     def seen_features(self, maps: Tensor, vertex: Tensor) -> Tensor:
-        """(B, A, 2) sums over each action's sweep of seen cells' entropy and belief x entropy."""
-        sweep = self.sweep[vertex.argmax(dim=1)]
+        """(B, A, 6) ``SEEN_FEATURES``: sums over each action's sweep of the seen cells' entropy
+        and belief x entropy, and over its reach of those and of the unseen cells and their belief."""
+        v = vertex.argmax(dim=1)
         b = maps[:, self.belief_ch].flatten(1)
         obstacle = maps[:, self.obstacle_ch].flatten(1)
         seen = (maps[:, self.coverage_ch].flatten(1) > 0).to(b.dtype) * (1.0 - obstacle)
+        unseen = (1.0 - seen) * (1.0 - obstacle)
         p = b.clamp(1e-6, 1.0 - 1e-6)
         entropy = -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p)) * seen
-        return torch.bmm(sweep, torch.stack([entropy, b * entropy], dim=2)) / self.cells_scale
+        uncertain = torch.stack([entropy, b * entropy], dim=2)
+        under = torch.bmm(self.sweep[v], uncertain)
+        per_cell = torch.cat([uncertain, torch.stack([unseen, unseen * b], dim=2)], dim=2)
+        around = torch.bmm(self.reach[v], per_cell)
+        return torch.cat([under, around], dim=2) / self.cells_scale
 
     def forward(self, features: Tensor, maps: Tensor, vertex: Tensor) -> tuple[Tensor, Tensor]:
         f = self.action_features(maps, vertex)

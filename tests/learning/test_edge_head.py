@@ -10,7 +10,7 @@ import torch
 from companion.frames import GridSpec
 from companion.observation import ObservationConfig, observation_layout
 from companion.search import sample_cells
-from policies.action_features import STATIC_FEATURES, edge_geometry
+from policies.action_features import REACH_CELLS, STATIC_FEATURES, edge_geometry
 from policies.env_config import EnvConfig
 from policies.export import script_policy
 from policies.networks import NetworkConfig, PolicyNet
@@ -67,6 +67,17 @@ def test_static_features_describe_the_edge_and_empty_slots_are_zero(geometry) ->
     start = np.zeros((W, W), dtype=bool)
     start[W // 2 - R: W // 2 + R + 1, W // 2 - R: W // 2 + R + 1] = True
     assert np.all(geometry.sweep[actions >= 0].reshape(-1, W, W)[:, start] > 0.5)
+
+
+def test_reach_is_the_block_around_the_cell_each_edge_ends_in(geometry) -> None:
+    actions = LATTICE.action_table
+    assert not geometry.reach[actions < 0].any()
+    k = REACH_CELLS
+    for v, a in np.argwhere(actions >= 0)[::97]:
+        end = np.floor(W // 2 + 0.5 + TABLE.displacement_m[actions[v, a]]).astype(int)
+        want = np.zeros((W + 2 * k, W + 2 * k), dtype=bool)
+        want[end[0]: end[0] + 2 * k + 1, end[1]: end[1] + 2 * k + 1] = True  # padded by k
+        np.testing.assert_array_equal(geometry.reach[v, a].reshape(W, W) > 0.5, want[k: k + W, k: k + W])
 
 
 def test_bad_geometry_arguments_are_refused() -> None:

@@ -72,7 +72,7 @@ def test_seen_features_from_an_edge_network_are_that_network_over_an_episode(tmp
     torch.manual_seed(9)
     net = build_model(seen).eval()
     _, fresh = init_from_checkpoint(net, seen, path)
-    assert fresh == ["edge_head.seen_in.weight"]
+    assert sorted(fresh) == ["edge_head.reach", "edge_head.seen_in.weight"]  # reach: a buffer of the lattice
     base = model_from_checkpoint(load_checkpoint(path)).eval()
     env = SearchEnv(config.env)
     obs, _ = env.reset(seed=4)
