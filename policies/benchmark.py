@@ -5,7 +5,9 @@ full budget, draws its camera readings from a generator seeded by the world's se
 every planner), asks the planner for a primitive at every node until no valid primitive is left,
 and records the paper's three metrics, the targets found (latched when their belief first
 reaches the found threshold, as the simulator reports them), the planning time of every
-decision (``time.perf_counter`` around ``choose``), the energy used and the path.
+decision (``time.perf_counter`` around ``choose``), the energy used, the path, and where the
+targets it missed were (``MissedTargets``: never seen, or seen but not confirmed; and how it
+did in the band along the area's boundary).
 
 Episodes are spread over worker processes (``multiprocessing`` spawn context; each worker
 builds the edge table once and keeps one planner instance per name, ``reset(seed)`` per world).
@@ -18,7 +20,7 @@ from __future__ import annotations
 import multiprocessing as mp
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -41,6 +43,7 @@ FloatArray = npt.NDArray[np.float64]
 DEFAULT_LATTICE = Path(__file__).resolve().parents[1] / "primitives" / "data" / "paper.json"
 SNAPSHOT_FRACTIONS: tuple[float, ...] = (0.7, 0.3, 0.0)
 READINGS_STREAM = 0x5EED  # spawn key of the readings generator (same for every planner)
+EDGE_BAND_CELLS = 2  # the boundary band MissedTargets reports on: the footprint radius at the defaults
 # planners whose decisions take longest go first, so the pool's tail is short
 _COST_ORDER = ("cmaes", "dp", "coverage", "prioritised_coverage", "greedy", "lawnmower", "random")
 
@@ -70,6 +73,32 @@ class BenchmarkSpec:
     learned_params: Mapping[str, Any] | None = None
 
 
+@dataclass(frozen=True)
+class MissedTargets:
+    """Where one search's targets were left (counts): ``unseen`` never had a reading,
+    ``unconfirmed`` had readings but never reached the found threshold; ``edge_band`` targets lie
+    within ``EDGE_BAND_CELLS`` of the area's boundary, ``edge_band_found`` of them were found."""
+
+    unseen: int
+    unconfirmed: int
+    edge_band: int
+    edge_band_found: int
+
+    @classmethod
+    def of(cls, target_mask: npt.ArrayLike, found: npt.ArrayLike, coverage: npt.ArrayLike) -> MissedTargets:
+        """From the true targets, the latched found cells and the readings per cell (H, W)."""
+        t, f, c = (np.asarray(x) for x in (target_mask, found, coverage))
+        if not t.shape == f.shape == c.shape or t.ndim != 2:
+            raise ValueError(f"need three (H, W) maps, got {t.shape}, {f.shape}, {c.shape}")
+        t, f = t.astype(bool), f.astype(bool)
+        rows, cols = np.indices(t.shape)
+        depth = np.minimum.reduce([rows, cols, t.shape[0] - 1 - rows, t.shape[1] - 1 - cols])
+        band = t & (depth < EDGE_BAND_CELLS)
+        missed = t & ~f
+        return cls(int((missed & (c == 0)).sum()), int((missed & (c > 0)).sum()), int(band.sum()),
+                   int((band & f).sum()))
+
+
 @dataclass
 class EpisodeResult:
     """One planner on one world. Times in ms; ``path_ne_m`` holds the node positions (K+1, 2)
@@ -93,6 +122,7 @@ class EpisodeResult:
     edges: list[int]
     budget_left_frac: list[float]
     snapshots: dict[float, tuple[int, FloatArray]] = field(default_factory=dict)
+    missed: MissedTargets | None = None
 
     def to_json(self) -> dict[str, Any]:
         """Per-map record for results.json (planning times summarised, snapshots left out)."""
@@ -106,6 +136,7 @@ class EpisodeResult:
             "plan_time_ms": {"p50": float(np.percentile(t, 50)), "p99": float(np.percentile(t, 99)),
                              "mean": float(t.mean()), "max": float(t.max())},
             "path_ne_m": self.path_ne_m, "edges": self.edges, "budget_left_frac": self.budget_left_frac,
+            "missed": None if self.missed is None else asdict(self.missed),
         }
 
 
@@ -154,6 +185,7 @@ def run_episode(planner: Planner, world: World, table: EdgeTable, sensor: Sensor
         search_efficiency_pct=100.0 * found / world.n_targets, decisions=len(edges),
         energy_used_j=float(batch.energy_used_j[0]), plan_time_ms=times, path_ne_m=path, edges=edges,
         budget_left_frac=left, snapshots=snaps,
+        missed=MissedTargets.of(world.target_mask, batch.found[0], batch.coverage[0]),
     )
 
 

@@ -2,7 +2,9 @@
 
 ``summarise`` turns per-map results into one row per planner: mean and standard deviation over
 the worlds of coverage %, entropy reduction % and search efficiency %, and the 50th / 99th
-percentiles of the planning time over every decision of every world.
+percentiles of the planning time over every decision of every world; and, pooled over every
+target of every world, where the missed ones were (never seen / seen but below the found
+threshold) and the share found in the band of ``EDGE_BAND_CELLS`` along the boundary and inside it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from companion.planners.registry import display_name
-from policies.benchmark import BenchmarkSpec, EpisodeResult
+from policies.benchmark import EDGE_BAND_CELLS, BenchmarkSpec, EpisodeResult
 
 # The paper's Table 1 (coverage, entropy reduction, search efficiency; mean, std over its maps).
 PAPER_TABLE1: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[float, float]]] = {
@@ -55,6 +57,10 @@ class PlannerRow:
     plan_p99_ms: float
     decisions_mean: float
     energy_used_mean_kj: float
+    missed_unseen_pct: float = math.nan
+    missed_unconfirmed_pct: float = math.nan
+    edge_band_found_pct: float = math.nan
+    inner_found_pct: float = math.nan
 
 
 def summarise(results: Sequence[EpisodeResult], planners: Sequence[str]) -> list[PlannerRow]:
@@ -70,8 +76,26 @@ def summarise(results: Sequence[EpisodeResult], planners: Sequence[str]) -> list
         p50, p99 = (float(np.percentile(times, q)) for q in (50, 99)) if times.size else (math.nan, math.nan)
         rows.append(PlannerRow(name, len(rs), *stats[0], *stats[1], *stats[2], p50, p99,
                                float(np.mean([r.decisions for r in rs])),
-                               float(np.mean([r.energy_used_j for r in rs])) / 1e3))
+                               float(np.mean([r.energy_used_j for r in rs])) / 1e3, *_missed(rs)))
     return rows
+
+
+def _missed(results: Sequence[EpisodeResult]) -> tuple[float, float, float, float]:
+    """Pooled over the targets of every world: % missed unseen, % missed unconfirmed, % found in
+    the boundary band and inside it (nan without the breakdown or without such targets)."""
+    ms = [r.missed for r in results if r.missed is not None]
+    if len(ms) != len(results) or not results:
+        return (math.nan,) * 4
+    total = sum(r.n_targets for r in results)
+    found = sum(r.found for r in results)
+    band = sum(m.edge_band for m in ms)
+    band_found = sum(m.edge_band_found for m in ms)
+
+    def pct(a: int, b: int) -> float:
+        return 100.0 * a / b if b else math.nan
+
+    return (pct(sum(m.unseen for m in ms), total), pct(sum(m.unconfirmed for m in ms), total),
+            pct(band_found, band), pct(found - band_found, total - band))
 
 
 def _pm(mean: float, std: float) -> str:
@@ -106,6 +130,17 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
             ref = paper_row(r.planner) or ()
             cells = [f"{o:.1f} / {p[0]:.1f} ({o - p[0]:+.1f})" for o, p in zip(ours, ref, strict=True)]
             lines.append(f"| {display_name(r.planner)} | " + " | ".join(cells) + " |")
+    missed = [r for r in rows if not math.isnan(r.missed_unseen_pct)]
+    if missed:
+        lines += ["", "## Where the targets were missed (pooled over every target of every world)", "",
+                  "| Planner | Found (%) | Missed, never seen (%) | Missed, seen but unconfirmed (%) "
+                  f"| Found within {EDGE_BAND_CELLS} cells of the boundary (%) | Found further in (%) |",
+                  "|---|---|---|---|---|---|"]
+        for r in missed:
+            found = 100.0 - r.missed_unseen_pct - r.missed_unconfirmed_pct
+            lines.append(f"| {display_name(r.planner)} | {found:.1f} | {r.missed_unseen_pct:.1f} "
+                         f"| {r.missed_unconfirmed_pct:.1f} | {r.edge_band_found_pct:.1f} "
+                         f"| {r.inner_found_pct:.1f} |")
     if wall_s is not None:
         lines += ["", f"Wall time {wall_s:.0f} s."]
     return "\n".join(lines) + "\n"

@@ -15,7 +15,7 @@ from companion.search import EdgeTable, build_edge_table
 from companion.sensor import SensorModel
 from companion.simulate import SearchConfig
 from companion.worlds import WorldConfig, generate_world
-from policies.benchmark import BenchmarkSpec, run_benchmark, run_episode, tasks
+from policies.benchmark import BenchmarkSpec, MissedTargets, run_benchmark, run_episode, tasks
 from policies.benchmark_report import markdown_table, summarise, write_csv
 from policies.figures import draw_trajectories, kl_bin_index, kl_boxplot, trajectory_figure
 from primitives.lattice import Lattice
@@ -95,6 +95,39 @@ def test_summary_table_and_csv(table: EdgeTable, tmp_path: Path) -> None:
         got = list(csv.DictReader(fh))
     assert [r["planner"] for r in got] == ["greedy", "random"]
     assert float(got[1]["coverage_mean"]) == pytest.approx(rows[1].coverage_mean, abs=1e-4)
+
+
+def test_missed_targets_are_split_by_whether_they_were_seen_and_by_the_boundary_band() -> None:
+    t = np.zeros((8, 8), dtype=bool)
+    t[0, 3] = t[1, 6] = t[2, 2] = t[4, 4] = t[5, 1] = True  # three in the 2-cell band, two inside
+    found = np.zeros_like(t)
+    found[1, 6] = found[4, 4] = True
+    cov = np.zeros((8, 8), dtype=np.int64)
+    cov[2, 2] = 3  # seen, never confirmed
+    cov[4, 4] = 5
+    m = MissedTargets.of(t, found, cov)
+    assert (m.unseen, m.unconfirmed, m.edge_band, m.edge_band_found) == (2, 1, 3, 1)
+    with pytest.raises(ValueError, match=r"three \(H, W\) maps"):
+        MissedTargets.of(t, found[:4], cov)
+
+
+def test_the_report_says_where_targets_were_missed(table: EdgeTable) -> None:
+    results = [_episode("lawnmower", s, table) for s in (0, 1, 2)]
+    for r in results:
+        assert r.missed is not None and r.found + r.missed.unseen + r.missed.unconfirmed == r.n_targets
+        assert r.to_json()["missed"]["edge_band"] == r.missed.edge_band
+    spec = BenchmarkSpec(("lawnmower",), (0, 1, 2), world_config=SMALL, search=SEARCH)
+    (row,) = summarise(results, spec.planners)
+    total = sum(r.n_targets for r in results)
+    assert row.missed_unseen_pct == pytest.approx(100 * sum(r.missed.unseen for r in results) / total)
+    band = sum(r.missed.edge_band for r in results)
+    band_found = sum(r.missed.edge_band_found for r in results)
+    assert row.edge_band_found_pct == pytest.approx(100 * band_found / band)
+    found = sum(r.found for r in results)
+    assert row.inner_found_pct == pytest.approx(100 * (found - band_found) / (total - band))
+    md = markdown_table([row], spec)
+    assert "## Where the targets were missed" in md
+    assert f"| Lawnmower | {100 * found / total:.1f} | {row.missed_unseen_pct:.1f} |" in md
 
 
 def test_figures_are_written(table: EdgeTable, tmp_path: Path) -> None:
