@@ -87,7 +87,8 @@ class NetworkConfig:
             action's edge; module docstring).
         action_hidden: width of the edge head's hidden layers.
         edge_seen_features: the edge head also reads the seen cells' uncertainty under each
-            action's sweep (module docstring; needs action_head "edge").
+            action's sweep and around its end, and the unseen cells there (module docstring;
+            needs action_head "edge").
     """
 
     core: str = "ff"

@@ -134,6 +134,10 @@ def test_seen_features_sum_the_uncertainty_of_seen_cells_under_each_sweep() -> N
     sweep = net.edge_head.sweep[3].numpy()
     np.testing.assert_allclose(got[:, 0], sweep @ h / 25.0, rtol=1e-4)
     np.testing.assert_allclose(got[:, 1], sweep @ (b * h) / 25.0, rtol=1e-4)
+    reach = net.edge_head.reach[3].numpy()
+    unseen = ~seen
+    for k, per_cell in enumerate((h, b * h, unseen, unseen * b)):
+        np.testing.assert_allclose(got[:, 2 + k], reach @ per_cell / 25.0, rtol=1e-4, atol=1e-7)
     # a found target (belief ~1) and a cleared cell (~0) add almost nothing; a half-confirmed one does
     maps = obs["maps"].clone()
     maps[0, 2] = 1.0
