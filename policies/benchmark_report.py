@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.planners.registry import display_name
+from companion.planners.registry import LEARNED_PLANNERS, display_name
 from policies.benchmark import EDGE_BAND_CELLS, BenchmarkSpec, EpisodeResult
 
 # The paper's Table 1 (coverage, entropy reduction, search efficiency; mean, std over its maps).
@@ -36,8 +36,10 @@ PAPER_TABLE1: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[fl
 
 
 def paper_row(name: str) -> tuple[tuple[float, float], ...] | None:
-    """The paper's Table 1 row of a planner (a plug-in by its factory's name), if it has one."""
-    return PAPER_TABLE1.get(name) or PAPER_TABLE1.get(name.rpartition(":")[2])
+    """The paper's Table 1 row of a planner (a plug-in or a shipped policy by its factory's
+    name), if it has one."""
+    factory = LEARNED_PLANNERS.get(name, name)
+    return PAPER_TABLE1.get(name) or PAPER_TABLE1.get(factory.rpartition(":")[2])
 METRICS = ("coverage_pct", "entropy_reduction_pct", "search_efficiency_pct")
 
 

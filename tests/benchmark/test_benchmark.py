@@ -16,7 +16,7 @@ from companion.sensor import SensorModel
 from companion.simulate import SearchConfig
 from companion.worlds import WorldConfig, generate_world
 from policies.benchmark import BenchmarkSpec, MissedTargets, run_benchmark, run_episode, tasks
-from policies.benchmark_report import markdown_table, summarise, write_csv
+from policies.benchmark_report import PlannerRow, markdown_table, paper_row, summarise, write_csv
 from policies.figures import draw_trajectories, kl_bin_index, kl_boxplot, trajectory_figure
 from primitives.lattice import Lattice
 
@@ -128,6 +128,14 @@ def test_the_report_says_where_targets_were_missed(table: EdgeTable) -> None:
     md = markdown_table([row], spec)
     assert "## Where the targets were missed" in md
     assert f"| Lawnmower | {100 * found / total:.1f} | {row.missed_unseen_pct:.1f} |" in md
+
+
+def test_shipped_policies_sit_beside_the_papers_rows() -> None:
+    assert paper_row("ours-lstm") == paper_row("companion.planners.learned:ours_lstm") is not None
+    assert paper_row("ours-nolstm") is not None and paper_row("learned") is None
+    row = PlannerRow("ours-lstm", 3, 89.0, 3.0, 81.0, 4.0, 86.0, 9.0, 0.7, 2.0, 43.0, 39.8)
+    md = markdown_table([row], BenchmarkSpec(("ours-lstm",), (0, 1, 2), world_config=SMALL, search=SEARCH))
+    assert "| Ours-LSTM | 89.0 / 76.3 (+12.7) | 81.0 / 81.2 (-0.2) | 86.0 / 90.4 (-4.4) |" in md
 
 
 def test_figures_are_written(table: EdgeTable, tmp_path: Path) -> None:
