@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
-import yaml
 
 from companion.frames import GridSpec
 from companion.planners.learned import SHIPPED_POLICIES, load_policy
@@ -30,9 +29,10 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 @pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm"), ("ours-nolstm", "train_ff")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
-    folder, and where the warm start's checkpoint lay (the recurrent run starts from the ff run's)."""
+    folder, and where the warm start's checkpoint lay (the recurrent run starts from the ff run's).
+    The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
-    ran = yaml.safe_load((Path(SHIPPED_POLICIES) / name / "training_config.yaml").read_text())
+    ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
     differ = sorted(k for k in set(repo) | set(ran) if repo.get(k) != ran.get(k))
     if name == "ours-lstm":
         assert differ == ["init_weights", "name", "run_dir"]
