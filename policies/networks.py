@@ -206,6 +206,12 @@ class FFGRUCore(nn.Module):
         return y + self.proj(h), h
 
 
+def entropy_bits(b: Tensor) -> Tensor:
+    """Binary entropy (bits) of beliefs b, clamped away from 0 and 1."""
+    p = b.clamp(1e-6, 1.0 - 1e-6)
+    return -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p))
+
+
 class NoEdgeHead(nn.Module):
     """The "index" head's edge term: zeros."""
 
@@ -249,8 +255,7 @@ class EdgeHead(nn.Module):
         b = maps[:, self.belief_ch].flatten(1)
         obstacle = maps[:, self.obstacle_ch].flatten(1)
         unseen = (1.0 - maps[:, self.coverage_ch].flatten(1)) * (1.0 - obstacle)
-        p = b.clamp(1e-6, 1.0 - 1e-6)
-        entropy = -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p)) * (1.0 - obstacle)
+        entropy = entropy_bits(b) * (1.0 - obstacle)
         per_cell = torch.stack([unseen, unseen * b, b, entropy, obstacle], dim=2)
         dynamic = torch.bmm(sweep, per_cell) / self.cells_scale
         return torch.cat([self.static[v], dynamic], dim=2)
@@ -284,8 +289,7 @@ class SeenEdgeHead(EdgeHead):
         obstacle = maps[:, self.obstacle_ch].flatten(1)
         seen = (maps[:, self.coverage_ch].flatten(1) > 0).to(b.dtype) * (1.0 - obstacle)
         unseen = (1.0 - seen) * (1.0 - obstacle)
-        p = b.clamp(1e-6, 1.0 - 1e-6)
-        entropy = -(p * torch.log2(p) + (1.0 - p) * torch.log2(1.0 - p)) * seen
+        entropy = entropy_bits(b) * seen
         uncertain = torch.stack([entropy, b * entropy], dim=2)
         under = torch.bmm(self.sweep[v], uncertain)
         per_cell = torch.cat([uncertain, torch.stack([unseen, unseen * b], dim=2)], dim=2)
