@@ -115,6 +115,14 @@ class DetectionIntake:
             del self._seg_starts[0], self._seg_ids[0]
             self._seen.pop(old, None)
 
+    def withdraw_from(self, start_s: float) -> None:
+        """Forget the segments due to start at or after vehicle time start_s: the stream dropped
+        them before they flew (control was taken back and a new plan starts now)."""
+        k = bisect.bisect_left(self._seg_starts, float(start_s))
+        for seg in self._seg_ids[k:]:
+            self._seen.pop(seg, None)
+        del self._seg_starts[k:], self._seg_ids[k:]
+
     def segment_of(self, t_s: float) -> int:
         """The segment flown at vehicle time t_s (-1 before the first)."""
         k = bisect.bisect_right(self._seg_starts, t_s) - 1

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -71,6 +72,8 @@ class SearchPhases:
         if clear:
             d.streamer.clear()
         idx, t0 = d.streamer.push(seg, start_s=start_s)
+        if clear:
+            d.intake.withdraw_from(t0)  # segments queued after the one flying now never fly
         d.monitor.charge(
             float(line_energy_j(seg.distance_m, e.return_speed_m_s, e.return_accel_m_s2, d.monitor.power)),
             t0 + seg.duration_s,
@@ -248,7 +251,10 @@ class SearchPhases:
             self._push_edge(decision.edge_id, decision.start_ne_m)
         tail = d.streamer.tail
         end_ne = tail[2].end_ne_m if tail is not None else np.asarray(self.link.state.position_ned_m[:2])
-        self._push_line(end_ne, d.monitor.home_ne_m)
+        # After control was taken back the stream holds where the vehicle was, open-ended: the
+        # line home starts now instead of after it (as the transit after a resume does).
+        open_ended = not math.isfinite(d.streamer.end_s)
+        self._push_line(end_ne, d.monitor.home_ne_m, start_s=d.t if open_ended else None, clear=open_ended)
         arrive = d.streamer.end_s
         d.streamer.push(HoldSegment(d.monitor.home_ne_m, self.down))
         await self.link.sleep_vehicle(max(arrive - d.t, 0.0))

@@ -101,6 +101,18 @@ def test_segments_must_start_in_order_and_restore_found() -> None:
     assert cells.tolist() == [[1, 2], [3, 4]] and times.tolist() == [5.0, 6.0]
 
 
+def test_withdrawn_segments_no_longer_count() -> None:
+    intake = _intake()  # segment 0 from 90 s
+    intake.begin_segment(1, 95.0)
+    intake.begin_segment(2, 99.0)  # queued, then dropped before it flew
+    intake.withdraw_from(97.0)
+    assert intake.segment_of(100.0) == 1
+    intake.begin_segment(3, 97.0)  # the new plan starts now: no longer "before the previous one"
+    assert intake.segment_of(98.0) == 3 and intake.segment_of(96.0) == 1
+    with pytest.raises(ValueError, match="before the previous one"):
+        intake.begin_segment(4, 96.5)
+
+
 def test_detection_record_round_trip(tmp_path: Path) -> None:
     path = tmp_path / "d.rec"
     with open(path, "wb") as fh:

@@ -159,3 +159,33 @@ def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Pat
             report["outcome"] in ("returned_on_reserve", "completed") and report["vehicle"]["landed"] is True
         )
         assert "link_lost" not in targets
+
+
+def test_a_failsafe_during_the_return_is_taken_back_and_the_vehicle_still_flies_home(tmp_path: Path) -> None:
+    """The operator ends the search; while the vehicle flies home the daemon freezes long enough for
+    PX4's offboard-loss failsafe to hold it. Taken back, the stream holds where the vehicle was,
+    open-ended, and the line home must start from there (it used to fail: "cannot schedule after a
+    segment that never ends", leaving the vehicle loitering in the air)."""
+    with MissionRig(tmp_path, budget_j=16_000.0) as rig:
+        watcher = StatusWatcher(rig.zenoh_port)
+        try:
+            proc = rig.start_daemon()
+            watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
+            proc.send_signal(signal.SIGTERM)
+            watcher.wait_for(lambda s: s.state == "returning", 60, "returning")
+            proc.send_signal(signal.SIGSTOP)
+            time.sleep(0.8)  # 3.2 s of vehicle time at 4x: beyond the 1 s failsafe, within the 3 s heartbeat
+            proc.send_signal(signal.SIGCONT)
+            stdout, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
+        finally:
+            watcher.close()
+        assert proc.returncode == 0, stdout[-3000:]
+        report = json.loads((rig.log_dir / "report.json").read_text())
+        targets = [t["to"] for t in report["transitions"]]
+        i = targets.index("offboard_lost")
+        assert targets[i - 1] == "returning" and targets[i + 1 : i + 3] == ["starting_offboard", "returning"]
+        assert report["transitions"][i + 1]["reason"].endswith(": return")
+        assert report["outcome"] == "aborted_by_operator", report["reason"]
+        assert report["vehicle"]["landed"] is True
+        status = rig.server.status()
+        assert not status.armed and status.landed_state == 1
