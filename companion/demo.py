@@ -31,7 +31,7 @@ import yaml
 
 from companion.configs import default_config_path, load_yaml_mapping
 
-DEFAULT_SPEEDUP = 8.0
+DEFAULT_SPEEDUP = 5.0  # at 8x a ~125 ms freeze of a busy machine trips the 1 s offboard-loss failsafe
 REALTIME_PRIORITY = 10
 
 
