@@ -15,8 +15,9 @@ import json
 import shutil
 import signal
 import time
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import pytest
@@ -131,14 +132,17 @@ def test_battery_critical_aborts_to_land(tmp_path: Path) -> None:
         assert any(e["event"] == "battery" and e["critical"] for e in events)
 
 
-def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Path) -> None:
-    """The daemon process is frozen (SIGSTOP) long enough for PX4's offboard-loss failsafe to hold the
-    vehicle, but not for a link loss: once thawed it must notice, take control back and finish."""
+def _freeze_through_the_failsafe(tmp_path: Path, before_freeze: Callable[[Any, StatusWatcher], None]
+                                 ) -> tuple[MissionRig, dict[str, Any], list[str], int]:
+    """Fly a PX4 mission, call before_freeze(daemon, watcher) once it searches, then freeze the
+    daemon (SIGSTOP) long enough for the offboard-loss failsafe to hold the vehicle but not for a
+    link loss; returns the rig, the report, its transition targets and the offboard loss's index."""
     with MissionRig(tmp_path, budget_j=16_000.0) as rig:
         watcher = StatusWatcher(rig.zenoh_port)
         try:
             proc = rig.start_daemon()
             watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
+            before_freeze(proc, watcher)
             proc.send_signal(signal.SIGSTOP)
             time.sleep(0.8)  # 3.2 s of vehicle time at 4x: beyond the 1 s failsafe, within the 3 s heartbeat
             proc.send_signal(signal.SIGCONT)
@@ -148,17 +152,23 @@ def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Pat
         assert proc.returncode == 0, stdout[-3000:]
         report = json.loads((rig.log_dir / "report.json").read_text())
         targets = [t["to"] for t in report["transitions"]]
-        i = targets.index("offboard_lost")
-        assert targets[i - 1] == "searching" and targets[i + 1 : i + 4] == [
-            "starting_offboard",
-            "transit",
-            "searching",
-        ]
-        assert "retaking control from AUTO.LOITER" in report["transitions"][i + 1]["reason"]
-        assert (
-            report["outcome"] in ("returned_on_reserve", "completed") and report["vehicle"]["landed"] is True
-        )
-        assert "link_lost" not in targets
+        return rig, report, targets, targets.index("offboard_lost")
+
+
+def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Path) -> None:
+    """The daemon process is frozen (SIGSTOP) long enough for PX4's offboard-loss failsafe to hold the
+    vehicle, but not for a link loss: once thawed it must notice, take control back and finish."""
+    _, report, targets, i = _freeze_through_the_failsafe(tmp_path, lambda proc, watcher: None)
+    assert targets[i - 1] == "searching" and targets[i + 1 : i + 4] == [
+        "starting_offboard",
+        "transit",
+        "searching",
+    ]
+    assert "retaking control from AUTO.LOITER" in report["transitions"][i + 1]["reason"]
+    assert (
+        report["outcome"] in ("returned_on_reserve", "completed") and report["vehicle"]["landed"] is True
+    )
+    assert "link_lost" not in targets
 
 
 def test_a_failsafe_during_the_return_is_taken_back_and_the_vehicle_still_flies_home(tmp_path: Path) -> None:
@@ -166,26 +176,15 @@ def test_a_failsafe_during_the_return_is_taken_back_and_the_vehicle_still_flies_
     PX4's offboard-loss failsafe to hold it. Taken back, the stream holds where the vehicle was,
     open-ended, and the line home must start from there (it used to fail: "cannot schedule after a
     segment that never ends", leaving the vehicle loitering in the air)."""
-    with MissionRig(tmp_path, budget_j=16_000.0) as rig:
-        watcher = StatusWatcher(rig.zenoh_port)
-        try:
-            proc = rig.start_daemon()
-            watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
-            proc.send_signal(signal.SIGTERM)
-            watcher.wait_for(lambda s: s.state == "returning", 60, "returning")
-            proc.send_signal(signal.SIGSTOP)
-            time.sleep(0.8)  # 3.2 s of vehicle time at 4x: beyond the 1 s failsafe, within the 3 s heartbeat
-            proc.send_signal(signal.SIGCONT)
-            stdout, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
-        finally:
-            watcher.close()
-        assert proc.returncode == 0, stdout[-3000:]
-        report = json.loads((rig.log_dir / "report.json").read_text())
-        targets = [t["to"] for t in report["transitions"]]
-        i = targets.index("offboard_lost")
-        assert targets[i - 1] == "returning" and targets[i + 1 : i + 3] == ["starting_offboard", "returning"]
-        assert report["transitions"][i + 1]["reason"].endswith(": return")
-        assert report["outcome"] == "aborted_by_operator", report["reason"]
-        assert report["vehicle"]["landed"] is True
-        status = rig.server.status()
-        assert not status.armed and status.landed_state == 1
+
+    def stop_then_wait_for_the_return(proc: Any, watcher: StatusWatcher) -> None:
+        proc.send_signal(signal.SIGTERM)
+        watcher.wait_for(lambda s: s.state == "returning", 60, "returning")
+
+    rig, report, targets, i = _freeze_through_the_failsafe(tmp_path, stop_then_wait_for_the_return)
+    assert targets[i - 1] == "returning" and targets[i + 1 : i + 3] == ["starting_offboard", "returning"]
+    assert report["transitions"][i + 1]["reason"].endswith(": return")
+    assert report["outcome"] == "aborted_by_operator", report["reason"]
+    assert report["vehicle"]["landed"] is True
+    status = rig.server.status()
+    assert not status.armed and status.landed_state == 1
