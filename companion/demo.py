@@ -46,7 +46,7 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
         default=DEFAULT_SPEEDUP,
         help="simulated seconds per wall second (default: %(default)s)",
     )
-    parser.add_argument("--planner", default=None, help="planner name (default: the mission's, greedy)")
+    parser.add_argument("--planner", default=None, help="planner name (default: the mission's, ours-lstm)")
     parser.add_argument(
         "--budget-j", type=float, default=None, help="energy budget, J (default: the mission's)"
     )

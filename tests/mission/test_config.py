@@ -26,6 +26,7 @@ def test_shipped_default_mission_loads() -> None:
     c = load_mission(default_config_path("mission"))
     assert c.altitude_m == 30.0 and c.grid.shape == (30, 30)
     assert c.sensor_config().ref_altitude_m == 30.0
+    assert c.planner.name == "ours-lstm" and c.planner.isolate  # the shipped mission flies the learned policy
 
 
 def test_relative_input_paths_are_from_the_mission_folder(tmp_path: Path) -> None:

@@ -19,7 +19,8 @@ def test_validate_prints_the_mission_facts(tmp_path: Path, capsys: pytest.Captur
 
 def test_validate_the_shipped_mission(capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["validate", str(default_config_path("mission"))]) == 0
-    assert "footprint 5 x 5 cells, error rate 0.010..0.210" in capsys.readouterr().out
+    out = capsys.readouterr().out  # validate loads the shipped policy and checks it fits lattice and map
+    assert "footprint 5 x 5 cells, error rate 0.010..0.210" in out and "planner: ours-lstm" in out
 
 
 @pytest.mark.parametrize(
