@@ -14,10 +14,10 @@ prior:
                                  # cells)  or  map: FILE.npy (float (rows, cols) in (0, 1))
 lattice: agile                   # shipped library (primitives/data/agile.json) or a lattice file path
 planner:
-  name: ours-lstm                # the shipped recurrent policy (policies/ours-lstm; learned, with
-                                 # params {policy: DIR}, flies another export); or a baseline of
-                                 # companion.planners.registry: greedy, dp, cmaes, coverage, ...
-                                 # (a mission file without a planner section flies greedy)
+  name: ours-lstm                # the shipped recurrent policy (policies/ours-lstm); `learned` with
+                                 # params {policy: DIR} flies another exported policy; baselines
+                                 # (companion.planners.registry): greedy, dp, cmaes, coverage, ...
+                                 # A mission file without a planner section flies greedy.
   params: {}                     # the planner's parameters (companion/configs/planners.yaml keys)
   isolate: true                  # run it in its own process: its work never delays the setpoint stream
 sensor:                          # the camera model (companion/configs/sensor.yaml keys; omitted = defaults):
