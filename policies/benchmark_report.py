@@ -40,6 +40,8 @@ def paper_row(name: str) -> tuple[tuple[float, float], ...] | None:
     name), if it has one."""
     factory = LEARNED_PLANNERS.get(name, name)
     return PAPER_TABLE1.get(name) or PAPER_TABLE1.get(factory.rpartition(":")[2])
+
+
 METRICS = ("coverage_pct", "entropy_reduction_pct", "search_efficiency_pct")
 
 
