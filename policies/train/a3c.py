@@ -139,11 +139,15 @@ class Session:
 
     def on_update(self, worker: int, stats: UpdateStats, env_steps: int, updates: int, episodes: int,
                   lr: float) -> None:
-        """Account one applied update (counters as they are after it)."""
+        """Account one applied update (counters as they are after it). Updates from different
+        workers can arrive out of order (each worker's messages reach the queue through its own
+        feeder thread), so the counters keep the newest snapshot: an older one arriving last
+        must not roll back the step count the checkpoint is saved with."""
         c = self.counters
-        c.env_steps, c.updates, c.episodes = env_steps, updates, episodes
+        if updates > c.updates:
+            c.env_steps, c.updates, c.episodes = env_steps, updates, episodes
+            self.lr = lr
         c.wall_time_s = self._wall0 + (time.monotonic() - self._t0)
-        self.lr = lr
         self.monitor.record(worker, stats, c, lr)
 
     def checkpoint_due(self) -> bool:

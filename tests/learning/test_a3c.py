@@ -19,6 +19,7 @@ from companion.planners.learned import load_policy
 from policies.train.a3c import Session, current_lr, train, worker_seed
 from policies.train.checkpoint import load_checkpoint
 from policies.train.monitor import EPISODE_FIELDS, curves_markdown
+from policies.train.rollout import UpdateStats
 from tests.learning.conftest import REPO, smoke_config
 
 
@@ -75,6 +76,23 @@ def test_resume_restores_weights_optimizer_counters_and_lr(gru_checkpoint: Path,
     assert all(torch.equal(session.model.state_dict()[k], v) for k, v in ckpt.model.items())
     assert int(session.adam.step) == int(ckpt.adam["step"]) == ckpt.counters.updates
     assert session.seed_of(0) != worker_seed(config, 0, 0), "a resumed start draws fresh worlds"
+
+
+def test_updates_arriving_out_of_order_do_not_roll_the_counters_back(tmp_path: Path) -> None:
+    """Two workers' messages reach the main process through separate feeder threads: worker 1's
+    update 8 can be read before worker 0's update 7. The counters the final checkpoint is saved
+    with stay at the newest update (CI once saved 224 steps / 7 updates after 8 were applied)."""
+    session = Session(smoke_config(tmp_path / "run"), None, progress=False)
+    try:
+        stats = UpdateStats(32, (), 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0)
+        session.on_update(1, stats, 256, 8, 23, 1e-4)
+        session.on_update(0, stats, 224, 7, 21, 2e-4)
+        c = session.counters
+        assert (c.env_steps, c.updates, c.episodes) == (256, 8, 23) and session.lr == 1e-4
+        session.on_update(0, stats, 288, 9, 25, 5e-5)
+        assert (c.env_steps, c.updates, c.episodes) == (288, 9, 25) and session.lr == 5e-5
+    finally:
+        session.monitor.close(session.lr)
 
 
 def test_curves_table_bins_the_episodes(tmp_path: Path) -> None:
