@@ -14,6 +14,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import AsyncIterator, Iterator
 from pathlib import Path
@@ -29,6 +30,7 @@ from companion.mission import (
     LinkOpenError,
     MavlinkLink,
 )
+from companion.mission.mav_clock import VehicleClock
 from companion.mission.mav_codec import MavlinkCodec, mavlink2
 from companion.mission.mav_types import LinkCounters
 from sitl_stub.config import SitlConfig
@@ -213,26 +215,61 @@ def test_command_to_a_dead_port_times_out_after_its_retries() -> None:
 
 
 # ---------------------------------------------------------------------- clock
+def _slope(samples: list[tuple[float, float]]) -> float:
+    """Least-squares slope of (x, y) samples."""
+    mx = sum(x for x, _ in samples) / len(samples)
+    my = sum(y for _, y in samples) / len(samples)
+    return (sum((x - mx) * (y - my) for x, y in samples) /
+            sum((x - mx) ** 2 for x, _ in samples))
+
+
 @pytest.mark.slow
 def test_vehicle_clock_follows_the_sitl_speedup() -> None:
     port = free_port()
+    achieved: list[tuple[float, float]] = []  # (wall s, SITL s), sampled throughout
+    windows: list[tuple[float, float, float, float, float, float, float, bool]] = []
 
     async def go() -> None:
         async with opened(f"udpin:127.0.0.1:{port}") as link:
             with sitl(f"udpout:127.0.0.1:{port}", speedup=5.0) as server:
-                await link.wait_vehicle(timeout_s=5.0)
-                await asyncio.sleep(0.5)
-                v0, s0, w0 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
-                await link.sleep_vehicle(5.0)
-                v1, s1, w1 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
-        # the reference is what the SITL achieved here: 5x wall unless a loaded machine made it slip
-        sim_rate = (s1 - s0) / (w1 - w0)
-        assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.5)
-        assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.1)
-        assert link.vehicle_clock_rate == pytest.approx(sim_rate, rel=0.1)
-        assert v1 == pytest.approx(s1, abs=0.5)
+                stop = threading.Event()
+
+                def sample() -> None:
+                    while not stop.wait(0.01):
+                        achieved.append((time.monotonic(), server.sim.t_s))
+
+                sampler = threading.Thread(target=sample, daemon=True)
+                sampler.start()
+                try:
+                    await link.wait_vehicle(timeout_s=5.0)
+                    await asyncio.sleep(0.5)
+                    for attempt in range(5):  # a window in which the SITL dropped time measures the machine
+                        if attempt:
+                            await asyncio.sleep(1.0)  # the clock re-anchors on the slipped stamps
+                        slips = server.clock.slips
+                        v0, s0, w0 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
+                        await link.sleep_vehicle(5.0)
+                        v1, s1, w1 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
+                        clean = server.clock.slips == slips
+                        windows.append((v0, s0, w0, v1, s1, w1, link.vehicle_clock_rate, clean))
+                        if clean:
+                            break
+                finally:
+                    stop.set()
+                    sampler.join()
 
     run(go())
+    v0, s0, w0, v1, s1, w1, rate, clean = windows[-1]
+    assert clean, "the SITL fell behind its speedup in every window: the machine is overloaded"
+    # The reference is what the SITL achieved here: 5x wall, or less or more while a loaded
+    # machine makes it fall behind and catch up.
+    sim_rate = (s1 - s0) / (w1 - w0)
+    assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.5)
+    assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.1)
+    assert v1 == pytest.approx(s1, abs=0.5)
+    # The clock fits its rate over its last window_s of wall time: so is the SITL's rate here.
+    fitted = [(w, s) for w, s in achieved if w1 - VehicleClock().window_s <= w <= w1 and s > 0]
+    assert rate == pytest.approx(_slope(fitted), rel=0.1)
 
 
 # ---------------------------------------------------------------------- link loss
