@@ -125,7 +125,7 @@ def test_unseen_counts_follow_the_coverage_channel() -> None:
 
 def test_seen_features_sum_the_uncertainty_of_seen_cells_under_each_sweep() -> None:
     net = PolicyNet.for_layout(NetworkConfig(action_head="edge", edge_seen_features=True), LAYOUT, TABLE)
-    assert float(net.edge_head.seen_in.weight.abs().max()) == 0.0, "starts as the head without them"
+    assert float(net.edge_head.seen_in.weight.detach().abs().max()) == 0.0, "starts as the head without them"
     obs = _obs(3, seed=4)
     got = net.edge_head.seen_features(obs["maps"], obs["vertex"])[0].numpy()
     b = obs["maps"][0, 0].numpy().astype(np.float64).ravel()
