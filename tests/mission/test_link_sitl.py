@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import dataclasses
 import itertools
 import math
 import os
@@ -43,9 +44,12 @@ ROOT = Path(__file__).resolve().parents[2]
 
 @contextlib.contextmanager
 def sitl(mavlink: str, autopilot: str = "px4", speedup: float = 10.0,
-         key: bytes | None = None) -> Iterator[SitlServer]:
+         key: bytes | None = None, max_catchup_s: float | None = None) -> Iterator[SitlServer]:
     """An in-process SITL stub running in its own thread."""
-    server = SitlServer(SitlConfig(mavlink=mavlink, autopilot=autopilot, speedup=speedup), signing_key=key)
+    config = SitlConfig(mavlink=mavlink, autopilot=autopilot, speedup=speedup)
+    if max_catchup_s is not None:
+        config = dataclasses.replace(config, max_catchup_s=max_catchup_s)
+    server = SitlServer(config, signing_key=key)
     server.start()
     try:
         yield server
@@ -231,7 +235,10 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
 
     async def go() -> None:
         async with opened(f"udpin:127.0.0.1:{port}") as link:
-            with sitl(f"udpout:127.0.0.1:{port}", speedup=5.0) as server:
+            # In-process, the SITL shares the GIL with the link and this test: a pause of over
+            # 50 ms (the default 0.25 s of catch-up at 5x) would make it drop time, so it may
+            # catch up 2 s (0.4 s of wall time) here.
+            with sitl(f"udpout:127.0.0.1:{port}", speedup=5.0, max_catchup_s=2.0) as server:
                 stop = threading.Event()
 
                 def sample() -> None:
@@ -243,14 +250,17 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
                 try:
                     await link.wait_vehicle(timeout_s=5.0)
                     await asyncio.sleep(0.5)
-                    for attempt in range(5):  # a window in which the SITL dropped time measures the machine
+                    # A window in which the SITL was off its schedule (it dropped time, or was
+                    # still catching up at an end) measures the machine, not the link: again.
+                    for attempt in range(5):
                         if attempt:
-                            await asyncio.sleep(1.0)  # the clock re-anchors on the slipped stamps
+                            await asyncio.sleep(1.0)  # the clock re-anchors on the late stamps
                         slips = server.clock.slips
                         v0, s0, w0 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
                         await link.sleep_vehicle(5.0)
                         v1, s1, w1 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
-                        clean = server.clock.slips == slips
+                        on_schedule = (s1 - s0) / (w1 - w0) == pytest.approx(5.0, rel=0.05)
+                        clean = server.clock.slips == slips and on_schedule
                         windows.append((v0, s0, w0, v1, s1, w1, link.vehicle_clock_rate, clean))
                         if clean:
                             break
@@ -260,9 +270,7 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
 
     run(go())
     v0, s0, w0, v1, s1, w1, rate, clean = windows[-1]
-    assert clean, "the SITL fell behind its speedup in every window: the machine is overloaded"
-    # The reference is what the SITL achieved here: 5x wall, or less or more while a loaded
-    # machine makes it fall behind and catch up.
+    assert clean, "the SITL was off its 5x schedule in every window: the machine is overloaded"
     sim_rate = (s1 - s0) / (w1 - w0)
     assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.5)
     assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.1)
