@@ -13,6 +13,7 @@ import itertools
 import math
 import os
 import socket
+import statistics
 import subprocess
 import sys
 import threading
@@ -219,14 +220,6 @@ def test_command_to_a_dead_port_times_out_after_its_retries() -> None:
 
 
 # ---------------------------------------------------------------------- clock
-def _slope(samples: list[tuple[float, float]]) -> float:
-    """Least-squares slope of (x, y) samples."""
-    mx = sum(x for x, _ in samples) / len(samples)
-    my = sum(y for _, y in samples) / len(samples)
-    return (sum((x - mx) * (y - my) for x, y in samples) /
-            sum((x - mx) ** 2 for x, _ in samples))
-
-
 @pytest.mark.slow
 def test_vehicle_clock_follows_the_sitl_speedup() -> None:
     port = free_port()
@@ -277,7 +270,8 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
     assert v1 == pytest.approx(s1, abs=0.5)
     # The clock fits its rate over its last window_s of wall time: so is the SITL's rate here.
     fitted = [(w, s) for w, s in achieved if w1 - VehicleClock().window_s <= w <= w1 and s > 0]
-    assert rate == pytest.approx(_slope(fitted), rel=0.1)
+    walls, sims = [w for w, _ in fitted], [s for _, s in fitted]
+    assert rate == pytest.approx(statistics.linear_regression(walls, sims).slope, rel=0.1)
 
 
 # ---------------------------------------------------------------------- link loss
