@@ -224,9 +224,9 @@ def test_command_to_a_dead_port_times_out_after_its_retries() -> None:
 def test_vehicle_clock_follows_the_sitl_speedup() -> None:
     port = free_port()
     achieved: list[tuple[float, float]] = []  # (wall s, SITL s), sampled throughout
-    windows: list[tuple[float, float, float, float, float, float, float, bool]] = []
+    Window = tuple[float, float, float, float, float, float, float, float, bool]
 
-    async def go() -> None:
+    async def go() -> Window:
         async with opened(f"udpin:127.0.0.1:{port}") as link:
             # In-process, the SITL shares the GIL with the link and this test: a pause of over
             # 50 ms (the default 0.25 s of catch-up at 5x) would make it drop time, so it may
@@ -252,19 +252,17 @@ def test_vehicle_clock_follows_the_sitl_speedup() -> None:
                         v0, s0, w0 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
                         await link.sleep_vehicle(5.0)
                         v1, s1, w1 = link.vehicle_time_s(), server.sim.t_s, time.monotonic()
-                        on_schedule = (s1 - s0) / (w1 - w0) == pytest.approx(5.0, rel=0.05)
-                        clean = server.clock.slips == slips and on_schedule
-                        windows.append((v0, s0, w0, v1, s1, w1, link.vehicle_clock_rate, clean))
+                        sim_rate = (s1 - s0) / (w1 - w0)
+                        clean = server.clock.slips == slips and sim_rate == pytest.approx(5.0, rel=0.05)
                         if clean:
                             break
+                    return v0, s0, w0, v1, s1, w1, sim_rate, link.vehicle_clock_rate, clean
                 finally:
                     stop.set()
                     sampler.join()
 
-    run(go())
-    v0, s0, w0, v1, s1, w1, rate, clean = windows[-1]
+    v0, s0, w0, v1, s1, w1, sim_rate, rate, clean = asyncio.run(go())
     assert clean, "the SITL was off its 5x schedule in every window: the machine is overloaded"
-    sim_rate = (s1 - s0) / (w1 - w0)
     assert v1 - v0 >= 5.0 and s1 - s0 == pytest.approx(5.0, abs=0.5)
     assert (v1 - v0) / (w1 - w0) == pytest.approx(sim_rate, rel=0.1)
     assert v1 == pytest.approx(s1, abs=0.5)
