@@ -27,7 +27,9 @@ from typing import Any
 import torch
 
 from companion.observation import ObservationLayout, observation_layout
+from companion.planners.learned import PolicyError, load_policy
 from companion.sensor import SensorModel
+from policies.env_config import EnvConfig
 from policies.networks import PolicyNet
 from policies.train.config import TrainConfig
 from policies.train.shared_adam import AdamState
@@ -150,30 +152,50 @@ def model_from_checkpoint(ckpt: Checkpoint) -> PolicyNet:
 def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
                          path: Path | str) -> tuple[list[str], list[str]]:
     """Copy into ``model`` every tensor of the checkpoint at ``path`` whose name and shape match
-    (``TrainConfig.init_weights``); returns (copied, kept fresh) tensor names. ValueError naming
-    the problem, with ``model`` untouched, when the checkpoint is unreadable, was trained on
-    another environment (the reward may differ: it changes no input or output of the network),
-    has a same-named tensor of another shape, or shares no tensor at all."""
+    (``TrainConfig.init_weights``); returns (copied, kept fresh) tensor names. ``path`` may also
+    be an exported policy folder (``companion export``: the weights of its network, the
+    environment of its manifest), so that a shipped policy can be fine-tuned without the run it
+    came from. ValueError naming the problem, with ``model`` untouched, when the source is
+    unreadable, was trained on another environment (the reward may differ: it changes no input
+    or output of the network), has a same-named tensor of another shape, or shares no tensor."""
+    where, env, weights = _init_source(Path(path))
+    new = config.env.to_dict()
+    new.pop("reward"), env.pop("reward", None)
+    keys = _differing_keys(new, env)
+    if keys:
+        raise ValueError(f"init_weights {where}: trained on another environment (env keys {keys} differ)")
+    own = model.state_dict()
+    clash = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in weights.items()
+             if k in own and tuple(v.shape) != tuple(own[k].shape)]
+    if clash:
+        raise ValueError(f"init_weights {where}: tensors of other shapes than this network's: {clash}")
+    copied = [k for k in own if k in weights]
+    if not copied:
+        raise ValueError(f"init_weights {where}: shares no tensor with this network")
+    model.load_state_dict({**own, **{k: weights[k] for k in copied}})
+    return copied, [k for k in own if k not in weights]
+
+
+EXPORTED_NET_PREFIX = "net."  # policies.export wraps the trained network as the module's ``net``
+
+
+def _init_source(path: Path) -> tuple[Path, dict[str, Any], dict[str, torch.Tensor]]:
+    """(where, environment config mapping, network weights) of a checkpoint or a policy folder."""
+    if path.is_dir():
+        try:
+            policy = load_policy(path, threads=None)  # every check of the flight loader
+            env = EnvConfig.from_dict(policy.manifest.data["env"], where=f"{path}: manifest env").to_dict()
+        except (PolicyError, KeyError, TypeError, ValueError) as exc:
+            raise ValueError(f"init_weights: {path} is not a loadable policy folder ({exc})") from None
+        weights = {k[len(EXPORTED_NET_PREFIX):]: v.detach().clone()
+                   for k, v in policy.module.state_dict().items() if k.startswith(EXPORTED_NET_PREFIX)}
+        return path, env, weights
     try:
         ckpt = load_checkpoint(path)
     except ValueError as exc:
         raise ValueError(f"init_weights: {exc} (the run this one starts from must have finished "
                          "first)") from None
-    new, old = config.env.to_dict(), ckpt.config.env.to_dict()
-    new.pop("reward"), old.pop("reward")
-    keys = _differing_keys(new, old)
-    if keys:
-        raise ValueError(f"init_weights {ckpt.path}: trained on another environment (env keys {keys} differ)")
-    own = model.state_dict()
-    clash = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in ckpt.model.items()
-             if k in own and tuple(v.shape) != tuple(own[k].shape)]
-    if clash:
-        raise ValueError(f"init_weights {ckpt.path}: tensors of other shapes than this network's: {clash}")
-    copied = [k for k in own if k in ckpt.model]
-    if not copied:
-        raise ValueError(f"init_weights {ckpt.path}: shares no tensor with this network")
-    model.load_state_dict({**own, **{k: ckpt.model[k] for k in copied}})
-    return copied, [k for k in own if k not in ckpt.model]
+    return ckpt.path, ckpt.config.env.to_dict(), ckpt.model
 
 
 def check_resumable(config: TrainConfig, saved: TrainConfig, where: Path) -> None:

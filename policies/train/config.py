@@ -15,7 +15,7 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     keep_checkpoints: 3
     log_every_s: 10.0           # TensorBoard scalars of the losses are averaged over this period
     ray_address: null           # null: torch.multiprocessing; "local", "auto" or an address: Ray actors
-    init_weights: null          # optional: a checkpoint whose weights start a new run (below)
+    init_weights: null          # optional: a checkpoint (or exported policy folder) starting a new run
     env: {...}                  # policies.env_config.EnvConfig, inline, or a path to an env YAML
     network: {...}              # policies.networks.NetworkConfig
     loss: {...}                 # policies.losses.LossConfig
@@ -30,7 +30,10 @@ every tensor of the network whose name and shape match one in that checkpoint is
 others keep their fresh initialisation; the optimizer, the counters and the LR schedule start
 from zero. Its environment section must equal this run's, but for the reward (which changes no
 input or output of the network). Made for a recurrent ``ff_gru`` network started from a trained
-feed-forward one (``policies.networks``), or a policy fine-tuned on another reward.
+feed-forward one (``policies.networks``), or a policy fine-tuned on another reward. It may also
+name an exported policy folder (``companion export``, e.g. ``policies/ours-lstm``): its network's
+weights and its manifest's environment stand in for a checkpoint's, so a shipped policy can be
+fine-tuned without the run it came from.
 """
 
 from __future__ import annotations
@@ -143,7 +146,8 @@ class TrainConfig:
             raise ValueError(f"TrainConfig.ray_address must be null or an address, got {self.ray_address!r}")
         init = self.init_weights
         if init is not None and (not isinstance(init, str) or not init):
-            raise ValueError(f"TrainConfig.init_weights must be null or a checkpoint path, got {init!r}")
+            raise ValueError("TrainConfig.init_weights must be null or a checkpoint or policy folder path, "
+                             f"got {init!r}")
         if self.optim.warmup_env_steps >= self.total_env_steps:
             raise ValueError(f"optim.warmup_env_steps ({self.optim.warmup_env_steps}) must be below "
                              f"total_env_steps ({self.total_env_steps})")

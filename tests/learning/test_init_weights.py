@@ -134,3 +134,34 @@ def test_a_new_run_starts_from_init_weights_and_a_resumed_one_ignores_them(
     resumed = Session(resumed_config, ff_gru_checkpoint, progress=False)
     assert all(torch.equal(resumed.model.state_dict()[k], v) for k, v in trained.model.items())
     assert resumed.counters.env_steps == trained.counters.env_steps > 0
+
+
+def test_an_exported_policy_folder_starts_a_run_with_its_network(ff_gru_checkpoint: Path,
+                                                                 ff_gru_policy: Path, tmp_path: Path) -> None:
+    """A shipped policy can be fine-tuned without its run: the folder's network is copied whole."""
+    ckpt = load_checkpoint(ff_gru_checkpoint)
+    config = dataclasses.replace(ckpt.config, run_dir=str(tmp_path / "tune"), init_weights=str(ff_gru_policy),
+                                 env=dataclasses.replace(ckpt.config.env, reward=dataclasses.replace(
+                                     ckpt.config.env.reward, energy_weight_per_j=1e-3)))
+    torch.manual_seed(11)
+    model = build_model(config)
+    copied, fresh = init_from_checkpoint(model, config, ff_gru_policy)
+    assert fresh == [] and sorted(copied) == sorted(ckpt.model)
+    assert all(torch.equal(v, ckpt.model[k]) for k, v in model.state_dict().items())
+    session = Session(config, None, progress=False)
+    assert all(torch.equal(session.model.state_dict()[k], v) for k, v in ckpt.model.items())
+
+
+def test_a_policy_folder_of_another_environment_or_no_policy_is_refused(
+        ff_gru_checkpoint: Path, ff_gru_policy: Path, tmp_path: Path) -> None:
+    config = load_checkpoint(ff_gru_checkpoint).config
+    other_env = dataclasses.replace(config, env=dataclasses.replace(
+        config.env, search=dataclasses.replace(config.env.search, budget_j=config.env.search.budget_j + 1.0)))
+    model = build_model(other_env)
+    before = _snapshot(model)
+    with pytest.raises(ValueError, match=r"another environment \(env keys \['search'\]"):
+        init_from_checkpoint(model, other_env, ff_gru_policy)
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(ValueError, match=r"init_weights: .*empty is not a loadable policy folder .*manifest"):
+        init_from_checkpoint(model, other_env, tmp_path / "empty")
+    assert all(torch.equal(v, before[k]) for k, v in model.state_dict().items())
