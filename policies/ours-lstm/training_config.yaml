@@ -1,19 +1,24 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/ffgru on the
-# dev machine, warm-started from the ours-nolstm run's final checkpoint; policies/configs/train_lstm.yaml
-# is the same config with the repo's name, run_dir and the path of that checkpoint).
-name: ffgru
-seed: 0
-run_dir: /tmp/exp/ffgru
+# The exact config of the run this policy was exported from (run as /tmp/exp/e12 on the dev
+# machine; the policy is its checkpoint after 2000 updates, 1.02 M steps). Its init_weights,
+# /tmp/exp/base/checkpoints/latest.pt, held the previous ours-lstm's network (the ffgru run's final
+# checkpoint: policies/configs/train_lstm.yaml's result), rebuilt from that export
+# (git show d04ef4b:policies/ours-lstm/policy.pt) because the run's own checkpoint file was gone;
+# the weights are the same tensors (loaded strictly, and that checkpoint re-exported scores the
+# old 85.9 % on worlds 5000-5099). policies/configs/train_lstm_energy.yaml is this config with the
+# repo's name, run_dir and init_weights.
+name: e12
+seed: 32
+run_dir: /tmp/exp/e12
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 6500000
+total_env_steps: 6000000
 max_episodes: null
 checkpoint_every_updates: 500
-keep_checkpoints: 3
+keep_checkpoints: 30
 log_every_s: 30.0
 ray_address: null
-init_weights: /tmp/exp/edge_ff/checkpoints/latest.pt
+init_weights: /tmp/exp/base/checkpoints/latest.pt
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -41,7 +46,7 @@ env:
     entropy_weight: 10.0
     coverage_weight: 15.0
     cost_weight: 0.0001
-    energy_weight_per_j: 0.0
+    energy_weight_per_j: 0.0012
     target_bonus_total: 100.0
     invalid_action_penalty: 0.0
   world:
@@ -108,8 +113,8 @@ loss:
   valid_valid_weight: 0.001
   normalize_advantages: false
 optim:
-  lr: 0.0001
-  lr_final: 2.0e-05
+  lr: 5.0e-05
+  lr_final: 1.0e-05
   schedule: linear
   warmup_env_steps: 20000
   betas:

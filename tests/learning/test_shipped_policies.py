@@ -26,16 +26,20 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
     assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
 
 
-@pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm"), ("ours-nolstm", "train_ff")])
+@pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm_energy"), ("ours-nolstm", "train_ff")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
-    folder, and where the warm start's checkpoint lay (the recurrent run starts from the ff run's).
+    folder, and where the warm start's checkpoint lay (the energy-priced run starts from the
+    recurrent run's, which starts from the ff run's: policies/SHIPPED.md).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
     differ = sorted(k for k in set(repo) | set(ran) if repo.get(k) != ran.get(k))
     if name == "ours-lstm":
         assert differ == ["init_weights", "name", "run_dir"]
-        assert repo["init_weights"] == "runs/train_ff/checkpoints/latest.pt" and ran["init_weights"]
+        assert repo["init_weights"] == "runs/train_lstm/checkpoints/latest.pt" and ran["init_weights"]
+        first = TrainConfig.from_yaml(shipped_config("train_lstm")).to_dict()
+        assert first["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+        assert {k for k in set(repo) | set(first) if repo.get(k) != first.get(k)} >= {"init_weights", "env"}
     else:
         assert differ == ["name", "run_dir"] and repo["init_weights"] is None
