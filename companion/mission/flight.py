@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import os
 from typing import Any
 
 import numpy as np
@@ -78,19 +77,9 @@ class FlightController(SearchPhases):
                     MissionOutcome.PREFLIGHT_FAILED if problems else MissionOutcome.ABORTED_BY_OPERATOR, why
                 )
                 return
-            await self._flush_disk()
             await self._arm_and_take_off()
             mode = "search"
         await self._airborne_loop(mode)
-
-    async def _flush_disk(self) -> None:
-        """Write the machine's dirty pages out before the setpoint stream starts. On ext4
-        (data=ordered) the first checkpoint's fsync otherwise commits everything written since
-        the last commit, other processes' writes included, and the loop's own log writes wait
-        behind it: measured, a 60-90 ms wall-time gap in the stream at the first periodic
-        checkpoint of the e2e mission on a loaded 2-core machine, none at the later ones."""
-        if hasattr(os, "sync"):
-            await asyncio.get_running_loop().run_in_executor(self.d.io_executor, os.sync)
 
     async def _telemetry_ready(self) -> Any:
         """Wait (a few seconds) for position, battery and home to be known."""
