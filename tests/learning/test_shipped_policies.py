@@ -26,7 +26,8 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
     assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
 
 
-@pytest.mark.parametrize(("name", "config"), [("ours-lstm", "train_lstm_energy"), ("ours-nolstm", "train_ff")])
+@pytest.mark.parametrize(("name", "config"),
+                         [("ours-lstm", "train_lstm_energy"), ("ours-nolstm", "train_ff")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
     folder, and where the warm start's checkpoint lay (the energy-priced run starts from the
