@@ -102,6 +102,9 @@ def load_assets(config: MissionConfig) -> MissionAssets:
     except ValueError as exc:
         raise _fail(config, "sensor", str(exc)) from None
     table = build_edge_table(lattice, power=power_model(config.energy))
+    # The content hash is lazy and costs ~60 ms of pure Python; the first checkpoint in flight
+    # needs it, and computing it there held the setpoint stream up past 100 ms. Now, on the ground.
+    _ = lattice.identity
     for arr in (prior, obstacles):
         arr.flags.writeable = False
     return MissionAssets(config, grid, lattice, table, sensor, prior, obstacles, seed)

@@ -78,3 +78,11 @@ def test_feasibility_and_description(tmp_path: Path) -> None:
     assert "12 x 12 cells" in text and "footprint 3 x 3" in text and "agile" in text
     tiny = small_assets(tmp_path, energy={"budget_j": 1000.0, "reserve_j": 500.0})
     assert any("energy.budget_j" in p for p in feasibility_problems(tiny))
+
+
+def test_lattice_identity_is_computed_on_the_ground(tmp_path: Path) -> None:
+    # The first checkpoint in flight needs the lattice's content hash (a lazy ~60 ms of pure
+    # Python): computed there, it held the 50 Hz setpoint stream up past 100 ms.
+    a = small_assets(tmp_path)
+    assert "identity" in vars(a.lattice)
+    assert len(a.lattice.identity) == 64
