@@ -148,6 +148,7 @@ class SearchRows:
         self.h_now = self.h_init.copy()
         self.last_terms: RewardTerms | None = None
         self.last_invalid = np.zeros(n, dtype=bool)
+        self.last_energy_j = np.zeros(n)
 
     @property
     def n(self) -> int:
@@ -164,6 +165,8 @@ class SearchRows:
         self.h_init[rows] = entropy_bits_from_log_odds(self.batch.log_odds[rows]).sum(axis=(1, 2))
         self.h_now[rows] = self.h_init[rows]
         self.last_invalid[rows] = False
+        self.last_energy_j = self.last_energy_j.copy()  # the old array went out in an info
+        self.last_energy_j[rows] = 0.0
         if self.last_terms is not None:  # fresh arrays: step() returned the old ones to the caller
             terms = [t.copy() for t in self.last_terms]
             for t in terms:
@@ -204,6 +207,7 @@ class SearchRows:
         if limit is not None:
             truncated = ~terminated & (self.env_steps >= limit)
         self.last_terms, self.last_invalid = terms, invalid
+        self.last_energy_j = np.where(invalid, 0.0, np.asarray(result.energy_j, dtype=np.float64))
         self.h_now = np.asarray(result.entropy_after_bits, dtype=np.float64).copy()
         return terms.total, terminated, truncated
 
@@ -236,6 +240,7 @@ class SearchRows:
             "entropy_reduction_pct": 100.0 * (1.0 - self.h_now / self.h_init),
             "budget_left_j": b.budget_left_j.copy(),
             "energy_used_j": b.energy_used_j.copy(),
+            "step_energy_j": self.last_energy_j.copy(),
             "steps": self.env_steps.copy(),
             "world_seed": np.array([w.seed for w in b.worlds], dtype=np.int64),
             "invalid_action": self.last_invalid.copy(),

@@ -10,6 +10,11 @@ and the bootstrap V(s_T) at the rollout's last step)::
     TD error        delta_t = r_t + gamma * next_value_t - V(s_t)
     GAE             A_t = delta_t + gamma * lambda_a * (1 - end_t) * A_{t+1},   A_T = 0
 
+gamma is per decision (the paper's), or, with ``discount_energy_j`` = E set, per E joules
+flown: step t discounts by gamma_t = gamma ** (energy_t / E) (a semi-MDP discount). Primitives
+differ ~4x in energy, and the mission ends on energy, not on a decision count: per decision, a
+long primitive looks as cheap as a short one and the end of the budget stays out of sight.
+
     critic          L_value   = mean_t,n (G_t - V(s_t))^2            (lambda_v = 0.8, the paper's)
     actor           L_policy  = -mean_t,n log pi(a_t | s_t) * A_t     (A and G are constants)
     entropy bonus   L_entropy = mean_t,n H(pi(. | s_t))              (over valid actions only)
@@ -59,6 +64,8 @@ class LossConfig:
         valid_invalid_weight: w_invalid of the valid loss, on actions that are invalid (0.1).
         valid_valid_weight: w_valid of the valid loss, on actions that are valid (0.001).
         normalize_advantages: standardise A over the rollout before the actor loss.
+        discount_energy_j: None = gamma per decision; E > 0 = gamma per E joules flown (module
+            docstring); the rollout then passes each step's energy.
     """
 
     gamma: float = 0.9
@@ -69,8 +76,14 @@ class LossConfig:
     valid_invalid_weight: float = 0.1
     valid_valid_weight: float = 0.001
     normalize_advantages: bool = False
+    discount_energy_j: float | None = None
 
     def __post_init__(self) -> None:
+        e = self.discount_energy_j
+        number = isinstance(e, int | float) and not isinstance(e, bool)
+        if e is not None and (not number or not math.isfinite(e) or e <= 0):
+            raise ValueError(f"LossConfig.discount_energy_j must be null or a finite number of joules > 0, "
+                             f"got {e!r}")
         for name in ("gamma", "value_lambda", "gae_lambda"):
             v = getattr(self, name)
             if not (math.isfinite(v) and 0.0 <= v <= 1.0):
@@ -96,31 +109,58 @@ def _check_same(**arrays: Tensor) -> tuple[int, int]:
     return first[0], first[1]
 
 
-def lambda_returns(rewards: Tensor, next_values: Tensor, ends: Tensor, gamma: float, lam: float) -> Tensor:
-    """(T, N) lambda-returns G_t (module docstring); ends is bool or 0/1."""
+def lambda_returns(rewards: Tensor, next_values: Tensor, ends: Tensor, gamma: float | Tensor,
+                   lam: float) -> Tensor:
+    """(T, N) lambda-returns G_t (module docstring); ends is bool or 0/1; gamma a number or
+    (T, N) per step."""
     T, _ = _check_same(rewards=rewards, next_values=next_values, ends=ends)
     cont = 1.0 - ends.to(rewards.dtype)
     out = torch.empty_like(rewards)
+    g = _per_step(gamma, rewards)
     following = next_values[T - 1]
     for t in range(T - 1, -1, -1):
         nv = next_values[t]
-        out[t] = rewards[t] + gamma * (nv + lam * cont[t] * (following - nv))
+        out[t] = rewards[t] + g[t] * (nv + lam * cont[t] * (following - nv))
         following = out[t]
     return out
 
 
-def gae(rewards: Tensor, values: Tensor, next_values: Tensor, ends: Tensor, gamma: float,
+def gae(rewards: Tensor, values: Tensor, next_values: Tensor, ends: Tensor, gamma: float | Tensor,
         lam: float) -> Tensor:
-    """(T, N) generalised advantage estimates A_t (module docstring)."""
+    """(T, N) generalised advantage estimates A_t (module docstring); gamma a number or (T, N)."""
     T, _ = _check_same(rewards=rewards, values=values, next_values=next_values, ends=ends)
     cont = 1.0 - ends.to(rewards.dtype)
-    delta = rewards + gamma * next_values - values
+    g = _per_step(gamma, rewards)
+    delta = rewards + g * next_values - values
     out = torch.empty_like(rewards)
     acc = torch.zeros_like(rewards[0])
     for t in range(T - 1, -1, -1):
-        acc = delta[t] + gamma * lam * cont[t] * acc
+        acc = delta[t] + g[t] * lam * cont[t] * acc
         out[t] = acc
     return out
+
+
+def _per_step(gamma: float | Tensor, like: Tensor) -> Tensor:
+    if isinstance(gamma, Tensor):
+        if gamma.shape != like.shape:
+            raise ValueError(f"per-step gamma has shape {tuple(gamma.shape)}, "
+                             f"the rollout {tuple(like.shape)}")
+        return gamma.to(like.dtype)
+    return torch.full_like(like, float(gamma))
+
+
+def step_discounts(config: LossConfig, energy_j: Tensor | None, like: Tensor) -> float | Tensor:
+    """gamma per step: the number, or (T, N) gamma ** (energy / discount_energy_j)."""
+    if config.discount_energy_j is None:
+        return config.gamma
+    if energy_j is None:
+        raise ValueError("LossConfig.discount_energy_j is set: the rollout must give each step's energy_j")
+    if energy_j.shape != like.shape:
+        raise ValueError(f"energy_j has shape {tuple(energy_j.shape)}, the rollout {tuple(like.shape)}")
+    if not bool(torch.isfinite(energy_j).all()) or bool((energy_j < 0).any()):
+        raise ValueError("energy_j must be finite and >= 0 at every step")
+    exponent = energy_j.to(like.dtype) / config.discount_energy_j
+    return torch.pow(torch.tensor(config.gamma, dtype=like.dtype), exponent)
 
 
 def masked_logits(logits: Tensor, mask: Tensor) -> Tensor:
@@ -171,17 +211,20 @@ class LossTerms(NamedTuple):
 
 
 def a3c_loss(config: LossConfig, logits: Tensor, valid_logits: Tensor, values: Tensor, masks: Tensor,
-             actions: Tensor, rewards: Tensor, next_values: Tensor, ends: Tensor) -> LossTerms:
+             actions: Tensor, rewards: Tensor, next_values: Tensor, ends: Tensor,
+             energy_j: Tensor | None = None) -> LossTerms:
     """The loss of a rollout (module docstring).
 
     Args:
         logits, valid_logits: (T, N, A) network outputs; masks: (T, N, A) true valid actions.
         values: (T, N) V(s_t) with their graph; actions: (T, N) int64 actions taken.
         rewards, next_values, ends: (T, N) as in the module docstring (next_values detached).
+        energy_j: (T, N) energy of each step, J; needed (only) with ``discount_energy_j``.
     """
     nv = next_values.detach()
-    returns = lambda_returns(rewards, nv, ends, config.gamma, config.value_lambda)
-    adv = gae(rewards, values.detach(), nv, ends, config.gamma, config.gae_lambda)
+    gamma = step_discounts(config, energy_j, rewards)
+    returns = lambda_returns(rewards, nv, ends, gamma, config.value_lambda)
+    adv = gae(rewards, values.detach(), nv, ends, gamma, config.gae_lambda)
     if config.normalize_advantages and adv.numel() > 1:
         adv = (adv - adv.mean()) / (adv.std() + 1e-8)
     logp_all = torch.log_softmax(masked_logits(logits, masks), dim=-1)

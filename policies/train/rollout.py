@@ -66,6 +66,7 @@ class _Rollout(NamedTuple):
     rewards: Tensor
     next_values: Tensor
     ends: Tensor
+    energy_j: Tensor
 
 
 def _episode_stats(final_info: dict[str, Any], row: int, episode_return: float) -> EpisodeStats:
@@ -118,7 +119,8 @@ class RolloutRunner:
 
     def _collect(self) -> tuple[_Rollout, list[EpisodeStats]]:
         cols: dict[str, list[Tensor]] = {k: [] for k in ("logits", "valid", "values", "masks", "actions",
-                                                         "rewards", "terminated", "truncated", "trunc_value")}
+                                                         "rewards", "terminated", "truncated", "trunc_value",
+                                                         "energy_j")}
         episodes: list[EpisodeStats] = []
         state = self.state
         for _ in range(self.rollout_steps):
@@ -128,6 +130,9 @@ class RolloutRunner:
             obs, reward, terminated, truncated, infos = self.env.step(actions.numpy())
             done = terminated | truncated
             self.returns += reward
+            energy = infos["step_energy_j"]
+            if done.any():  # a finished row's info is already its next episode's
+                energy = np.where(done, infos["final_info"]["step_energy_j"], energy)
             cols["trunc_value"].append(self._truncation_values(infos, truncated, out.state))
             for row in np.flatnonzero(done):
                 episodes.append(_episode_stats(infos["final_info"], int(row), self.returns[row]))
@@ -137,6 +142,7 @@ class RolloutRunner:
             for key, value in (("logits", out.logits), ("valid", out.valid_logits), ("values", out.value),
                                ("masks", x["action_mask"]), ("actions", actions),
                                ("rewards", torch.from_numpy(reward.astype(np.float32))),
+                               ("energy_j", torch.from_numpy(np.asarray(energy, dtype=np.float32))),
                                ("terminated", torch.from_numpy(terminated)),
                                ("truncated", torch.from_numpy(truncated))):
                 cols[key].append(value)
@@ -149,9 +155,10 @@ class RolloutRunner:
         next_values = torch.cat([values[1:].detach(), bootstrap.unsqueeze(0)])
         next_values = torch.where(cut, torch.stack(cols["trunc_value"]), next_values)
         next_values = next_values.masked_fill(ended, 0.0)
-        stack = {k: torch.stack(cols[k]) for k in ("logits", "valid", "masks", "actions", "rewards")}
+        keys = ("logits", "valid", "masks", "actions", "rewards", "energy_j")
+        stack = {k: torch.stack(cols[k]) for k in keys}
         rollout = _Rollout(stack["logits"], stack["valid"], values, stack["masks"], stack["actions"],
-                           stack["rewards"], next_values, ended | cut)
+                           stack["rewards"], next_values, ended | cut, stack["energy_j"])
         return rollout, episodes
 
     @torch.no_grad()

@@ -16,6 +16,7 @@ from policies.losses import (
     masked_entropy,
     masked_logits,
     sample_actions,
+    step_discounts,
     valid_loss,
 )
 
@@ -138,6 +139,7 @@ def test_entropy_bonus_flattens_the_policy() -> None:
 @pytest.mark.parametrize(("data", "match"), [
     ({"gamma": 1.5}, "gamma"), ({"value_lambda": -0.1}, "value_lambda"),
     ({"entropy_coef": -1.0}, "entropy_coef"), ({"gama": 0.9}, "gama"),
+    ({"discount_energy_j": 0.0}, "discount_energy_j"), ({"discount_energy_j": "900"}, "discount_energy_j"),
 ])
 def test_loss_config_rejects_bad_values(data: dict[str, float], match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -147,3 +149,45 @@ def test_loss_config_rejects_bad_values(data: dict[str, float], match: str) -> N
 def test_shapes_are_checked() -> None:
     with pytest.raises(ValueError, match=r"\(T, N\)"):
         lambda_returns(torch.zeros(3, 2), torch.zeros(3, 1), torch.zeros(3, 2), 0.9, 0.8)
+
+
+def test_energy_discount_by_hand() -> None:
+    """gamma per E joules: a step of 2E joules discounts by gamma**2, one of 0 J not at all."""
+    cfg = LossConfig(gamma=0.9, discount_energy_j=500.0)
+    energy = torch.tensor([[1000.0], [250.0], [0.0]])
+    g = step_discounts(cfg, energy, R)
+    assert torch.allclose(g[:, 0], torch.tensor([0.81, 0.9**0.5, 1.0]))
+    lam = 0.8
+    g2 = 3.0 + 1.0 * 4.0
+    g1 = 2.0 + 0.9**0.5 * 0.0
+    g0 = 1.0 + 0.81 * ((1 - lam) * 1.0 + lam * g1)
+    assert torch.allclose(lambda_returns(R, NV, END, g, lam)[:, 0], torch.tensor([g0, g1, g2]))
+    d = [1.0 + 0.81 * 1.0 - 0.5, 2.0 - 1.0, 3.0 + 4.0 - 2.0]
+    want = torch.tensor([d[0] + 0.81 * lam * d[1], d[1], d[2]])
+    assert torch.allclose(gae(R, V, NV, END, g, lam)[:, 0], want)
+
+
+def test_energy_discount_of_e_joules_per_step_is_the_per_decision_loss() -> None:
+    torch.manual_seed(1)
+    x = _loss_inputs(1.0)
+    x["next_values"] = torch.tensor([[0.7]])
+    x["ends"] = torch.tensor([[False]])
+    per_decision = a3c_loss(LossConfig(gamma=0.8), **x)
+    per_joule = LossConfig(gamma=0.8, discount_energy_j=900.0)
+    same = a3c_loss(per_joule, **x, energy_j=torch.tensor([[900.0]]))
+    assert torch.allclose(per_decision.total, same.total)
+    longer = a3c_loss(per_joule, **x, energy_j=torch.tensor([[1800.0]]))
+    assert not torch.allclose(per_decision.total, longer.total)
+
+
+def test_energy_discount_needs_sane_energies() -> None:
+    cfg = LossConfig(discount_energy_j=900.0)
+    x = _loss_inputs(1.0)
+    with pytest.raises(ValueError, match="energy_j"):
+        a3c_loss(cfg, **x)
+    with pytest.raises(ValueError, match="energy_j has shape"):
+        a3c_loss(cfg, **x, energy_j=torch.zeros(2, 1))
+    with pytest.raises(ValueError, match="finite and >= 0"):
+        a3c_loss(cfg, **x, energy_j=torch.tensor([[-1.0]]))
+    with pytest.raises(ValueError, match="per-step gamma"):
+        gae(R, V, NV, END, torch.ones(2, 1), 0.8)

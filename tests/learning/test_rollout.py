@@ -71,3 +71,23 @@ def test_same_seed_same_gradients_other_seed_others(tmp_path: Path) -> None:
     g3, _ = _runner(config, seed=6).gradients()
     assert all(torch.equal(a, b) for a, b in zip(g1, g2, strict=True)) and s1 == s2
     assert not all(torch.equal(a, b) for a, b in zip(g1, g3, strict=True))
+
+
+def test_rollout_carries_each_steps_energy_across_episode_ends(tmp_path: Path) -> None:
+    search = dataclasses.replace(EnvConfig().search, budget_j=2500.0)
+    config = _with_env(smoke_config(tmp_path), search=search)
+    runner = _runner(config, steps=6)
+    spent = torch.zeros(config.envs_per_worker, dtype=torch.float64)
+    rollout, episodes = runner._collect()
+    assert episodes and bool(rollout.ends.any())
+    # every step flew a primitive (the last one of an episode too, from its final info) ...
+    assert bool((rollout.energy_j > 0).all())
+    # ... and an episode's steps add up to no more than its budget
+    for t in range(rollout.energy_j.shape[0]):
+        spent += rollout.energy_j[t].double()
+        assert bool((spent <= 2500.0 + 1e-6).all())
+        spent[rollout.ends[t]] = 0.0
+    loss = dataclasses.replace(config.loss, discount_energy_j=900.0)
+    energy_config = dataclasses.replace(config, loss=loss)
+    grads, _ = _runner(energy_config, steps=6).gradients()
+    assert all(torch.isfinite(g).all() for g in grads)

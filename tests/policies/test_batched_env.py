@@ -95,6 +95,8 @@ def test_auto_reset_convention(table: EdgeTable, short_config: EnvConfig) -> Non
     for key in s_obs:  # the finished episode's last observation is in final_obs ...
         np.testing.assert_array_equal(info["final_obs"][0][key], s_obs[key])
     assert info["_final_info"][0] and info["final_info"]["steps"][0] == s_info["steps"]
+    assert info["final_info"]["step_energy_j"][0] == s_info["step_energy_j"] > 0
+    assert info["step_energy_j"][0] == 0.0  # the next episode has flown nothing yet
     s_obs, s_info = single.reset()  # ... and obs / info already belong to the next episode
     for key in s_obs:
         np.testing.assert_array_equal(obs[key][0], s_obs[key])

@@ -42,13 +42,16 @@ def test_spaces_follow_the_lattice(table: EdgeTable, short_config: EnvConfig) ->
 def test_episode_runs_until_the_budget_is_spent(table: EdgeTable) -> None:
     env = SearchEnv(EnvConfig(), table=table)  # the paper's budget
     obs, info = env.reset(seed=3)
-    assert info["steps"] == 0 and info["budget_left_j"] == DEFAULT_BUDGET_J
+    assert info["steps"] == 0 and info["budget_left_j"] == DEFAULT_BUDGET_J and info["step_energy_j"] == 0
     assert obs["previous_action"].sum() == 0
     rng = np.random.default_rng(0)
     total, steps, terms = 0.0, 0, 0.0
     while True:
         action = random_valid(info, rng)
+        used = info["energy_used_j"]
         obs, reward, terminated, truncated, info = env.step(action)
+        step_j = info["step_energy_j"]
+        assert step_j > 0 and step_j == pytest.approx(info["energy_used_j"] - used)
         total += float(reward)
         terms += sum(info[k] for k in ("reward_entropy", "reward_coverage", "reward_cost", "reward_target"))
         steps += 1
