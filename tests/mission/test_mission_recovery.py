@@ -37,8 +37,10 @@ def rig(tmp_path: Path) -> Iterator[MissionRig]:
         "timeouts": {"heartbeat_s": HEARTBEAT_TIMEOUT_S, "link_lost_give_up_s": 60.0},
         "checkpoint_interval_s": 2.0,
     }
+    # The vehicle hovers on the clock (4x) while the killed daemon restarts: ~10 s of wall time on
+    # a busy 2-core machine is ~9 kJ, so the budget leaves the resumed search that much and more.
     with MissionRig(
-        tmp_path, relay=True, budget_j=24_000.0, mission=mission, sitl={"autopilot": "ardupilot"}
+        tmp_path, relay=True, budget_j=36_000.0, mission=mission, sitl={"autopilot": "ardupilot"}
     ) as r:
         yield r
 
