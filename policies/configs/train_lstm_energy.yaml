@@ -3,12 +3,12 @@
 # train_ff.yaml, then train_lstm.yaml, then this:
 #                                          companion train policies/configs/train_lstm_energy.yaml
 # Resume after a stop:                     companion train policies/configs/train_lstm_energy.yaml --resume
-# Export for flight:                       companion export runs/train_lstm_energy/checkpoints/ckpt_000002000.pt -o policies/ours-lstm
-# The shipped policy is this run's checkpoint after 2000 updates (1.02 M steps), picked on the
-# validation worlds 5000-5099 / 6000-6099 / 7000-7099 (never the benchmark's). To fine-tune the
-# shipped policy itself on your own reward, set init_weights: policies/ours-lstm (an exported
-# folder works as well as a checkpoint). One worker process x 16 worlds beside a second
-# experiment on the 2-core machine; training it alone, set workers: 2.
+# Stage 4 (train_lstm_smdp.yaml) starts from its checkpoint after 2000 updates (1.02 M steps),
+# picked on the validation worlds 5000-5099 / 6000-6099 / 7000-7099 (never the benchmark's),
+# which was ours-lstm before stage 4. To fine-tune the shipped policy itself on your own reward,
+# set init_weights: policies/ours-lstm (an exported folder works as well as a checkpoint). One
+# worker process x 16 worlds beside a second experiment on the 2-core machine; training it
+# alone, set workers: 2.
 name: train_lstm_energy
 seed: 32
 run_dir: runs/train_lstm_energy

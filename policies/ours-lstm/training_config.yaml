@@ -1,24 +1,21 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/e12 on the dev
-# machine; the policy is its checkpoint after 2000 updates, 1.02 M steps). Its init_weights,
-# /tmp/exp/base/checkpoints/latest.pt, held the previous ours-lstm's network (the ffgru run's final
-# checkpoint: policies/configs/train_lstm.yaml's result), rebuilt from that export
-# (git show d04ef4b:policies/ours-lstm/policy.pt) because the run's own checkpoint file was gone;
-# the weights are the same tensors (loaded strictly, and that checkpoint re-exported scores the
-# old 85.9 % on worlds 5000-5099). policies/configs/train_lstm_energy.yaml is this config with the
-# repo's name, run_dir and init_weights.
-name: e12
-seed: 32
-run_dir: /tmp/exp/e12
+# The exact config of the run this policy was exported from (run as /tmp/exp/s2 on the dev
+# machine; the policy is its checkpoint after 2000 updates, 1.02 M steps). Its init_weights was
+# the previous ours-lstm export (policies/configs/train_lstm_energy.yaml's checkpoint after 2000
+# updates: git show 0e00311:policies/ours-lstm). policies/configs/train_lstm_smdp.yaml is this
+# config with the repo's name, run_dir and init_weights.
+name: s2
+seed: 42
+run_dir: /tmp/exp/s2
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
 total_env_steps: 6000000
 max_episodes: null
-checkpoint_every_updates: 500
+checkpoint_every_updates: 250
 keep_checkpoints: 30
 log_every_s: 30.0
 ray_address: null
-init_weights: /tmp/exp/base/checkpoints/latest.pt
+init_weights: /work/main/policies/ours-lstm
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -46,9 +43,10 @@ env:
     entropy_weight: 10.0
     coverage_weight: 15.0
     cost_weight: 0.0001
-    energy_weight_per_j: 0.0012
+    energy_weight_per_j: 0.0006
     target_bonus_total: 100.0
     invalid_action_penalty: 0.0
+    coverage_counts_found: true
   world:
     rows: 30
     cols: 30
@@ -103,6 +101,7 @@ network:
   core_size: 128
   action_head: edge
   action_hidden: 64
+  edge_seen_features: false
 loss:
   gamma: 0.9
   value_lambda: 0.8
@@ -112,6 +111,7 @@ loss:
   valid_invalid_weight: 0.1
   valid_valid_weight: 0.001
   normalize_advantages: false
+  discount_energy_j: 730.0
 optim:
   lr: 5.0e-05
   lr_final: 1.0e-05

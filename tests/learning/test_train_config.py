@@ -84,7 +84,8 @@ def test_adam_state_round_trip_and_mismatch() -> None:
     assert int(other.step) == 0
 
 
-@pytest.mark.parametrize("name", ["train_lstm", "train_lstm_energy", "train_ff", "train_smoke"])
+@pytest.mark.parametrize("name", ["train_lstm", "train_lstm_energy", "train_lstm_smdp", "train_ff",
+                                  "train_smoke"])
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
