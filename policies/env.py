@@ -32,7 +32,7 @@ sees in flight what it saw in training.
 * **Info** (reset and step): ``action_mask`` (A,) bool, ``found``, ``n_targets``,
   ``search_efficiency_pct`` (targets found, latched at the found threshold, / present),
   ``coverage_pct`` and ``entropy_reduction_pct`` (``companion.metrics``, against the prior),
-  ``budget_left_j``, ``energy_used_j``, ``step_energy_j`` (the energy of the step just
+  ``budget_left_j``, ``energy_used_j``, ``step_energy_j`` (J, the energy of the step just
   flown), ``steps``, ``world_seed``, ``invalid_action`` and the weighted reward terms
   ``reward_entropy``, ``reward_coverage``, ``reward_cost``, ``reward_target`` (zeros at reset).
 """

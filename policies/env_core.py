@@ -165,7 +165,6 @@ class SearchRows:
         self.h_init[rows] = entropy_bits_from_log_odds(self.batch.log_odds[rows]).sum(axis=(1, 2))
         self.h_now[rows] = self.h_init[rows]
         self.last_invalid[rows] = False
-        self.last_energy_j = self.last_energy_j.copy()  # the old array went out in an info
         self.last_energy_j[rows] = 0.0
         if self.last_terms is not None:  # fresh arrays: step() returned the old ones to the caller
             terms = [t.copy() for t in self.last_terms]

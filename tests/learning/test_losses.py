@@ -168,7 +168,6 @@ def test_energy_discount_by_hand() -> None:
 
 
 def test_energy_discount_of_e_joules_per_step_is_the_per_decision_loss() -> None:
-    torch.manual_seed(1)
     x = _loss_inputs(1.0)
     x["next_values"] = torch.tensor([[0.7]])
     x["ends"] = torch.tensor([[False]])
