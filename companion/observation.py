@@ -18,8 +18,13 @@ vehicle's cell is pooled block ``w // 2`` on both axes at every scale (block row
 
 ``position`` (2,): the node position minus the area's origin divided by the area's size (north,
 east), in [0, 1]. ``previous_action`` (A,): one-hot of the last action index (all zeros before
-the first). ``vertex`` (V,): one-hot of the current lattice vertex. ``action_mask`` (A,): 1.0
-where the action is valid. A = the lattice's ``max_edges_per_vertex``, V = its vertex count.
+the first). ``vertex`` (V,): one-hot of the current lattice vertex. ``budget`` (1,), only with
+``budget_scale_j`` set (not in the paper): the energy left for the search divided by
+``budget_scale_j`` and capped at 1, so a policy trained on one battery sees any larger one as
+"at least that much left" instead of a value it never saw; the energy left for the search is
+the budget left minus what must remain when the search ends at this node (in flight the return
+home plus the reserve, ``PlanningContext.reserve_j``; 0 in simulation). ``action_mask`` (A,):
+1.0 where the action is valid. A = the lattice's ``max_edges_per_vertex``, V = its vertex count.
 
 Every entry is float32 so a policy takes the dictionary as tensors without conversion; the
 layout (names, shapes, order, config) is ``observation_layout(...)``, which a policy manifest
@@ -54,7 +59,7 @@ LAYOUT_VERSION = 1
 CHANNELS = ("belief", "obstacle", "coverage")
 COVERAGE_MODES = ("seen", "count")
 POOLS = ("max", "mean")
-OBS_KEYS = ("maps", "position", "previous_action", "vertex", "action_mask")
+OBS_KEYS = ("maps", "position", "previous_action", "vertex", "budget", "action_mask")  # budget: optional
 # Value of each channel outside the search area.
 _OUTSIDE = {"belief": 0.0, "obstacle": 1.0, "coverage": 0.0}
 
@@ -70,6 +75,8 @@ class ObservationConfig:
         coverage_mode: "seen" (0/1) or "count" (readings / coverage_count_max, capped at 1).
         coverage_count_max: readings that saturate the "count" coverage channel, >= 1.
         pool: "max" (the paper) or "mean" pooling of the s x s blocks.
+        budget_scale_j: None (the paper: no budget entry) or the energy (J, > 0) that the
+            ``budget`` entry reads as 1.
     """
 
     window_cells: int = 16
@@ -78,6 +85,7 @@ class ObservationConfig:
     coverage_mode: str = "seen"
     coverage_count_max: int = 4
     pool: str = "max"
+    budget_scale_j: float | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "scales", _int_tuple(self.scales, "scales"))
@@ -99,6 +107,11 @@ class ObservationConfig:
         need(_is_int(self.coverage_count_max) and self.coverage_count_max >= 1, "coverage_count_max",
              "must be an integer >= 1")
         need(self.pool in POOLS, "pool", f"must be one of {POOLS}")
+        need(self.budget_scale_j is None or (isinstance(self.budget_scale_j, int | float)
+                                             and not isinstance(self.budget_scale_j, bool)
+                                             and bool(np.isfinite(self.budget_scale_j))
+                                             and self.budget_scale_j > 0),
+             "budget_scale_j", "must be null or a positive number of joules")
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> ObservationConfig:
@@ -112,6 +125,10 @@ class ObservationConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["scales"], d["channels"] = list(self.scales), list(self.channels)
+        if self.budget_scale_j is None:  # layouts written before the field existed stay equal
+            del d["budget_scale_j"]
+        else:
+            d["budget_scale_j"] = float(self.budget_scale_j)
         return d
 
     @property
@@ -178,7 +195,7 @@ def observation_layout(config: ObservationConfig, n_actions: int, n_vertices: in
             raise ValueError(f"{name} must be a positive integer, got {value!r}")
     w = config.window_cells
     chans = tuple(f"{c}@{s}x" for s in config.scales for c in config.channels)
-    entries = (
+    entries: tuple[LayoutEntry, ...] = (
         LayoutEntry("maps", (len(chans), w, w), "float32",
                     f"egocentric {config.pool}-pooled windows, channels {list(chans)}, "
                     "rows north, cols east"),
@@ -186,8 +203,11 @@ def observation_layout(config: ObservationConfig, n_actions: int, n_vertices: in
         LayoutEntry("previous_action", (int(n_actions),), "float32",
                     "one-hot previous action (zeros at start)"),
         LayoutEntry("vertex", (int(n_vertices),), "float32", "one-hot current lattice vertex"),
-        LayoutEntry("action_mask", (int(n_actions),), "float32", "1 where the action is valid"),
     )
+    if config.budget_scale_j is not None:
+        entries += (LayoutEntry("budget", (1,), "float32",
+                                f"energy left for the search / {config.budget_scale_j:g} J, capped at 1"),)
+    entries += (LayoutEntry("action_mask", (int(n_actions),), "float32", "1 where the action is valid"),)
     return ObservationLayout(LAYOUT_VERSION, config, int(n_actions), int(n_vertices), entries, chans)
 
 
@@ -271,7 +291,7 @@ def _one_hot(index: npt.NDArray[np.int64], size: int, name: str) -> Float32Array
 def build_observation(config: ObservationConfig, grid: GridSpec, belief: npt.ArrayLike,
                       obstacles: npt.ArrayLike, coverage: npt.ArrayLike, position_ne_m: npt.ArrayLike,
                       vertex: npt.ArrayLike, previous_action: npt.ArrayLike, action_mask: npt.ArrayLike,
-                      n_vertices: int) -> dict[str, Float32Array]:
+                      n_vertices: int, search_left_j: npt.ArrayLike | None = None) -> dict[str, Float32Array]:
     """Observations of N vehicles at once (see the module docstring).
 
     Args:
@@ -280,10 +300,12 @@ def build_observation(config: ObservationConfig, grid: GridSpec, belief: npt.Arr
         position_ne_m: (N, 2) node positions (north, east) in metres; vertex: (N,) lattice
             vertices; previous_action: (N,) last action indices, -1 = none.
         action_mask: (N, A) bool valid actions; n_vertices: V, the lattice's vertex count.
+        search_left_j: (N,) energy left for the search (J); required when the config has
+            ``budget_scale_j``, ignored otherwise.
 
     Returns:
         {"maps": (N, C, w, w), "position": (N, 2), "previous_action": (N, A), "vertex": (N, V),
-        "action_mask": (N, A)}, all float32, freshly allocated.
+        ["budget": (N, 1),] "action_mask": (N, A)}, all float32, freshly allocated.
     """
     b = np.asarray(belief)
     if b.ndim != 3 or b.shape[1:] != grid.shape:
@@ -305,14 +327,29 @@ def build_observation(config: ObservationConfig, grid: GridSpec, belief: npt.Arr
     raw = _windows(config, [by_name[c] for c in config.channels], _vehicle_cells(grid, pos))
     origin = np.asarray(grid.origin_ne_m, dtype=np.float64)
     size = np.asarray(grid.size_m, dtype=np.float64)
-    return {
+    obs = {
         "maps": _pool(config, raw),
         "position": ((pos - origin) / size).astype(np.float32),
         "previous_action": _one_hot(np.asarray(previous_action, dtype=np.int64).reshape(n), mask.shape[1],
                                     "previous_action"),
         "vertex": _one_hot(np.asarray(vertex, dtype=np.int64).reshape(n), n_vertices, "vertex"),
-        "action_mask": mask.astype(np.float32),
     }
+    if config.budget_scale_j is not None:
+        obs["budget"] = _budget(config.budget_scale_j, search_left_j, n)
+    obs["action_mask"] = mask.astype(np.float32)
+    return obs
+
+
+def _budget(scale_j: float, search_left_j: npt.ArrayLike | None, n: int) -> Float32Array:
+    """(N, 1) the ``budget`` entry: search energy left / scale_j, clipped into [0, 1]."""
+    if search_left_j is None:
+        raise ValueError("this observation has a budget entry (budget_scale_j is set): pass search_left_j")
+    left = np.asarray(search_left_j, dtype=np.float64)
+    if left.shape != (n,):
+        raise ValueError(f"search_left_j must have shape ({n},), got {left.shape}")
+    if np.isnan(left).any():
+        raise ValueError(f"search_left_j must be numbers of joules, got {left.tolist()}")
+    return np.clip(left / scale_j, 0.0, 1.0).astype(np.float32).reshape(n, 1)
 
 
 class ObservationSource(Protocol):
@@ -333,6 +370,10 @@ class ObservationSource(Protocol):
     @property
     def previous_action(self) -> int: ...
     @property
+    def budget_left_j(self) -> float: ...
+    @property
+    def reserve_j(self) -> float: ...
+    @property
     def valid(self) -> npt.NDArray[np.bool_]: ...
     @property
     def table(self) -> EdgeTable: ...
@@ -341,11 +382,13 @@ class ObservationSource(Protocol):
 def observation_from_context(ctx: ObservationSource,
                              config: ObservationConfig | None = None) -> dict[str, Float32Array]:
     """The observation of one planning context, unbatched: maps (C, w, w), position (2,),
-    previous_action (A,), vertex (V,), action_mask (A,) with A = len(ctx.valid) and V the
-    vertex count of ctx.table's lattice; config defaults to the paper's."""
+    previous_action (A,), vertex (V,), [budget (1,),] action_mask (A,) with A = len(ctx.valid)
+    and V the vertex count of ctx.table's lattice; config defaults to the paper's. The search
+    energy left is ``ctx.budget_left_j - ctx.reserve_j``."""
     config = config or ObservationConfig()
     n_vertices = ctx.table.lattice.n_vertices
     obs = build_observation(config, ctx.grid, np.asarray(ctx.belief)[None], np.asarray(ctx.obstacles)[None],
                             np.asarray(ctx.coverage)[None], np.asarray(ctx.position_ne_m).reshape(1, 2),
-                            [ctx.vertex], [ctx.previous_action], np.asarray(ctx.valid)[None], n_vertices)
+                            [ctx.vertex], [ctx.previous_action], np.asarray(ctx.valid)[None], n_vertices,
+                            search_left_j=[float(ctx.budget_left_j) - float(ctx.reserve_j)])
     return {k: v[0] for k, v in obs.items()}

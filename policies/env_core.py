@@ -221,7 +221,8 @@ class SearchRows:
         belief = (b.prob if prob is None else prob)[sel]
         return build_observation(self.config.observation, b.grid, belief, b.blocked[sel],
                                  b.coverage[sel], b.position_ne_m[sel], b.vertex[sel],
-                                 self.previous_action[sel], self.mask()[sel], self.n_vertices)
+                                 self.previous_action[sel], self.mask()[sel], self.n_vertices,
+                                 search_left_j=b.budget_left_j[sel])
 
     def info(self, prob: FloatArray | None = None) -> dict[str, np.ndarray]:
         """Per-row info arrays (N, ...): see policies.env for the keys; ``prob`` = ``batch.prob``."""

@@ -76,13 +76,15 @@ class DeployedFF(nn.Module):
 
     def forward(self, obs: dict[str, Tensor], mask: Tensor) -> Tensor:
         state = torch.zeros(mask.shape[0], 0)
-        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state,
+                       obs.get("budget"))
         return _greedy(out[0], mask)
 
     @torch.jit.export
     def policy(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Masked log-probabilities (B, A) and the (empty) state, for seeded sampling in flight."""
-        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state,
+                       obs.get("budget"))
         return _log_probs(out[0], mask), state
 
 
@@ -94,13 +96,15 @@ class DeployedRecurrent(nn.Module):
         self.net = net
 
     def forward(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
-        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state,
+                       obs.get("budget"))
         return _greedy(out[0], mask), out[3]
 
     @torch.jit.export
     def policy(self, obs: dict[str, Tensor], mask: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
         """Masked log-probabilities (B, A) and the next state, for seeded sampling in flight."""
-        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        out = self.net(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state,
+                       obs.get("budget"))
         return _log_probs(out[0], mask), out[3]
 
 
@@ -134,7 +138,7 @@ def golden_record(net: PolicyNet, config: TrainConfig, seed: int, max_steps: int
         out = net.forward_obs(x, state)
         action = _greedy(out.logits, x["action_mask"])
         if step >= GOLDEN_FIRST_STEP and _margin(net, x, state) >= GOLDEN_MIN_MARGIN:
-            inputs = {k: x[k].clone() for k in ("maps", "position", "previous_action", "vertex")}
+            inputs = {k: v.clone() for k, v in x.items() if k != "action_mask"}
             return {"obs": inputs, "mask": x["action_mask"].clone(), "state": state.clone(),
                     "action": action.clone(), "next_state": out.state.clone(), "seed": seed, "step": step}
         obs, _, terminated, truncated, _ = env.step(int(action[0]))

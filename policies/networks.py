@@ -19,6 +19,12 @@ Encoders (the reference implementation's sizes by default, ~0.75 M parameters)::
     previous_action (B, A)   -> Linear + ReLU (aux_hidden)
     concat -> Linear + ReLU (core_size) -> core -> heads
 
+With a ``budget`` entry in the observation layout (``ObservationConfig.budget_scale_j``, not in
+the paper) the budget b (B, 1) is added inside the fuse layer's ReLU,
+``ReLU(W x + b_0 + W_b ReLU(W_e b + b_e))``, with ``W_b`` zero at initialisation: a network with
+the input can start from one without it (``TrainConfig.init_weights``) and computes exactly
+its outputs until ``W_b`` has learned what the energy left is worth.
+
 Action heads (``NetworkConfig.action_head``):
 
 * ``"index"`` (the paper): Linear(core_size, A) logits, one per action index;
@@ -72,6 +78,7 @@ SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy",  # under the swee
                  "reach_unseen", "reach_unseen_belief")
 ACTION_HEADS = ("index", "edge")
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
+OPTIONAL_INPUT_KEYS = ("budget",)
 
 
 @dataclass(frozen=True)
@@ -206,6 +213,27 @@ class FFGRUCore(nn.Module):
         return y + self.proj(h), h
 
 
+class BudgetPath(nn.Module):
+    """The budget's term inside the fuse layer (module docstring); ``out`` starts at zero."""
+
+    def __init__(self, hidden: int, size: int) -> None:
+        super().__init__()
+        self.encoder = nn.Linear(1, hidden)
+        self.out = nn.Linear(hidden, size, bias=False)
+
+    def forward(self, budget: Tensor | None, like: Tensor) -> Tensor:
+        if budget is None:
+            raise ValueError("this network reads the observation's budget entry: it is missing")
+        return self.out(torch.relu(self.encoder(budget)))
+
+
+class NoBudgetPath(nn.Module):
+    """The term of a network without the budget input: zero (whatever it is given)."""
+
+    def forward(self, budget: Tensor | None, like: Tensor) -> Tensor:
+        return torch.zeros_like(like)
+
+
 def entropy_bits(b: Tensor) -> Tensor:
     """Binary entropy (bits) of beliefs b, clamped away from 0 and 1."""
     p = b.clamp(1e-6, 1.0 - 1e-6)
@@ -317,11 +345,12 @@ class PolicyNet(nn.Module):
         map_shape: (C, w, w) of the observation's maps; n_actions: A; n_vertices: V.
         geometry, edge_channels: the edge head's action features and the indices of the 1x
             belief, obstacle and coverage channels in maps (required with action_head "edge").
+        budget_input: whether the observation has a ``budget`` entry the network reads.
     """
 
     def __init__(self, config: NetworkConfig, map_shape: tuple[int, int, int], n_actions: int,
                  n_vertices: int, geometry: EdgeGeometry | None = None,
-                 edge_channels: tuple[int, int, int] | None = None) -> None:
+                 edge_channels: tuple[int, int, int] | None = None, budget_input: bool = False) -> None:
         super().__init__()
         self.config = config
         self.map_shape = tuple(int(s) for s in map_shape)
@@ -334,6 +363,8 @@ class PolicyNet(nn.Module):
         self.vertex_encoder = _mlp([self.n_vertices, aux])
         self.action_encoder = _mlp([self.n_actions, aux])
         self.fuse = _mlp([config.map_hidden[-1] + 3 * aux, config.core_size])
+        self.budget_input = bool(budget_input)
+        self.budget_path: nn.Module = BudgetPath(aux, config.core_size) if budget_input else NoBudgetPath()
         cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore,
                                              "ff_gru": FFGRUCore}
         self.core = cores[config.core](config.core_size)
@@ -374,7 +405,7 @@ class PolicyNet(nn.Module):
             channels = (names.index(need[0]), names.index(need[1]), names.index(need[2]))
             geometry = edge_geometry(table, shape[1], radius_cells, cell_m)
         return cls(config, (shape[0], shape[1], shape[2]), layout.n_actions, layout.n_vertices,
-                   geometry, channels)
+                   geometry, channels, budget_input="budget" in layout.shapes())
 
     def _init_weights(self) -> None:
         """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
@@ -392,6 +423,8 @@ class PolicyNet(nn.Module):
             nn.init.orthogonal_(self.edge_head.policy_out.weight, gain=0.01)
         if isinstance(self.core, FFGRUCore):
             nn.init.zeros_(self.core.proj.weight)
+        if isinstance(self.budget_path, BudgetPath):
+            nn.init.zeros_(self.budget_path.out.weight)
         if isinstance(self.edge_head, SeenEdgeHead):
             nn.init.zeros_(self.edge_head.seen_in.weight)
 
@@ -400,28 +433,33 @@ class PolicyNet(nn.Module):
         return torch.zeros(batch, self.state_size)
 
     def forward(self, maps: Tensor, position: Tensor, previous_action: Tensor, vertex: Tensor,
-                state: Tensor) -> NetOutput:
-        """One decision for B observations (shapes in the module docstring)."""
+                state: Tensor, budget: Tensor | None = None) -> NetOutput:
+        """One decision for B observations (shapes in the module docstring); ``budget`` (B, 1)
+        is required by a network built with ``budget_input`` and ignored by one without."""
         x = torch.cat([self.map_encoder(maps.flatten(1)), self.position_encoder(position),
                        self.vertex_encoder(vertex), self.action_encoder(previous_action)], dim=1)
-        features, new_state = self.core(self.fuse(x), state)
+        pre = self.fuse[0](x)
+        fused = torch.relu(pre + self.budget_path(budget, pre))
+        features, new_state = self.core(fused, state)
         edge_logits, edge_valid = self.edge_head(features, maps, vertex)
         return NetOutput(self.policy_head(features) + edge_logits, self.valid_head(features) + edge_valid,
                          self.value_head(features).squeeze(1), new_state)
 
     def forward_obs(self, obs: typing.Mapping[str, Tensor], state: Tensor) -> NetOutput:
         """forward() with the observation as a mapping (extra keys such as action_mask ignored)."""
-        return self.forward(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state)
+        return self.forward(obs["maps"], obs["position"], obs["previous_action"], obs["vertex"], state,
+                            obs.get("budget"))
 
 
 def obs_to_tensors(obs: typing.Mapping[str, np.ndarray]) -> dict[str, Tensor]:
-    """The network inputs and the mask of a batched numpy observation, as float32 tensors
-    (sharing memory with the arrays where they are already float32)."""
+    """The network inputs (the optional ``budget`` included where present) and the mask of a
+    batched numpy observation, as float32 tensors (sharing memory with the arrays where they
+    are already float32)."""
     missing = [k for k in (*INPUT_KEYS, "action_mask") if k not in obs]
     if missing:
         raise ValueError(f"observation lacks {missing} (has {sorted(obs)})")
-    return {k: torch.from_numpy(np.ascontiguousarray(obs[k], dtype=np.float32))
-            for k in (*INPUT_KEYS, "action_mask")}
+    keys = (*INPUT_KEYS, *(k for k in OPTIONAL_INPUT_KEYS if k in obs), "action_mask")
+    return {k: torch.from_numpy(np.ascontiguousarray(obs[k], dtype=np.float32)) for k in keys}
 
 
 def count_parameters(model: nn.Module) -> int:

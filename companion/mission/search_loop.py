@@ -97,7 +97,13 @@ class SearchSession:
             altitude_m=a.config.altitude_m,
             step=self.decisions,
             previous_action=self.previous_action,
+            reserve_j=self.reserve_here_j(),
         )
+
+    def reserve_here_j(self) -> float:
+        """Energy that must be left if the search ended at the node: the return home + reserve."""
+        ret, _ = self.monitor.return_from([self.vertex], self.node_ne_m)
+        return float(ret[0]) + float(self.monitor.config.reserve_j)
 
     def commit(self, ctx: PlanningContext, action: int, start_s: float) -> Decision:
         """Accept the planner's action for ctx, to be flown from vehicle time start_s: re-checked now,

@@ -39,12 +39,14 @@ class PlanningContext:
         coverage: (H, W) int readings received per cell so far.
         obstacles: (H, W) bool obstacle / no-fly cells.
         vertex: current lattice vertex; position_ne_m: (2,) current node position (m).
-        budget_left_j: energy left for searching (J).
+        budget_left_j: energy left (J), the budget every valid action fits.
         valid: (A,) bool valid actions at this node (computed by the caller: edge exists, stays
             in the area and out of no-fly cells, energy fits -- incl. the flight reserve).
         table: the primitive library with per-edge sensing samples and energies.
         sensor: the belief's sensor model; altitude_m: search altitude (None = reference).
         step: decisions taken so far in this search; previous_action: last action (-1 = none).
+        reserve_j: energy that must still be left if the search ended at this node (in flight the
+            return home from it plus the reserve; 0 in simulation, where the search just ends).
     """
 
     grid: GridSpec
@@ -61,6 +63,7 @@ class PlanningContext:
     altitude_m: float | None = None
     step: int = 0
     previous_action: int = -1
+    reserve_j: float = 0.0
 
     def valid_actions(self) -> IntArray:
         """Indices of the valid actions; raises NoValidActionError when there is none."""

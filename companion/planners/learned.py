@@ -51,7 +51,6 @@ from primitives.lattice import Lattice
 POLICY_FORMAT = "uav-active-search/policy"
 POLICY_VERSION = 1
 MANIFEST_FILE, MODULE_FILE, GOLDEN_FILE = "manifest.json", "policy.pt", "golden.pt"
-INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 VARIANTS = ("ff", "recurrent")
 SHIPPED_POLICIES = Path(__file__).resolve().parents[2] / "policies"
 VERTEX_STATE_TOL = 1e-3  # of the tile width: the paper / agile twins differ by ~3e-6
@@ -210,6 +209,8 @@ class LoadedPolicy:
         self.recurrent, self.state_size = manifest.recurrent, manifest.state_size
         self.observation_config = manifest.observation_config
         self.n_actions, self.n_vertices = int(manifest.data["n_actions"]), int(manifest.data["n_vertices"])
+        names = [e["name"] for e in manifest.data["observation_layout"]["entries"]]
+        self.input_keys = tuple(n for n in names if n != "action_mask")  # the layout's, in order
 
     def initial_state(self, batch: int = 1) -> torch.Tensor:
         """The state (batch, state_size) a search starts from: zeros."""
@@ -219,7 +220,7 @@ class LoadedPolicy:
     def act_batch(self, obs: typing.Mapping[str, torch.Tensor], mask: torch.Tensor,
                   state: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(B,) actions and the next state (B, state_size) for a batch of observations."""
-        inputs = {k: obs[k] for k in INPUT_KEYS}
+        inputs = {k: obs[k] for k in self.input_keys}
         if self.recurrent:
             action, new_state = self.module(inputs, mask, state)
             return action, new_state
@@ -231,14 +232,14 @@ class LoadedPolicy:
         """Masked log-probabilities (B, A) and the next state (the module's ``policy`` method)."""
         if not hasattr(self.module, "policy"):
             raise PolicyError(f"{self.folder}: this export has no 'policy' method (sampling): re-export it")
-        log_probs, new_state = self.module.policy({k: obs[k] for k in INPUT_KEYS}, mask, state)
+        log_probs, new_state = self.module.policy({k: obs[k] for k in self.input_keys}, mask, state)
         return log_probs, new_state
 
     def act(self, obs: typing.Mapping[str, np.ndarray], state: torch.Tensor,
             generator: torch.Generator | None = None) -> tuple[int, torch.Tensor]:
         """The action for one unbatched observation (with its ``action_mask``) and the next state:
         the argmax, or a draw from the masked policy with ``generator``."""
-        batch = {k: torch.from_numpy(np.asarray(obs[k], dtype=np.float32)[None]) for k in INPUT_KEYS}
+        batch = {k: torch.from_numpy(np.asarray(obs[k], dtype=np.float32)[None]) for k in self.input_keys}
         mask = torch.from_numpy(np.asarray(obs["action_mask"], dtype=np.float32)[None])
         if generator is None:
             action, new_state = self.act_batch(batch, mask, state)

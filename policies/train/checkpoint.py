@@ -157,10 +157,14 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     environment of its manifest), so that a shipped policy can be fine-tuned without the run it
     came from. ValueError naming the problem, with ``model`` untouched, when the source is
     unreadable, was trained on another environment (the reward may differ: it changes no input
-    or output of the network), has a same-named tensor of another shape, or shares no tensor."""
+    or output of the network), has a same-named tensor of another shape, or shares no tensor.
+    One input may be added: a source without the observation's ``budget`` entry can start a
+    network with it (its budget path starts at zero, ``policies.networks``)."""
     where, env, weights = _init_source(Path(path))
     new = config.env.to_dict()
     new.pop("reward"), env.pop("reward", None)
+    if "budget_scale_j" not in env.get("observation", {}):
+        new.get("observation", {}).pop("budget_scale_j", None)
     keys = _differing_keys(new, env)
     if keys:
         raise ValueError(f"init_weights {where}: trained on another environment (env keys {keys} differ)")

@@ -100,6 +100,12 @@ def test_commit_charges_energy_and_moves_the_node(assets: MissionAssets) -> None
     assert s.vertex == int(assets.lattice.edge_to[edge])
     assert np.allclose(s.node_ne_m, d.start_ne_m + assets.table.displacement_m[edge])
     assert d.margin_j >= 0
+    # the context's reserve is what a search ending at its node must keep: the return + the reserve
+    ret, _ = s.monitor.return_from([ctx.vertex], ctx.position_ne_m)
+    want = float(ret[0]) + assets.config.energy.reserve_j
+    assert ctx.reserve_j > 0 and ctx.reserve_j == pytest.approx(want)
+    ctx2 = s.context()
+    assert ctx2 is not None and ctx2.reserve_j == pytest.approx(s.reserve_here_j())
     # the same context again is stale: the node moved
     with pytest.raises(StaleDecisionError, match="vertex"):
         s.commit(ctx, action, start_s=60.0)

@@ -182,6 +182,9 @@ def test_layout_names_shapes_and_order() -> None:
     ({"coverage_mode": "often"}, "coverage_mode"),
     ({"coverage_count_max": 0}, "coverage_count_max"),
     ({"pool": "min"}, "pool"),
+    ({"budget_scale_j": 0.0}, "budget_scale_j"),
+    ({"budget_scale_j": float("inf")}, "budget_scale_j"),
+    ({"budget_scale_j": "40 kJ"}, "budget_scale_j"),
 ])
 def test_config_rejects_bad_values(kwargs: dict[str, Any], field: str) -> None:
     with pytest.raises(ValueError, match=f"ObservationConfig.{field}"):
@@ -210,3 +213,31 @@ def test_bad_arrays_are_named(name: str, value: np.ndarray, match: str) -> None:
     st[name] = value
     with pytest.raises(ValueError, match=match):
         build_observation(ObservationConfig(), GRID, n_vertices=20, **st)
+
+
+def test_the_budget_entry_is_the_search_energy_left_scaled_and_capped(table: EdgeTable) -> None:
+    plain = ObservationConfig()
+    cfg = ObservationConfig(budget_scale_j=8000.0)
+    assert "budget_scale_j" not in plain.to_dict(), "layouts from before the entry compare equal"
+    assert ObservationConfig.from_dict(cfg.to_dict()) == cfg
+    layout = observation_layout(cfg, 80, 20)
+    assert [e.name for e in layout.entries] == ["maps", "position", "previous_action", "vertex", "budget",
+                                               "action_mask"]
+    assert layout.shapes()["budget"] == (1,)
+    st = random_state(np.random.default_rng(9), 4)
+    obs = build_observation(cfg, GRID, n_vertices=20, **st, search_left_j=[16000.0, 8000.0, 2000.0, -5.0])
+    np.testing.assert_array_equal(obs["budget"], np.array([[1.0], [1.0], [0.25], [0.0]], dtype=np.float32))
+    assert {k: v.shape[1:] for k, v in obs.items()} == layout.shapes()
+    assert "budget" not in build_observation(plain, GRID, n_vertices=20, **st, search_left_j=[1.0] * 4)
+    with pytest.raises(ValueError, match=r"budget entry .*pass search_left_j"):
+        build_observation(cfg, GRID, n_vertices=20, **st)
+    with pytest.raises(ValueError, match=r"search_left_j must have shape \(4,\)"):
+        build_observation(cfg, GRID, n_vertices=20, **st, search_left_j=[1.0, 2.0])
+    with pytest.raises(ValueError, match="search_left_j must be numbers"):
+        build_observation(cfg, GRID, n_vertices=20, **st, search_left_j=[1.0, np.nan, 2.0, 3.0])
+    # from a planning context: the budget left minus what must remain (the flight's return + reserve)
+    one = random_state(np.random.default_rng(10), 1)
+    mask = np.ones(table.n_actions, dtype=bool)
+    ctx = PlanningContext(GRID, one["belief"][0], one["belief"][0], one["coverage"][0], one["obstacles"][0],
+                          3, one["position_ne_m"][0], 5000.0, mask, table, SensorModel(), reserve_j=3000.0)
+    assert observation_from_context(ctx, cfg)["budget"].tolist() == [0.25]
