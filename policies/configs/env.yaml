@@ -19,6 +19,7 @@ observation:                    # companion.observation.ObservationConfig
   coverage_mode: seen           # seen (0/1) or count (readings / coverage_count_max, capped at 1)
   coverage_count_max: 4
   pool: max                     # max (the paper) or mean
+  budget_scale_j: null          # null (the paper) or J: adds "budget" = search energy left / this, capped at 1
 
 reward:                         # policies.reward.RewardConfig
   entropy_weight: 10.0          # x entropy reduction this step, bits per cell
