@@ -76,7 +76,8 @@ class ObservationConfig:
         coverage_count_max: readings that saturate the "count" coverage channel, >= 1.
         pool: "max" (the paper) or "mean" pooling of the s x s blocks.
         budget_scale_j: None (the paper: no budget entry) or the energy (J, > 0) that the
-            ``budget`` entry reads as 1.
+            ``budget`` entry reads as 1. Joules as flown: on a scaled twin of the training
+            lattice (other cell size) the primitives' energies differ and are not rescaled.
     """
 
     window_cells: int = 16
