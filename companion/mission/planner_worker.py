@@ -35,7 +35,9 @@ _DYNAMIC = (
     "valid",
     "step",
     "previous_action",
+    "reserve_j",
 )
+_STATIC = ("grid", "prior", "obstacles", "table", "sensor", "altitude_m")  # the worker's own copies
 
 
 class PlannerWorkerError(RuntimeError):
@@ -61,7 +63,7 @@ def _worker_main(conn: Connection, config: MissionConfig) -> None:
         "table": assets.table,
         "sensor": assets.sensor,
         "altitude_m": config.altitude_m,
-    }
+    }  # = _STATIC
     while True:
         try:
             msg = conn.recv()

@@ -107,3 +107,17 @@ class TooSlow(FirstValid):
 def too_slow(params: Any = None) -> TooSlow:
     """Registry plug-in factory (``tests.mission.mission_helpers:too_slow``)."""
     return TooSlow()
+
+
+class EchoReserve(FirstValid):
+    """Answers the context's reserve_j in whole joules (shows what a planner process was sent)."""
+
+    name = "echo_reserve"
+
+    def choose(self, ctx: Any) -> int:
+        return round(float(ctx.reserve_j))
+
+
+def echo_reserve(params: Any = None) -> EchoReserve:
+    """Registry plug-in factory (``tests.mission.mission_helpers:echo_reserve``)."""
+    return EchoReserve()
