@@ -1,15 +1,18 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/edge_ff on the
-# dev machine; policies/configs/train_ff.yaml is the same config with the repo's name and run_dir).
-name: edge_ff
-seed: 0
-run_dir: /tmp/exp/edge_ff
+# The exact config of the run this policy was exported from (run as /tmp/exp/ffc on the dev
+# machine; the policy is its checkpoint after 1250 updates, 0.64 M steps). Its init_weights was
+# the previous ours-nolstm export (policies/configs/train_ff.yaml's final checkpoint: git show
+# 88c9b91:policies/ours-nolstm). policies/configs/train_ff_smdp.yaml is this config with the
+# repo's name, run_dir and init_weights.
+name: ffc
+seed: 65
+run_dir: /tmp/exp/ffc
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 7500000
+total_env_steps: 6000000
 max_episodes: null
-checkpoint_every_updates: 500
-keep_checkpoints: 3
+checkpoint_every_updates: 250
+keep_checkpoints: 40
 log_every_s: 30.0
 ray_address: null
 env:
@@ -39,7 +42,7 @@ env:
     entropy_weight: 10.0
     coverage_weight: 15.0
     cost_weight: 0.0001
-    energy_weight_per_j: 0.0
+    energy_weight_per_j: 0.0006
     target_bonus_total: 100.0
     invalid_action_penalty: 0.0
   world:
@@ -105,9 +108,10 @@ loss:
   valid_invalid_weight: 0.1
   valid_valid_weight: 0.001
   normalize_advantages: false
+  discount_energy_j: 730.0
 optim:
-  lr: 0.0002
-  lr_final: 2.0e-05
+  lr: 0.0001
+  lr_final: 1.0e-05
   schedule: linear
   warmup_env_steps: 20000
   betas:
@@ -115,3 +119,4 @@ optim:
   - 0.99
   eps: 1.0e-08
   grad_clip_norm: 50.0
+init_weights: /work/main/policies/ours-nolstm

@@ -27,12 +27,12 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "config"),
-                         [("ours-lstm", "train_lstm_smdp"), ("ours-nolstm", "train_ff")])
+                         [("ours-lstm", "train_lstm_smdp"), ("ours-nolstm", "train_ff_smdp")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
     folder, and where the warm start's checkpoint lay (the semi-MDP run starts from the
-    energy-priced run's, which starts from the recurrent run's, which starts from the ff run's:
-    policies/SHIPPED.md).
+    energy-priced run's, which starts from the recurrent run's, which starts from the ff run's;
+    the ff semi-MDP run from the ff run's: policies/SHIPPED.md).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
@@ -49,4 +49,8 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
         changed = {k for k in set(priced) | set(first) if priced.get(k) != first.get(k)}
         assert changed >= {"init_weights", "env"}
     else:
-        assert differ == ["name", "run_dir"] and repo["init_weights"] is None
+        assert differ == ["init_weights", "name", "run_dir"]
+        assert ran["init_weights"] and repo["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+        assert repo["loss"]["discount_energy_j"] == 730.0 and repo["env"]["reward"]["energy_weight_per_j"] > 0
+        first = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
+        assert first["init_weights"] is None and first["loss"]["discount_energy_j"] is None
