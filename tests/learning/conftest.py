@@ -5,10 +5,14 @@ from __future__ import annotations
 import dataclasses
 from pathlib import Path
 
+import numpy as np
 import pytest
 import torch
 
 from policies.batched_env import BatchedSearchEnv
+from policies.env import SearchEnv
+from policies.env_config import EnvConfig
+from policies.networks import PolicyNet, obs_to_tensors
 from policies.train.checkpoint import Counters, build_model, save_checkpoint
 from policies.train.config import TrainConfig, shipped_config
 from policies.train.rollout import RolloutRunner
@@ -92,3 +96,26 @@ def ff_policy(ff_checkpoint: Path, tmp_path_factory: pytest.TempPathFactory) -> 
     out = tmp_path_factory.mktemp("policy") / "ff"
     export_policy(ff_checkpoint, out)
     return out
+
+
+def assert_same_greedy_episode(net: PolicyNet, base: PolicyNet, env_config: EnvConfig,
+                               seed: int) -> list[tuple[dict[str, np.ndarray], torch.Tensor]]:
+    """Fly one greedy episode of ``net``, asserting at every decision that its logits, valid
+    logits and value equal ``base``'s (each network carrying its own state); returns each
+    decision's observation and ``net``'s state after it."""
+    env = SearchEnv(env_config)
+    obs, _ = env.reset(seed=seed)
+    state, base_state, done = net.initial_state(1), base.initial_state(1), False
+    visited = []
+    while not done:
+        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
+        with torch.no_grad():
+            got, want = net.forward_obs(x, state), base.forward_obs(x, base_state)
+        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
+        assert torch.equal(got.valid_logits, want.valid_logits)
+        state, base_state = got.state, want.state
+        visited.append((obs, state))
+        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
+        obs, _, terminated, truncated, _ = env.step(action)
+        done = terminated or truncated
+    return visited

@@ -17,7 +17,7 @@ from policies.export import export_policy
 from policies.networks import obs_to_tensors
 from policies.train.checkpoint import build_model, init_from_checkpoint, load_checkpoint, save_checkpoint
 from policies.train.config import TrainConfig
-from tests.learning.conftest import train_in_process
+from tests.learning.conftest import assert_same_greedy_episode, train_in_process
 
 
 def _with_budget(config: TrainConfig, scale_j: float, run_dir: Path) -> TrainConfig:
@@ -38,26 +38,15 @@ def test_a_budget_network_warm_started_without_it_is_that_network_then_learns_it
     copied, fresh = init_from_checkpoint(net, config, ff_gru_checkpoint)
     assert sorted(fresh) == [f"budget_path.{k}" for k in ("encoder.bias", "encoder.weight", "out.weight")]
     assert set(copied) == set(base_ckpt.model)
-    env = SearchEnv(config.env)
-    obs, _ = env.reset(seed=2)
-    budgets = []
-    state, base_state, done = net.initial_state(1), base.initial_state(1), False
-    while not done:
-        assert obs["budget"].shape == (1,)
-        budgets.append(float(obs["budget"][0]))
-        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
-        with torch.no_grad():
-            got, want = net.forward_obs(x, state), base.forward_obs(x, base_state)
-        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
-        state, base_state = got.state, want.state
-        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
-        obs, _, terminated, truncated, _ = env.step(action)
-        done = terminated or truncated
+    visited = assert_same_greedy_episode(net, base, config.env, seed=2)
+    assert all(obs["budget"].shape == (1,) for obs, _ in visited)
+    budgets = [float(obs["budget"][0]) for obs, _ in visited]
     assert budgets[0] == 1.0 and budgets == sorted(budgets, reverse=True) and budgets[-1] < 0.5
     trained, _, _ = train_in_process(config, updates=2)
     assert float(trained.state_dict()["budget_path.out.weight"].abs().sum()) > 0, "its weights learn"
+    x = obs_to_tensors({k: v[None] for k, v in visited[-1][0].items() if k != "budget"})
     with pytest.raises(ValueError, match="budget entry: it is missing"):
-        net.forward_obs({k: v for k, v in x.items() if k != "budget"}, state)
+        net.forward_obs(x, net.initial_state(1))
 
 
 def test_a_warm_start_refuses_a_budget_of_another_scale(ff_gru_checkpoint: Path, tmp_path: Path) -> None:

@@ -9,8 +9,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from policies.env import SearchEnv
-from policies.networks import obs_to_tensors
 from policies.train.a3c import Session
 from policies.train.checkpoint import (
     build_model,
@@ -20,7 +18,7 @@ from policies.train.checkpoint import (
     save_checkpoint,
 )
 from policies.train.config import TrainConfig
-from tests.learning.conftest import smoke_config, train_in_process
+from tests.learning.conftest import assert_same_greedy_episode, smoke_config, train_in_process
 
 
 def _with_core(config: TrainConfig, core: str, **network: object) -> TrainConfig:
@@ -40,24 +38,9 @@ def test_ff_gru_from_ff_weights_is_the_ff_network_over_an_episode(ff_checkpoint:
     copied, fresh = init_from_checkpoint(rec, config, ff_checkpoint)
     assert sorted(fresh) == sorted(k for k in rec.state_dict() if k.startswith(("core.cell.", "core.proj.")))
     assert set(copied) == set(ckpt.model)
-    env = SearchEnv(config.env)
-    obs, _ = env.reset(seed=3)
-    state = rec.initial_state(1)
-    done, steps = False, 0
-    while not done:
-        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
-        with torch.no_grad():
-            want = ff.forward_obs(x, ff.initial_state(1))
-            got = rec.forward_obs(x, state)
-        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
-        assert torch.equal(got.valid_logits, want.valid_logits)
-        state = got.state
-        steps += 1
-        assert steps == 1 or float(state.abs().sum()) > 0, "the memory runs even while it adds nothing"
-        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
-        obs, _, terminated, truncated, _ = env.step(action)
-        done = terminated or truncated
-    assert steps > 3
+    visited = assert_same_greedy_episode(rec, ff, config.env, seed=3)
+    assert len(visited) > 3
+    assert all(float(st.abs().sum()) > 0 for _, st in visited), "the memory runs even while it adds nothing"
 
 
 def test_seen_features_from_an_edge_network_are_that_network_over_an_episode(tmp_path: Path) -> None:
@@ -74,18 +57,7 @@ def test_seen_features_from_an_edge_network_are_that_network_over_an_episode(tmp
     _, fresh = init_from_checkpoint(net, seen, path)
     assert sorted(fresh) == ["edge_head.reach", "edge_head.seen_in.weight"]  # reach: a buffer of the lattice
     base = model_from_checkpoint(load_checkpoint(path)).eval()
-    env = SearchEnv(config.env)
-    obs, _ = env.reset(seed=4)
-    state, base_state, done = net.initial_state(1), base.initial_state(1), False
-    while not done:
-        x = obs_to_tensors({k: v[None] for k, v in obs.items()})
-        with torch.no_grad():
-            want, got = base.forward_obs(x, base_state), net.forward_obs(x, state)
-        assert torch.equal(got.logits, want.logits) and torch.equal(got.value, want.value)
-        state, base_state = got.state, want.state
-        action = int(torch.argmax(got.logits.masked_fill(x["action_mask"] < 0.5, -1e9)))
-        obs, _, terminated, truncated, _ = env.step(action)
-        done = terminated or truncated
+    assert_same_greedy_episode(net, base, config.env, seed=4)
     trained, _, _ = train_in_process(dataclasses.replace(seen, init_weights=None), updates=2)
     assert float(trained.state_dict()["edge_head.seen_in.weight"].abs().sum()) > 0, "its weights learn"
 
