@@ -25,6 +25,12 @@ the paper) the budget b (B, 1) is added inside the fuse layer's ReLU,
 the input can start from one without it (``TrainConfig.init_weights``) and computes exactly
 its outputs until ``W_b`` has learned what the energy left is worth.
 
+With ``map_conv`` (not in the paper) a small convolutional stack over the same maps (every
+channel of every scale, 3x3 kernels, the first at stride 1 and the others at stride 2) adds
+its term inside the same ReLU, ``... + W_m conv(maps)``, with ``W_m`` zero at initialisation:
+what the dense encoder cannot see easily (where in the window things are, next to what) is
+offered to a network that can start, exactly, from one without it.
+
 Action heads (``NetworkConfig.action_head``):
 
 * ``"index"`` (the paper): Linear(core_size, A) logits, one per action index;
@@ -96,6 +102,8 @@ class NetworkConfig:
         edge_seen_features: the edge head also reads the seen cells' uncertainty under each
             action's sweep and around its end, and the unseen cells there (module docstring;
             needs action_head "edge").
+        map_conv: channel widths of the optional convolutional map path (module docstring);
+            empty (the paper): none.
     """
 
     core: str = "ff"
@@ -105,6 +113,7 @@ class NetworkConfig:
     action_head: str = "index"
     action_hidden: int = 64
     edge_seen_features: bool = False
+    map_conv: tuple[int, ...] = ()
 
     def __post_init__(self) -> None:
         if self.core not in CORES:
@@ -123,6 +132,11 @@ class NetworkConfig:
         if self.edge_seen_features and self.action_head != "edge":
             raise ValueError("NetworkConfig.edge_seen_features needs action_head 'edge', "
                              f"got {self.action_head!r}")
+        conv = self.map_conv
+        if not isinstance(conv, list | tuple) or not all(_pos_int(c) for c in conv):
+            raise ValueError(f"NetworkConfig.map_conv must be a list of positive integers (empty: no "
+                             f"convolutional path), got {conv!r}")
+        object.__setattr__(self, "map_conv", tuple(int(c) for c in conv))
         for name in ("aux_hidden", "core_size", "action_hidden"):
             if not _pos_int(getattr(self, name)):
                 raise ValueError(f"NetworkConfig.{name} must be a positive integer, "
@@ -136,6 +150,7 @@ class NetworkConfig:
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
         d["map_hidden"] = list(self.map_hidden)
+        d["map_conv"] = list(self.map_conv)
         return d
 
     @property
@@ -231,6 +246,34 @@ class NoBudgetPath(nn.Module):
     """The term of a network without the budget input: zero (whatever it is given)."""
 
     def forward(self, budget: Tensor | None, like: Tensor) -> Tensor:
+        return torch.zeros_like(like)
+
+
+class MapConvPath(nn.Module):
+    """The convolutional map path's term inside the fuse layer (module docstring); ``out`` starts
+    at zero."""
+
+    def __init__(self, map_shape: tuple[int, int, int], widths: tuple[int, ...], size: int) -> None:
+        super().__init__()
+        c, h, w = map_shape
+        layers: list[nn.Module] = []
+        for i, width in enumerate(widths):
+            stride = 1 if i == 0 else 2
+            layers += [nn.Conv2d(c, width, 3, stride=stride, padding=1), nn.ReLU()]
+            c = width
+            if stride == 2:
+                h, w = (h + 1) // 2, (w + 1) // 2
+        self.conv = nn.Sequential(*layers)
+        self.out = nn.Linear(c * h * w, size, bias=False)
+
+    def forward(self, maps: Tensor, like: Tensor) -> Tensor:
+        return self.out(self.conv(maps).flatten(1))
+
+
+class NoMapConvPath(nn.Module):
+    """The term of a network without the convolutional path: zero."""
+
+    def forward(self, maps: Tensor, like: Tensor) -> Tensor:
         return torch.zeros_like(like)
 
 
@@ -365,6 +408,8 @@ class PolicyNet(nn.Module):
         self.fuse = _mlp([config.map_hidden[-1] + 3 * aux, config.core_size])
         self.budget_input = bool(budget_input)
         self.budget_path: nn.Module = BudgetPath(aux, config.core_size) if budget_input else NoBudgetPath()
+        self.conv_path: nn.Module = (MapConvPath((c, h, w), config.map_conv, config.core_size)
+                                     if config.map_conv else NoMapConvPath())
         cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore,
                                              "ff_gru": FFGRUCore}
         self.core = cores[config.core](config.core_size)
@@ -410,8 +455,9 @@ class PolicyNet(nn.Module):
     def _init_weights(self) -> None:
         """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
         policy (gain 0.01) and a unit-gain value head, the usual actor-critic start; the ff_gru
-        core's memory projection and the edge head's seen-feature weights start at zero (the
-        network then computes what the one without them does)."""
+        core's memory projection, the budget and convolutional paths' outputs and the edge head's
+        seen-feature weights start at zero (the network then computes what the one without them
+        does)."""
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=float(np.sqrt(2.0)))
@@ -425,6 +471,8 @@ class PolicyNet(nn.Module):
             nn.init.zeros_(self.core.proj.weight)
         if isinstance(self.budget_path, BudgetPath):
             nn.init.zeros_(self.budget_path.out.weight)
+        if isinstance(self.conv_path, MapConvPath):
+            nn.init.zeros_(self.conv_path.out.weight)
         if isinstance(self.edge_head, SeenEdgeHead):
             nn.init.zeros_(self.edge_head.seen_in.weight)
 
@@ -439,7 +487,7 @@ class PolicyNet(nn.Module):
         x = torch.cat([self.map_encoder(maps.flatten(1)), self.position_encoder(position),
                        self.vertex_encoder(vertex), self.action_encoder(previous_action)], dim=1)
         pre = self.fuse[0](x)
-        fused = torch.relu(pre + self.budget_path(budget, pre))
+        fused = torch.relu(pre + self.budget_path(budget, pre) + self.conv_path(maps, pre))
         features, new_state = self.core(fused, state)
         edge_logits, edge_valid = self.edge_head(features, maps, vertex)
         return NetOutput(self.policy_head(features) + edge_logits, self.valid_head(features) + edge_valid,
