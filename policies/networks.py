@@ -453,11 +453,11 @@ class PolicyNet(nn.Module):
                    geometry, channels, budget_input="budget" in layout.shapes())
 
     def _init_weights(self) -> None:
-        """Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases; a near-uniform initial
-        policy (gain 0.01) and a unit-gain value head, the usual actor-critic start; the ff_gru
-        core's memory projection, the budget and convolutional paths' outputs and the edge head's
-        seen-feature weights start at zero (the network then computes what the one without them
-        does)."""
+        """Orthogonal dense weights (gain sqrt 2 for ReLU layers; convolutions keep torch's default
+        init), zero biases; a near-uniform initial policy (gain 0.01) and a unit-gain value head,
+        the usual actor-critic start; the ff_gru core's memory projection, the budget and
+        convolutional paths' outputs and the edge head's seen-feature weights start at zero (the
+        network then computes what the one without them does)."""
         for module in self.modules():
             if isinstance(module, nn.Linear):
                 nn.init.orthogonal_(module.weight, gain=float(np.sqrt(2.0)))
