@@ -15,7 +15,13 @@ from companion.planners.learned import load_policy
 from policies.env import SearchEnv
 from policies.export import export_policy
 from policies.networks import obs_to_tensors
-from policies.train.checkpoint import build_model, init_from_checkpoint, load_checkpoint, save_checkpoint
+from policies.train.checkpoint import (
+    build_model,
+    init_from_checkpoint,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
 from policies.train.config import TrainConfig
 from tests.learning.conftest import assert_same_greedy_episode, train_in_process
 
@@ -29,9 +35,7 @@ def _with_budget(config: TrainConfig, scale_j: float, run_dir: Path) -> TrainCon
 def test_a_budget_network_warm_started_without_it_is_that_network_then_learns_it(
         ff_gru_checkpoint: Path, tmp_path: Path) -> None:
     base_ckpt = load_checkpoint(ff_gru_checkpoint)
-    base = build_model(base_ckpt.config)
-    base.load_state_dict(base_ckpt.model)
-    base.eval()
+    base = model_from_checkpoint(base_ckpt).eval()
     config = _with_budget(base_ckpt.config, base_ckpt.config.env.search.budget_j, tmp_path / "bud")
     torch.manual_seed(3)
     net = build_model(config).eval()

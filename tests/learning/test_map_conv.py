@@ -14,7 +14,13 @@ from companion.planners.learned import load_policy
 from policies.env import SearchEnv
 from policies.export import export_policy
 from policies.networks import MapConvPath, NetworkConfig, obs_to_tensors
-from policies.train.checkpoint import build_model, init_from_checkpoint, load_checkpoint, save_checkpoint
+from policies.train.checkpoint import (
+    build_model,
+    init_from_checkpoint,
+    load_checkpoint,
+    model_from_checkpoint,
+    save_checkpoint,
+)
 from policies.train.config import TrainConfig
 from tests.learning.conftest import assert_same_greedy_episode, train_in_process
 
@@ -54,9 +60,7 @@ def test_the_path_shrinks_the_window_by_two_per_strided_layer() -> None:
 def test_a_conv_network_warm_started_without_it_is_that_network_then_learns_it(
         ff_gru_checkpoint: Path, tmp_path: Path) -> None:
     base_ckpt = load_checkpoint(ff_gru_checkpoint)
-    base = build_model(base_ckpt.config)
-    base.load_state_dict(base_ckpt.model)
-    base.eval()
+    base = model_from_checkpoint(base_ckpt).eval()
     config = _with_conv(base_ckpt.config, [8, 8], tmp_path / "conv")
     torch.manual_seed(5)
     net = build_model(config).eval()
