@@ -29,6 +29,7 @@ network:                    # policies.networks.NetworkConfig
   core_size: 128
   action_head: edge         # score actions from their primitives (policies/action_features.py)
   action_hidden: 64
+  map_conv: []              # optional 3x3 conv path over the maps (policies/networks.py): channels per layer, e.g. [16, 32]
 
 loss:                       # policies.losses.LossConfig
   gamma: 0.9
