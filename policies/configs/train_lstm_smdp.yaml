@@ -1,13 +1,13 @@
-# Ours-LSTM, stage 4 (the shipped policy): stage 3's pick fine-tuned with a semi-MDP discount,
-# gamma per joule flown instead of per decision, and half its energy price (policies/SHIPPED.md,
-# "Energy myopia"). Train train_ff.yaml, train_lstm.yaml, train_lstm_energy.yaml, then this:
+# Ours-LSTM, stage 4: stage 3's pick fine-tuned with a semi-MDP discount, gamma per joule flown
+# instead of per decision, and half its energy price (policies/SHIPPED.md, "Energy myopia").
+# Train train_ff.yaml, train_lstm.yaml, train_lstm_energy.yaml, then this:
 #                                          companion train policies/configs/train_lstm_smdp.yaml
 # Resume after a stop:                     companion train policies/configs/train_lstm_smdp.yaml --resume
-# Export for flight:                       companion export runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt -o policies/ours-lstm
-# The shipped policy is this run's checkpoint after 2000 updates (1.02 M steps), picked on the
-# validation worlds 5000-5099 / 6000-6099 / 7000-7099 (never the benchmark's). To fine-tune the
-# shipped policy itself on your own reward, set init_weights: policies/ours-lstm. One worker
-# process x 16 worlds beside a second experiment on the 2-core machine; alone, set workers: 2.
+# Stage 6 (train_lstm_long.yaml) starts from its checkpoint after 2000 updates (1.02 M steps),
+# picked on the validation worlds 5000-5099 / 6000-6099 / 7000-7099 (never the benchmark's),
+# which was ours-lstm before stage 6. To fine-tune the shipped policy itself on your own reward,
+# set init_weights: policies/ours-lstm. One worker process x 16 worlds beside a second
+# experiment on the 2-core machine; alone, set workers: 2.
 name: train_lstm_smdp
 seed: 42
 run_dir: runs/train_lstm_smdp

@@ -1,12 +1,14 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/s2 on the dev
-# machine; the policy is its checkpoint after 2000 updates, 1.02 M steps). Its init_weights was
-# the previous ours-lstm export (policies/configs/train_lstm_energy.yaml's checkpoint after 2000
-# updates: git show 0e00311:policies/ours-lstm). policies/configs/train_lstm_smdp.yaml is this
-# config with the repo's name, run_dir and init_weights.
-name: s2
-seed: 42
-run_dir: /tmp/exp/s2
-workers: 1
+# The exact config of the run this policy was exported from (run as /tmp/exp/gam on the dev
+# machine; the policy is its final checkpoint, 11719 updates, 6.0 M steps). Its init_weights was
+# the previous ours-lstm export (policies/configs/train_lstm_smdp.yaml's checkpoint after 2000
+# updates: git show 2689448:policies/ours-lstm). Its first 2.58 M steps ran with workers: 1 beside
+# a second experiment; it was resumed alone with workers: 2, the config below.
+# policies/configs/train_lstm_long.yaml is this config with the repo's name, run_dir and
+# init_weights.
+name: gam
+seed: 71
+run_dir: /tmp/exp/gam
+workers: 2
 envs_per_worker: 16
 rollout_steps: 32
 total_env_steps: 6000000
@@ -102,8 +104,9 @@ network:
   action_head: edge
   action_hidden: 64
   edge_seen_features: false
+  map_conv: []
 loss:
-  gamma: 0.9
+  gamma: 0.95
   value_lambda: 0.8
   gae_lambda: 0.95
   entropy_coef: 0.01

@@ -27,12 +27,13 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "config"),
-                         [("ours-lstm", "train_lstm_smdp"), ("ours-nolstm", "train_ff_smdp")])
+                         [("ours-lstm", "train_lstm_long"), ("ours-nolstm", "train_ff_smdp")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
-    folder, and where the warm start's checkpoint lay (the semi-MDP run starts from the
-    energy-priced run's, which starts from the recurrent run's, which starts from the ff run's;
-    the ff semi-MDP run from the ff run's: policies/SHIPPED.md).
+    folder, and where the warm start's checkpoint lay (the long-horizon run starts from the
+    semi-MDP run's, which starts from the energy-priced run's, which starts from the recurrent
+    run's, which starts from the ff run's; the ff semi-MDP run from the ff run's:
+    policies/SHIPPED.md).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
@@ -40,10 +41,15 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
     if name == "ours-lstm":
         assert differ == ["init_weights", "name", "run_dir"]
         assert ran["init_weights"]
-        assert repo["init_weights"] == "runs/train_lstm_energy/checkpoints/ckpt_000002000.pt"
+        assert repo["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
+        smdp = TrainConfig.from_yaml(shipped_config("train_lstm_smdp")).to_dict()
+        assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
+        assert {k for k in set(repo) | set(smdp) if repo.get(k) != smdp.get(k)} == {
+            "init_weights", "name", "run_dir", "seed", "workers", "loss"}
+        assert smdp["init_weights"] == "runs/train_lstm_energy/checkpoints/ckpt_000002000.pt"
         priced = TrainConfig.from_yaml(shipped_config("train_lstm_energy")).to_dict()
         assert priced["init_weights"] == "runs/train_lstm/checkpoints/latest.pt"
-        assert priced["loss"]["discount_energy_j"] is None and repo["loss"]["discount_energy_j"] == 730.0
+        assert priced["loss"]["discount_energy_j"] is None and smdp["loss"]["discount_energy_j"] == 730.0
         first = TrainConfig.from_yaml(shipped_config("train_lstm")).to_dict()
         assert first["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
         changed = {k for k in set(priced) | set(first) if priced.get(k) != first.get(k)}

@@ -84,12 +84,12 @@ def test_adam_state_round_trip_and_mismatch() -> None:
     assert int(other.step) == 0
 
 
-@pytest.mark.parametrize("name", ["train_lstm", "train_lstm_energy", "train_lstm_smdp", "train_ff",
-                                  "train_smoke"])
+@pytest.mark.parametrize("name", ["train_lstm", "train_lstm_energy", "train_lstm_smdp", "train_lstm_long",
+                                  "train_ff", "train_ff_smdp", "train_smoke"])
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
-    assert config.network.recurrent == (name != "train_ff")
+    assert config.network.recurrent == (not name.startswith("train_ff"))
     assert TrainConfig.from_dict(config.to_dict()) == config
 
 
