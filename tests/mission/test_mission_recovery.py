@@ -116,9 +116,12 @@ def test_battery_critical_aborts_to_land(tmp_path: Path) -> None:
     from sitl_stub.battery import BatteryConfig
     from sitl_stub.config import VehicleModels
 
-    # the pack starts just above the mission's critical 10 % (the autopilot's own thresholds below it)
+    # the pack starts above the mission's critical 10 % (the autopilot's own thresholds below it),
+    # by enough that the disarmed drain (5 W: 0.1 % of the 75 Wh pack per 54 s of vehicle time)
+    # before a slow daemon start on a loaded machine cannot take the reported integer percent
+    # down to 10 before preflight; in the air it crosses 10 % within a few primitives
     models = VehicleModels(
-        battery=BatteryConfig(start_pct=10.6, low_pct=5.0, critical_pct=3.0, emergency_pct=2.0)
+        battery=BatteryConfig(start_pct=11.4, low_pct=5.0, critical_pct=3.0, emergency_pct=2.0)
     )
     with MissionRig(tmp_path, budget_j=60_000.0, sitl={"models": models}) as rig:
         out = rig.run_daemon()
