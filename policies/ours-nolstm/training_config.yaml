@@ -1,20 +1,21 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/ffc on the dev
-# machine; the policy is its checkpoint after 1250 updates, 0.64 M steps). Its init_weights was
-# the previous ours-nolstm export (policies/configs/train_ff.yaml's final checkpoint: git show
-# 88c9b91:policies/ours-nolstm). policies/configs/train_ff_smdp.yaml is this config with the
-# repo's name, run_dir and init_weights.
-name: ffc
-seed: 65
-run_dir: /tmp/exp/ffc
+# The exact config of the run this policy was exported from (run as /tmp/exp/ffg on the dev
+# machine; the policy is its final checkpoint, 3125 updates, 1.6 M steps). Its init_weights was
+# the previous ours-nolstm export (policies/configs/train_ff_smdp.yaml's checkpoint after 1250
+# updates: git show 2689448:policies/ours-nolstm). policies/configs/train_ff_long.yaml is this
+# config with the repo's name, run_dir and init_weights.
+name: ffg
+seed: 81
+run_dir: /tmp/exp/ffg
 workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 6000000
+total_env_steps: 1600000
 max_episodes: null
 checkpoint_every_updates: 250
 keep_checkpoints: 40
 log_every_s: 30.0
 ray_address: null
+init_weights: /work/main/policies/ours-nolstm
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -45,6 +46,7 @@ env:
     energy_weight_per_j: 0.0006
     target_bonus_total: 100.0
     invalid_action_penalty: 0.0
+    coverage_counts_found: true
   world:
     rows: 30
     cols: 30
@@ -99,8 +101,10 @@ network:
   core_size: 128
   action_head: edge
   action_hidden: 64
+  edge_seen_features: false
+  map_conv: []
 loss:
-  gamma: 0.9
+  gamma: 0.95
   value_lambda: 0.8
   gae_lambda: 0.95
   entropy_coef: 0.01
@@ -110,7 +114,7 @@ loss:
   normalize_advantages: false
   discount_energy_j: 730.0
 optim:
-  lr: 0.0001
+  lr: 5.0e-05
   lr_final: 1.0e-05
   schedule: linear
   warmup_env_steps: 20000
@@ -119,4 +123,3 @@ optim:
   - 0.99
   eps: 1.0e-08
   grad_clip_norm: 50.0
-init_weights: /work/main/policies/ours-nolstm

@@ -27,13 +27,13 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "config"),
-                         [("ours-lstm", "train_lstm_long"), ("ours-nolstm", "train_ff_smdp")])
+                         [("ours-lstm", "train_lstm_long"), ("ours-nolstm", "train_ff_long")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
     folder, and where the warm start's checkpoint lay (the long-horizon run starts from the
     semi-MDP run's, which starts from the energy-priced run's, which starts from the recurrent
-    run's, which starts from the ff run's; the ff semi-MDP run from the ff run's:
-    policies/SHIPPED.md).
+    run's, which starts from the ff run's; the ff long-horizon run from the ff semi-MDP run's,
+    which starts from the ff run's: policies/SHIPPED.md).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
@@ -56,7 +56,11 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
         assert changed >= {"init_weights", "env"}
     else:
         assert differ == ["init_weights", "name", "run_dir"]
-        assert ran["init_weights"] and repo["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
-        assert repo["loss"]["discount_energy_j"] == 730.0 and repo["env"]["reward"]["energy_weight_per_j"] > 0
+        assert ran["init_weights"]
+        assert repo["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
+        smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
+        assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
+        assert smdp["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+        assert smdp["loss"]["discount_energy_j"] == 730.0 and smdp["env"]["reward"]["energy_weight_per_j"] > 0
         first = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
         assert first["init_weights"] is None and first["loss"]["discount_energy_j"] is None

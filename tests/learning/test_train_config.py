@@ -85,7 +85,7 @@ def test_adam_state_round_trip_and_mismatch() -> None:
 
 
 @pytest.mark.parametrize("name", ["train_lstm", "train_lstm_energy", "train_lstm_smdp", "train_lstm_long",
-                                  "train_ff", "train_ff_smdp", "train_smoke"])
+                                  "train_ff", "train_ff_smdp", "train_ff_long", "train_smoke"])
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
