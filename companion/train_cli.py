@@ -22,9 +22,8 @@ from companion.cli import UsageError
 
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("config", help="training YAML, or the name of a shipped one (train_ff, train_lstm, "
-                                       "train_lstm_energy, train_lstm_smdp, train_lstm_long, "
-                                       "train_ff_smdp, train_ff_long, train_smoke)")
+    parser.add_argument("config", help="training YAML, or the name of one shipped in policies/configs "
+                                       "(e.g. train_ff, train_lstm_long; an unknown name lists them)")
     parser.add_argument("--resume", nargs="?", const=True, default=None, metavar="CHECKPOINT",
                         help="continue a run: its latest checkpoint, or the CHECKPOINT given")
     parser.add_argument("--run-dir", default=None, help="override run_dir")

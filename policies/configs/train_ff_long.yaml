@@ -35,7 +35,7 @@ network:                    # as train_ff.yaml (the weights carry over whole)
   action_head: edge
   action_hidden: 64
 
-loss:                       # as train_ff.yaml, but the discount per joule
+loss:                       # as train_ff_smdp.yaml but gamma
   gamma: 0.95               # stage 2's 0.9: the recurrent policy's stage 6 horizon
   value_lambda: 0.8
   gae_lambda: 0.95

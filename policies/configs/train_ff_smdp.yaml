@@ -1,6 +1,7 @@
-# Ours-noLSTM, stage 2 (ours-nolstm until stage 3, train_ff_long.yaml): train_ff.yaml's final weights fine-tuned
-# with the objective the recurrent policy reached in its stages 3-4 (policies/SHIPPED.md): an
-# energy price of 6e-4 per J and gamma 0.9 per 730 J flown instead of per decision, in one go.
+# Ours-noLSTM, stage 2 (ours-nolstm until stage 3, train_ff_long.yaml): train_ff.yaml's final
+# weights fine-tuned with the objective the recurrent policy reached in its stages 3-4
+# (policies/SHIPPED.md): an energy price of 6e-4 per J and gamma 0.9 per 730 J flown instead of
+# per decision, in one go.
 # Train train_ff.yaml, then this:          companion train policies/configs/train_ff_smdp.yaml
 # Resume after a stop:                     companion train policies/configs/train_ff_smdp.yaml --resume
 # Export for flight:                       companion export runs/train_ff_smdp/checkpoints/ckpt_000001250.pt -o policies/ours-nolstm
