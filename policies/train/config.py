@@ -211,10 +211,14 @@ def _env_section(value: Any, where: str, base_dir: Path | None) -> EnvConfig:
     raise ValueError(f"{where}: must be an environment config mapping or a path to one, got {value!r}")
 
 
+def shipped_config_names() -> list[str]:
+    """Names of the training configs shipped in policies/configs (``train_*.yaml``), sorted."""
+    return sorted(p.stem for p in CONFIG_DIR.glob("train_*.yaml"))
+
+
 def shipped_config(name: str) -> Path:
     """Path of a shipped training config, e.g. ``shipped_config("train_lstm")``."""
     path = CONFIG_DIR / f"{name}.yaml"
     if not path.is_file():
-        names = sorted(p.stem for p in CONFIG_DIR.glob("train_*.yaml"))
-        raise ValueError(f"no shipped training config {name!r} (shipped: {names})")
+        raise ValueError(f"no shipped training config {name!r} (shipped: {shipped_config_names()})")
     return path

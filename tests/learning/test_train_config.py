@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from policies.train.a3c import current_lr, worker_seed
-from policies.train.config import CONFIG_DIR, OptimConfig, TrainConfig, shipped_config
+from policies.train.config import OptimConfig, TrainConfig, shipped_config, shipped_config_names
 from policies.train.schedule import lr_at
 from policies.train.shared_adam import AdamState, adam_step
 
@@ -84,7 +84,7 @@ def test_adam_state_round_trip_and_mismatch() -> None:
     assert int(other.step) == 0
 
 
-@pytest.mark.parametrize("name", sorted(p.stem for p in CONFIG_DIR.glob("train_*.yaml")))
+@pytest.mark.parametrize("name", shipped_config_names())
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
@@ -97,7 +97,9 @@ def test_an_unknown_shipped_name_lists_the_shipped_ones() -> None:
     refused = r"no shipped training config 'train_lstm_longer' \(shipped: \["
     with pytest.raises(ValueError, match=refused) as err:
         shipped_config("train_lstm_longer")
-    assert all(f"'{p.stem}'" in str(err.value) for p in CONFIG_DIR.glob("train_*.yaml"))
+    names = shipped_config_names()
+    assert "train_lstm_long" in names and "train_smoke" in names
+    assert all(f"'{name}'" in str(err.value) for name in names)
 
 
 def test_shipped_full_configs_fit_two_cores() -> None:
