@@ -33,6 +33,7 @@ from policies.env_config import EnvConfig
 from policies.networks import PolicyNet
 from policies.train.config import TrainConfig
 from policies.train.shared_adam import AdamState
+from policies.train.widen import CELL_GATES, embed, fits_inside
 from primitives.lattice import Lattice
 
 CHECKPOINT_FORMAT = "uav-active-search/a3c-checkpoint"
@@ -159,7 +160,8 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     unreadable, was trained on another environment (the reward may differ: it changes no input
     or output of the network), has a same-named tensor of another shape, or shares no tensor.
     One input may be added: a source without the observation's ``budget`` entry can start a
-    network with it (its budget path starts at zero, ``policies.networks``)."""
+    network with it (its budget path starts at zero, ``policies.networks``). With
+    ``config.init_widen`` a narrower source's tensors are embedded (``policies.train.widen``)."""
     where, env, weights = _init_source(Path(path))
     new = config.env.to_dict()
     new.pop("reward"), env.pop("reward", None)
@@ -169,14 +171,19 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     if keys:
         raise ValueError(f"init_weights {where}: trained on another environment (env keys {keys} differ)")
     own = model.state_dict()
+    widen = config.init_widen
     clash = [f"{k} {tuple(v.shape)} vs {tuple(own[k].shape)}" for k, v in weights.items()
-             if k in own and tuple(v.shape) != tuple(own[k].shape)]
+             if k in own and tuple(v.shape) != tuple(own[k].shape)
+             and not (widen and fits_inside(tuple(v.shape), tuple(own[k].shape)))]
     if clash:
-        raise ValueError(f"init_weights {where}: tensors of other shapes than this network's: {clash}")
+        hint = "larger than this network's" if widen else "init_widen: true embeds a narrower network"
+        raise ValueError(f"init_weights {where}: tensors of other shapes than this network's: {clash} "
+                         f"({hint})")
     copied = [k for k in own if k in weights]
     if not copied:
         raise ValueError(f"init_weights {where}: shares no tensor with this network")
-    model.load_state_dict({**own, **{k: weights[k] for k in copied}})
+    gates = CELL_GATES[config.network.core]
+    model.load_state_dict({**own, **{k: embed(k, weights[k], own[k], gates) for k in copied}})
     return copied, [k for k in own if k not in weights]
 
 

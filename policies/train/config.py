@@ -16,6 +16,7 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     log_every_s: 10.0           # TensorBoard scalars of the losses are averaged over this period
     ray_address: null           # null: torch.multiprocessing; "local", "auto" or an address: Ray actors
     init_weights: null          # optional: a checkpoint (or exported policy folder) starting a new run
+    init_widen: false           # true: init_weights may be a narrower network (policies.train.widen)
     env: {...}                  # policies.env_config.EnvConfig, inline, or a path to an env YAML
     network: {...}              # policies.networks.NetworkConfig
     loss: {...}                 # policies.losses.LossConfig
@@ -33,7 +34,10 @@ input or output of the network). Made for a recurrent ``ff_gru`` network started
 feed-forward one (``policies.networks``), or a policy fine-tuned on another reward. It may also
 name an exported policy folder (``companion export``, e.g. ``policies/ours-lstm``): its network's
 weights and its manifest's environment stand in for a checkpoint's, so a shipped policy can be
-fine-tuned without the run it came from.
+fine-tuned without the run it came from. With ``init_widen: true`` the source may also be a
+narrower network (a smaller ``core_size`` or ``action_hidden``, the rest alike): each of its
+tensors is embedded in this network's so that the wider network starts out computing exactly
+the source's outputs (``policies.train.widen``).
 """
 
 from __future__ import annotations
@@ -122,6 +126,7 @@ class TrainConfig:
     log_every_s: float = 10.0
     ray_address: str | None = None
     init_weights: str | None = None
+    init_widen: bool = False
     env: EnvConfig = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossConfig = field(default_factory=LossConfig)
@@ -148,6 +153,10 @@ class TrainConfig:
         if init is not None and (not isinstance(init, str) or not init):
             raise ValueError("TrainConfig.init_weights must be null or a checkpoint or policy folder path, "
                              f"got {init!r}")
+        if not isinstance(self.init_widen, bool):
+            raise ValueError(f"TrainConfig.init_widen must be true or false, got {self.init_widen!r}")
+        if self.init_widen and init is None:
+            raise ValueError("TrainConfig.init_widen needs init_weights (the narrower network to widen)")
         if self.optim.warmup_env_steps >= self.total_env_steps:
             raise ValueError(f"optim.warmup_env_steps ({self.optim.warmup_env_steps}) must be below "
                              f"total_env_steps ({self.total_env_steps})")
