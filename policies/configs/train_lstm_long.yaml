@@ -1,11 +1,12 @@
-# Ours-LSTM, stage 6 (the shipped policy): stage 4's pick fine-tuned with a longer horizon,
+# Ours-LSTM, stage 6 (the shipped policy until stage 9, train_lstm_wide*.yaml, widened its
+# network and trained it on): stage 4's pick fine-tuned with a longer horizon,
 # gamma 0.95 per 730 J flown instead of 0.9, over a whole 6 M-step schedule (policies/SHIPPED.md,
 # "A longer horizon, all the way down"). Train train_ff.yaml, train_lstm.yaml,
 # train_lstm_energy.yaml, train_lstm_smdp.yaml, then this:
 #                                          companion train policies/configs/train_lstm_long.yaml
 # Resume after a stop:                     companion train policies/configs/train_lstm_long.yaml --resume
 # Export for flight:                       companion export runs/train_lstm_long/checkpoints/ckpt_000011719.pt -o policies/ours-lstm
-# The shipped policy is this run's final checkpoint (11719 updates, 6.0 M steps), chosen before
+# Stage 6 was this run's final checkpoint (11719 updates, 6.0 M steps), chosen before
 # it was scored: no checkpoint picked by its score. The shipped run made its first 2.58 M steps
 # with one worker beside a second experiment and was resumed alone with workers: 2 (as here).
 name: train_lstm_long

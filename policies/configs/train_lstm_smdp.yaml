@@ -6,7 +6,8 @@
 # Stage 6 (train_lstm_long.yaml) starts from its checkpoint after 2000 updates (1.02 M steps),
 # picked on the validation worlds 5000-5099 / 6000-6099 / 7000-7099 (never the benchmark's),
 # which was ours-lstm before stage 6. To fine-tune the shipped policy itself on your own reward,
-# set init_weights: policies/ours-lstm. One worker process x 16 worlds beside a second
+# set init_weights: policies/ours-lstm in train_lstm_wide2.yaml (the shipped network's sizes:
+# a 256-unit core, a 128-unit edge head). One worker process x 16 worlds beside a second
 # experiment on the 2-core machine; alone, set workers: 2.
 name: train_lstm_smdp
 seed: 42

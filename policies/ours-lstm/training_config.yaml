@@ -1,23 +1,23 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/gam on the dev
-# machine; the policy is its final checkpoint, 11719 updates, 6.0 M steps). Its init_weights was
-# the previous ours-lstm export (policies/configs/train_lstm_smdp.yaml's checkpoint after 2000
-# updates: git show 2689448:policies/ours-lstm). Its first 2.58 M steps ran with workers: 1 beside
-# a second experiment; it was resumed alone with workers: 2, the config below.
-# policies/configs/train_lstm_long.yaml is this config with the repo's name, run_dir and
-# init_weights.
-name: gam
-seed: 71
-run_dir: /tmp/exp/gam
-workers: 2
+# The exact config of the run this policy was exported from (run as /tmp/exp/wide4 on the dev
+# machine, one worker beside a twin; the policy is its final checkpoint, 7032 updates, 3.6 M
+# steps). Its init_weights was the final checkpoint of stage 8 (run as /tmp/exp/wide2 =
+# policies/configs/train_lstm_wide.yaml), which started from the previous ours-lstm (stage 6,
+# git show 60182d0:policies/ours-lstm) widened by a throwaway script doing what init_widen does
+# (policies.train.widen; the widened network scored stage 6's 89.4 % on validation worlds
+# 5000-5099 before any training).
+name: wide4
+seed: 104
+run_dir: /tmp/exp/wide4
+workers: 1
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 6000000
+total_env_steps: 3600000
 max_episodes: null
 checkpoint_every_updates: 250
 keep_checkpoints: 30
 log_every_s: 30.0
 ray_address: null
-init_weights: /work/main/policies/ours-lstm
+init_weights: /tmp/exp/wide2/checkpoints/ckpt_000006836.pt
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -100,9 +100,9 @@ network:
   - 64
   - 64
   aux_hidden: 32
-  core_size: 128
+  core_size: 256
   action_head: edge
-  action_hidden: 64
+  action_hidden: 128
   edge_seen_features: false
   map_conv: []
 loss:
@@ -116,7 +116,7 @@ loss:
   normalize_advantages: false
   discount_energy_j: 730.0
 optim:
-  lr: 5.0e-05
+  lr: 0.00015
   lr_final: 1.0e-05
   schedule: linear
   warmup_env_steps: 20000

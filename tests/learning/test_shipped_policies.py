@@ -27,13 +27,14 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
 
 
 @pytest.mark.parametrize(("name", "config"),
-                         [("ours-lstm", "train_lstm_long"), ("ours-nolstm", "train_ff_long")])
+                         [("ours-lstm", "train_lstm_wide2"), ("ours-nolstm", "train_ff_long")])
 def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
     """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
-    folder, and where the warm start's checkpoint lay (the long-horizon run starts from the
-    semi-MDP run's, which starts from the energy-priced run's, which starts from the recurrent
-    run's, which starts from the ff run's; the ff long-horizon run from the ff semi-MDP run's,
-    which starts from the ff run's: policies/SHIPPED.md).
+    folder, and where the warm start's checkpoint lay (the second wide run starts from the first,
+    which widens the long-horizon run's network, which starts from the semi-MDP run's, which
+    starts from the energy-priced run's, which starts from the recurrent run's, which starts from
+    the ff run's; the ff long-horizon run from the ff semi-MDP run's, which starts from the ff
+    run's: policies/SHIPPED.md).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
@@ -41,6 +42,19 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
     if name == "ours-lstm":
         assert differ == ["init_weights", "name", "run_dir"]
         assert ran["init_weights"]
+        assert repo["init_weights"] == "runs/train_lstm_wide/checkpoints/ckpt_000006836.pt"
+        assert not repo["init_widen"] and repo["network"]["core_size"] == 256
+        wide = TrainConfig.from_yaml(shipped_config("train_lstm_wide")).to_dict()
+        assert wide["init_widen"]
+        assert wide["init_weights"] == "runs/train_lstm_long/checkpoints/ckpt_000011719.pt"
+        assert {k for k in set(repo) | set(wide) if repo.get(k) != wide.get(k)} == {
+            "init_weights", "init_widen", "name", "run_dir", "seed", "total_env_steps"}
+        repo = TrainConfig.from_yaml(shipped_config("train_lstm_long")).to_dict()
+        assert {k for k in set(repo) | set(wide) if repo.get(k) != wide.get(k)} == {
+            "init_weights", "init_widen", "name", "run_dir", "seed", "workers", "total_env_steps", "network",
+            "optim"}
+        assert {k for k, v in repo["network"].items() if wide["network"][k] != v} == {
+            "core_size", "action_hidden"}
         assert repo["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
         smdp = TrainConfig.from_yaml(shipped_config("train_lstm_smdp")).to_dict()
         assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
