@@ -33,7 +33,7 @@ from policies.env_config import EnvConfig
 from policies.networks import PolicyNet
 from policies.train.config import TrainConfig
 from policies.train.shared_adam import AdamState
-from policies.train.widen import CELL_GATES, embed, fits_inside
+from policies.train.widen import cell_gates, embed, fits_inside
 from primitives.lattice import Lattice
 
 CHECKPOINT_FORMAT = "uav-active-search/a3c-checkpoint"
@@ -182,8 +182,9 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     copied = [k for k in own if k in weights]
     if not copied:
         raise ValueError(f"init_weights {where}: shares no tensor with this network")
-    gates = CELL_GATES[config.network.core]
-    model.load_state_dict({**own, **{k: embed(k, weights[k], own[k], gates) for k in copied}})
+    gates = cell_gates(own)
+    model.load_state_dict({**own, **{k: weights[k] if weights[k].shape == own[k].shape
+                                     else embed(k, weights[k], own[k], gates) for k in copied}})
     return copied, [k for k in own if k not in weights]
 
 

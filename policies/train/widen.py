@@ -17,9 +17,18 @@ is embedded on its own.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 from torch import Tensor
 
-CELL_GATES = {"gru": 3, "ff_gru": 3, "lstm": 4, "ff": 0}  # NetworkConfig.core -> gates of core.cell
+CELL = "core.cell."  # the recurrent cell's tensors in a PolicyNet state dict
+
+
+def cell_gates(state: Mapping[str, Tensor]) -> int:
+    """Gates stacked in the recurrent cell's tensors of a network's state dict (a ``GRUCell`` 3,
+    an ``LSTMCell`` 4: weight_hh is (gates * hidden, hidden)); 0 for a network without a cell."""
+    hh = state.get(CELL + "weight_hh")
+    return 0 if hh is None else int(hh.shape[0] // hh.shape[1])
 
 
 def fits_inside(old: tuple[int, ...], new: tuple[int, ...]) -> bool:
@@ -30,11 +39,11 @@ def fits_inside(old: tuple[int, ...], new: tuple[int, ...]) -> bool:
 def embed(name: str, old: Tensor, fresh: Tensor, cell_gates: int = 0) -> Tensor:
     """``fresh`` (the new network's initialised tensor ``name``) with ``old`` embedded (module
     docstring); ``cell_gates``: the gates stacked in the core's ``core.cell.*`` tensors
-    (``CELL_GATES``). ValueError when ``old`` does not fit inside ``fresh``."""
+    (``cell_gates``). ValueError when ``old`` does not fit inside ``fresh``."""
     if not fits_inside(tuple(old.shape), tuple(fresh.shape)):
         raise ValueError(f"{name}: {tuple(old.shape)} does not fit inside {tuple(fresh.shape)}")
     out = fresh.detach().clone()
-    if name.startswith("core.cell.") and cell_gates:
+    if name.startswith(CELL) and cell_gates:
         if old.shape[0] % cell_gates or fresh.shape[0] % cell_gates:
             raise ValueError(f"{name}: the first axis must stack {cell_gates} gates")
         ho, hn = old.shape[0] // cell_gates, fresh.shape[0] // cell_gates
