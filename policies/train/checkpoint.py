@@ -167,7 +167,7 @@ def init_from_checkpoint(model: PolicyNet, config: TrainConfig,
     new.pop("reward"), env.pop("reward", None)
     if "budget_scale_j" not in env.get("observation", {}):
         new.get("observation", {}).pop("budget_scale_j", None)
-    keys = _differing_keys(new, env)
+    keys = differing_keys(new, env)
     if keys:
         raise ValueError(f"init_weights {where}: trained on another environment (env keys {keys} differ)")
     own = model.state_dict()
@@ -214,12 +214,12 @@ def check_resumable(config: TrainConfig, saved: TrainConfig, where: Path) -> Non
     """ValueError naming the first section that differs in a way a resumed run cannot absorb
     (the environment, the network); budgets, loss and optimizer settings may change."""
     for name in ("env", "network"):
-        keys = _differing_keys(getattr(config, name).to_dict(), getattr(saved, name).to_dict())
+        keys = differing_keys(getattr(config, name).to_dict(), getattr(saved, name).to_dict())
         if keys:
             raise ValueError(f"cannot resume from {where}: the config's {name} section differs from the "
                              f"checkpoint's (keys {keys}); start a new run_dir instead")
 
 
-def _differing_keys(new: dict[str, Any], old: dict[str, Any]) -> list[str]:
+def differing_keys(new: dict[str, Any], old: dict[str, Any]) -> list[str]:
     """Sorted keys whose values differ between two config mappings (present in only one counts)."""
     return sorted(k for k in set(new) | set(old) if new.get(k) != old.get(k))

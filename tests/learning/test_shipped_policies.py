@@ -8,6 +8,7 @@ import pytest
 
 from companion.frames import GridSpec
 from companion.planners.learned import SHIPPED_POLICIES, load_policy
+from policies.train.checkpoint import differing_keys
 from policies.train.config import TrainConfig, shipped_config
 from primitives.lattice import Lattice
 
@@ -38,7 +39,7 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
     The run's config is read by today's code, so an option added since it ran counts at its default."""
     repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
     ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
-    differ = sorted(k for k in set(repo) | set(ran) if repo.get(k) != ran.get(k))
+    differ = differing_keys(repo, ran)
     if name == "ours-lstm":
         assert differ == ["init_weights", "name", "run_dir"]
         assert ran["init_weights"]
@@ -47,27 +48,25 @@ def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str)
         wide = TrainConfig.from_yaml(shipped_config("train_lstm_wide")).to_dict()
         assert wide["init_widen"]
         assert wide["init_weights"] == "runs/train_lstm_long/checkpoints/ckpt_000011719.pt"
-        assert {k for k in set(repo) | set(wide) if repo.get(k) != wide.get(k)} == {
-            "init_weights", "init_widen", "name", "run_dir", "seed", "total_env_steps"}
-        repo = TrainConfig.from_yaml(shipped_config("train_lstm_long")).to_dict()
-        assert {k for k in set(repo) | set(wide) if repo.get(k) != wide.get(k)} == {
+        assert differing_keys(repo, wide) == sorted([
+            "init_weights", "init_widen", "name", "run_dir", "seed", "total_env_steps"])
+        long = TrainConfig.from_yaml(shipped_config("train_lstm_long")).to_dict()
+        assert differing_keys(long, wide) == sorted([
             "init_weights", "init_widen", "name", "run_dir", "seed", "workers", "total_env_steps", "network",
-            "optim"}
-        assert {k for k, v in repo["network"].items() if wide["network"][k] != v} == {
-            "core_size", "action_hidden"}
-        assert repo["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
+            "optim"])
+        assert differing_keys(long["network"], wide["network"]) == ["action_hidden", "core_size"]
+        assert long["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
         smdp = TrainConfig.from_yaml(shipped_config("train_lstm_smdp")).to_dict()
-        assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
-        assert {k for k in set(repo) | set(smdp) if repo.get(k) != smdp.get(k)} == {
-            "init_weights", "name", "run_dir", "seed", "workers", "loss"}
+        assert long["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
+        assert differing_keys(long, smdp) == sorted([
+            "init_weights", "name", "run_dir", "seed", "workers", "loss"])
         assert smdp["init_weights"] == "runs/train_lstm_energy/checkpoints/ckpt_000002000.pt"
         priced = TrainConfig.from_yaml(shipped_config("train_lstm_energy")).to_dict()
         assert priced["init_weights"] == "runs/train_lstm/checkpoints/latest.pt"
         assert priced["loss"]["discount_energy_j"] is None and smdp["loss"]["discount_energy_j"] == 730.0
         first = TrainConfig.from_yaml(shipped_config("train_lstm")).to_dict()
         assert first["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
-        changed = {k for k in set(priced) | set(first) if priced.get(k) != first.get(k)}
-        assert changed >= {"init_weights", "env"}
+        assert set(differing_keys(priced, first)) >= {"init_weights", "env"}
     else:
         assert differ == ["init_weights", "name", "run_dir"]
         assert ran["init_weights"]
