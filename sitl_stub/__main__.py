@@ -314,7 +314,8 @@ def _status_line(server: Any) -> str:
     st = server.status()
     p = st.vehicle.pos_ned_m
     link = st.link
-    rejected = sum(link[k] for k in ("bad_data", "truncated", "bad_signature", "unsigned_rejected"))
+    rejected = sum(link[k] for k in ("bad_data", "truncated", "bad_signature", "replayed", "stale_stream",
+                                     "reflected", "unsigned_rejected"))
     return (
         f"sitl_stub: t={st.t_s:.1f}s x{st.achieved_speedup:.2f} slips={st.slips} mode={st.mode} "
         f"armed={st.armed} failsafe={st.failsafe} ned=({p[0]:.1f},{p[1]:.1f},{p[2]:.1f}) "

@@ -4,7 +4,9 @@
 datagram is parsed on its own: garbage, a bad CRC, a truncated frame or a bad signature is
 counted and dropped, and never disturbs the next datagram. With a signing key, every
 incoming message must carry a valid signature (the only exception is RADIO_STATUS, which
-radios inject unsigned, as ArduPilot allows); outgoing messages are signed.
+radios inject unsigned, as ArduPilot allows) and pass MAVLink 2 signing's replay rules
+(:class:`companion.signing.SigningStreams`, shared with the companion's link: a replayed or
+reflected signed frame is counted by reason and dropped); outgoing messages are signed.
 
 :class:`UdpLink` speaks pymavlink's connection strings: ``udpout:HOST:PORT`` sends to a
 client listening there (replies come back to our ephemeral port), ``udpin:HOST:PORT`` binds
@@ -15,15 +17,19 @@ from __future__ import annotations
 
 import dataclasses
 import socket
-import time
 from dataclasses import dataclass
 from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.signing import reset_parser
+from companion.signing import (
+    REJECT_REASONS,
+    SigningStreams,
+    install_signature_check,
+    reset_parser,
+    signing_timestamp_now,
+)
 
-SIGNING_EPOCH_UNIX_S = 1_420_070_400  # MAVLink signing timestamps count 10 us from 2015-01-01
 ALLOWED_UNSIGNED = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
 MAX_DATAGRAM = 65_535
 
@@ -37,7 +43,10 @@ class LinkCounters:
     messages_in: int = 0
     bad_data: int = 0  # bad prefix / CRC / length / payload
     truncated: int = 0  # datagram ended inside a frame
-    bad_signature: int = 0  # signed, but the signature or timestamp is wrong
+    bad_signature: int = 0  # signed, but the signature is wrong
+    replayed: int = 0  # correctly signed, timestamp not increasing on its stream
+    stale_stream: int = 0  # correctly signed, a new stream more than a minute in the past
+    reflected: int = 0  # correctly signed, claiming our own system and component
     unsigned_rejected: int = 0  # unsigned while signing is required
     unknown_message: int = 0  # valid frame of a message id this dialect does not know
     messages_out: int = 0
@@ -63,6 +72,7 @@ class MavlinkCodec:
         self._rejections = 0
         self._mav = mavlink2.MAVLink(None, srcSystem=system_id, srcComponent=component_id)
         self._mav.robust_parsing = True
+        self.streams = SigningStreams({(system_id, component_id)})
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError(f"signing key must be 32 bytes, got {len(signing_key)}")
@@ -70,8 +80,9 @@ class MavlinkCodec:
             sig.secret_key = signing_key
             sig.sign_outgoing = True
             sig.link_id = link_id
-            sig.timestamp = int((max(time.time(), SIGNING_EPOCH_UNIX_S) - SIGNING_EPOCH_UNIX_S) * 100_000)
+            sig.timestamp = signing_timestamp_now()
             sig.allow_unsigned_callback = self._allow_unsigned
+            install_signature_check(self._mav, self.streams)
 
     @property
     def signing(self) -> bool:
@@ -94,6 +105,7 @@ class MavlinkCodec:
         self._reset_parser()
         badsig_before = self._mav.signing.badsig_count
         rejections_before = self._rejections
+        signing_before = dict(self.streams.rejected)
         try:
             msgs = self._mav.parse_buffer(datagram) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
@@ -112,7 +124,10 @@ class MavlinkCodec:
             else:
                 out.append(m)
         badsig = self._mav.signing.badsig_count - badsig_before
-        c.bad_signature += badsig
+        if badsig:
+            for reason in REJECT_REASONS:
+                delta = self.streams.rejected[reason] - signing_before.get(reason, 0)
+                setattr(c, reason, getattr(c, reason) + delta)
         c.unsigned_rejected += max(self._rejections - rejections_before - badsig, 0)
         c.messages_in += len(out)
         return out

@@ -14,13 +14,15 @@ what a link needs around it:
   frame, which falls behind real time and gets a long-running link refused by a vehicle that
   restarted), so it keeps increasing across our restarts and is current after the vehicle's;
   incoming frames must carry a valid signature unless ``accept_unsigned`` (RADIO_STATUS,
-  which radios inject unsigned, is always let through, as ArduPilot does).
+  which radios inject unsigned, is always let through, as ArduPilot does), and pass MAVLink 2
+  signing's replay rules (:class:`companion.signing.SigningStreams`, the same code as the SITL
+  stub's): rejections counted by reason (``bad_signature``, ``replayed``, ``stale_stream``,
+  ``reflected``).
 """
 
 from __future__ import annotations
 
 import os
-import time
 from typing import Any
 
 os.environ.setdefault("MAVLINK20", "1")
@@ -28,15 +30,16 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mission.mav_types import LinkCounters
+from companion.signing import (
+    SIGNING_EPOCH_UNIX_S,
+    SigningStreams,
+    install_signature_check,
+    signing_timestamp_now,
+)
 from companion.signing import reset_parser as reset_mavlink_parser
 
-SIGNING_EPOCH_UNIX_S = 1_420_070_400  # 2015-01-01T00:00:00Z
+__all__ = ["SIGNING_EPOCH_UNIX_S", "MavlinkCodec", "mavlink2", "signing_timestamp_now"]
 ALWAYS_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
-
-
-def signing_timestamp_now() -> int:
-    """The MAVLink signing timestamp of the current wall time (10 us units since 2015-01-01)."""
-    return int((max(time.time(), SIGNING_EPOCH_UNIX_S) - SIGNING_EPOCH_UNIX_S) * 100_000)
 
 
 class MavlinkCodec:
@@ -62,6 +65,7 @@ class MavlinkCodec:
         self.accept_unsigned = accept_unsigned
         self._mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self._mav.robust_parsing = True
+        self.streams = SigningStreams({(source_system, source_component)})
         if signing_key is not None:
             if len(signing_key) != 32:
                 raise ValueError(f"signing key must be 32 bytes, got {len(signing_key)}")
@@ -71,6 +75,7 @@ class MavlinkCodec:
             sig.link_id = link_id
             sig.timestamp = signing_timestamp_now()
             sig.allow_unsigned_callback = self._allow_unsigned
+            install_signature_check(self._mav, self.streams)
 
     @property
     def signing(self) -> bool:
@@ -94,6 +99,7 @@ class MavlinkCodec:
             self.reset_parser()
         sig = self._mav.signing
         badsig_before, reject_before = sig.badsig_count, sig.reject_count
+        rejected_before = dict(self.streams.rejected)
         try:
             msgs = self._mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
@@ -113,7 +119,13 @@ class MavlinkCodec:
         if datagram and self._mav.buf_len() > 0:
             self.counters.bad_data += 1  # datagram ended inside a frame
         badsig = sig.badsig_count - badsig_before
-        self.counters.bad_signature += badsig
+        if badsig:
+            rejected = self.streams.rejected
+            c = self.counters
+            c.bad_signature += rejected["bad_signature"] - rejected_before.get("bad_signature", 0)
+            c.replayed += rejected["replayed"] - rejected_before.get("replayed", 0)
+            c.stale_stream += rejected["stale_stream"] - rejected_before.get("stale_stream", 0)
+            c.reflected += rejected["reflected"] - rejected_before.get("reflected", 0)
         self.counters.unsigned_rejected += max(sig.reject_count - reject_before - badsig, 0)
         self.counters.received += len(out)
         return out

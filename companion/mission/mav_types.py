@@ -141,10 +141,15 @@ class LinkCounters:
     Attributes:
         sent / received: MAVLink messages written / decoded (any sender).
         bad_data: frames rejected by the parser (bad CRC, garbage, truncated, bad length).
-        bad_signature: signed frames with a wrong signature or stale timestamp.
+        bad_signature: signed frames with a wrong signature.
+        replayed: correctly signed frames whose timestamp does not increase on their stream.
+        stale_stream: correctly signed frames opening a new stream more than a minute in the past.
+        reflected: correctly signed frames claiming our own system and component (sent back to us).
         unsigned_rejected: unsigned frames dropped because signing is required.
         send_errors: writes the OS refused (no route, buffer full, not connected).
         foreign: decoded messages from systems other than the target vehicle.
+        foreign_address: datagrams from an address other than the locked vehicle's, dropped
+            unread (udpin / udpbcast after discovery).
         heartbeats: HEARTBEATs received from the target vehicle.
         command_retries: COMMAND_LONG re-sends after a timeout.
         command_timeouts: commands given up without an acknowledgement.
@@ -162,9 +167,13 @@ class LinkCounters:
     received: int = 0
     bad_data: int = 0
     bad_signature: int = 0
+    replayed: int = 0
+    stale_stream: int = 0
+    reflected: int = 0
     unsigned_rejected: int = 0
     send_errors: int = 0
     foreign: int = 0
+    foreign_address: int = 0
     heartbeats: int = 0
     command_retries: int = 0
     command_timeouts: int = 0

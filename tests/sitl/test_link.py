@@ -88,7 +88,7 @@ def test_signing_rejects_unsigned_and_wrongly_signed_and_accepts_signed() -> Non
     out = s.receive(arm_frame(signed))
     assert s.autopilot.armed and out[0][2] & mavlink2.MAVLINK_IFLAG_SIGNED  # the reply is signed too
     replay = s.receive(arm_frame(Client(signing_key=KEY)))  # an old timestamp: replay protection
-    assert replay == [] and s.codec.counters.bad_signature == 2
+    assert replay == [] and s.codec.counters.bad_signature == 1 and s.codec.counters.stale_stream == 1
 
 
 def test_radio_status_may_come_unsigned() -> None:
