@@ -9,6 +9,18 @@ link health, command acknowledgements, the telemetry snapshot, then message list
 Discovery: the first HEARTBEAT whose ``autopilot`` is PX4 or ArduPilot and whose ``type`` is
 a vehicle (not a ground station, companion computer or peripheral) fixes the target system
 and component -- or only that of ``target_system`` / ``target_component`` when they were given.
+
+Peer lock: discovery also fixes the vehicle's source address (UDP). From then on the link talks
+to that one vehicle: a datagram from any other address is counted (``foreign_address``) and
+dropped before it is parsed (a flood costs one ``recvfrom`` per datagram), our frames go only to
+the locked address, and a message from another system on the vehicle's address is counted
+(``foreign``) and ignored -- so a change of autopilot type, a clock reset or a mode change is
+believed only from the locked vehicle. Each readable event reads at most ``READ_BATCH``
+datagrams, so a flood cannot hold the loop (and the setpoint stream) for long. Only while the
+link is DOWN (no heartbeat of the locked vehicle for the timeout: it restarted, or its bridge
+did, with a new source port) does a HEARTBEAT of the same system and component from a new
+address move the lock there (logged). Unsigned links are warned about once, at discovery: on
+them, whoever speaks first is the vehicle; with signing only the key holder can.
 """
 
 from __future__ import annotations
@@ -21,7 +33,7 @@ from typing import Any
 
 from companion.mission.link_commands import CommandChannel
 from companion.mission.link_events import EventHub
-from companion.mission.link_health import LinkMonitor
+from companion.mission.link_health import LinkMonitor, LinkStatus
 from companion.mission.mav_clock import VehicleClock, stamp_of
 from companion.mission.mav_codec import MavlinkCodec, mavlink2
 from companion.mission.mav_modes import autopilot_of
@@ -41,6 +53,7 @@ log = logging.getLogger("companion.mission.link")
 HEARTBEAT_PERIOD_S = 1.0
 TLOG_FLUSH_PERIOD_S = 1.0
 REOPEN_PERIOD_S = 1.0
+READ_BATCH = 64  # datagrams (or stream chunks) handled per readable event
 NOT_A_VEHICLE = frozenset({
     mavlink2.MAV_TYPE_GCS, mavlink2.MAV_TYPE_ONBOARD_CONTROLLER, mavlink2.MAV_TYPE_GIMBAL,
     mavlink2.MAV_TYPE_ADSB, mavlink2.MAV_TYPE_CAMERA, mavlink2.MAV_TYPE_ANTENNA_TRACKER})
@@ -69,6 +82,7 @@ class LinkIO:
         self.autopilot: Autopilot | None = None
         self._discovered: asyncio.Future[None] = self._loop.create_future()
         self._ignored_heartbeats = 0
+        self._locked_addr: tuple[str, int] | None = None
         self._state_waiters: list[asyncio.Future[None]] = []
         self._rates: dict[str, float] = {}
         self._listeners: dict[str, list[Callable[[Any], object]]] = {}
@@ -171,17 +185,40 @@ class LinkIO:
         if t is None:
             return
         try:
-            chunks = t.read()
+            chunks = t.read(READ_BATCH) if t.datagram else t.read()
         except TransportClosedError as exc:
             self._transport_lost(str(exc))
             return
         now = time.monotonic()
         for data, addr in chunks:
-            for msg in self._codec.decode(data, t.datagram):
+            locked = self._locked_addr
+            if locked is not None and addr is not None and addr != locked:
+                msgs = self._relock(data, addr) if self._monitor.status is LinkStatus.DOWN else None
+                if msgs is None:
+                    self.counters.foreign_address += 1  # not the vehicle: never answered
+                    continue
+            else:
+                msgs = self._codec.decode(data, t.datagram)
+            for msg in msgs:
                 try:
                     self._handle(msg, now, addr)
                 except Exception:  # one bad message must not stop the link
                     log.exception("%s: handling %s failed", self.url, msg.get_type())
+
+    def _relock(self, data: bytes, addr: tuple[str, int]) -> list[Any] | None:
+        """While the link is down: the messages of a datagram from a new address when it holds a
+        HEARTBEAT of the locked vehicle (the lock moves there), else None."""
+        msgs = self._codec.decode(data, True)
+        if not any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.target_system
+                   and m.get_srcComponent() == self.target_component and autopilot_of(m.autopilot) is not None
+                   for m in msgs):
+            return None
+        log.warning("%s: vehicle system %d component %d is back from a new address %s:%d (was %s)",
+                    self.url, self.target_system, self.target_component, addr[0], addr[1], self._locked_addr)
+        self._locked_addr = addr
+        if self._transport is not None:
+            self._transport.set_peer(addr)
+        return msgs
 
     def _handle(self, msg: Any, now: float, addr: tuple[str, int] | None) -> None:
         if self._tlog is not None:
@@ -190,13 +227,11 @@ class LinkIO:
         mtype = msg.get_type()
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype == "HEARTBEAT" and not self._discovered.done():
-            self._try_discover(msg, src, comp)
+            self._try_discover(msg, src, comp, addr)
         if src != self.target_system or self.target_system == 0:
             if self.target_system != 0:
                 self.counters.foreign += 1
             return
-        if addr is not None and self._transport is not None:
-            self._transport.set_peer(addr)
         self._dispatch(msg, mtype, comp, now)
 
     def _dispatch(self, msg: Any, mtype: str, comp: int, now: float) -> None:
@@ -224,7 +259,7 @@ class LinkIO:
             except Exception:
                 log.exception("%s: message listener %r failed on %s", self.url, cb, mtype)
 
-    def _try_discover(self, msg: Any, src: int, comp: int) -> None:
+    def _try_discover(self, msg: Any, src: int, comp: int, addr: tuple[str, int] | None) -> None:
         flavour = autopilot_of(msg.autopilot)
         pinned = self._pinned
         if flavour is None or msg.type in NOT_A_VEHICLE or (pinned is not None and (src, comp) != pinned):
@@ -232,8 +267,22 @@ class LinkIO:
             return
         self.target_system, self.target_component = src, comp
         self.autopilot = flavour
+        if addr is not None:
+            self._locked_addr = addr
+            if self._transport is not None:
+                self._transport.set_peer(addr)
         self._discovered.set_result(None)
-        log.info("%s: found %s vehicle, system %d component %d", self.url, flavour.value, src, comp)
+        where = f" at {addr[0]}:{addr[1]}" if addr is not None else ""
+        log.info("%s: found %s vehicle, system %d component %d%s; talking to it only",
+                 self.url, flavour.value, src, comp, where)
+        if not self._codec.signing:
+            log.warning("%s: MAVLink signing is off: anyone on this network could have answered first "
+                        "(give a signing key to fly signed)", self.url)
+
+    @property
+    def locked_address(self) -> tuple[str, int] | None:
+        """The vehicle's source address the link is locked to (datagram links, after discovery)."""
+        return self._locked_addr
 
     def _on_heartbeat(self, msg: Any, now: float) -> None:
         self.counters.heartbeats += 1

@@ -11,6 +11,9 @@ updates. Messages (duck-typed pymavlink objects) and the fields read:
   from BATTERY_STATUS.energy_consumed (hJ) when reported (>= 0), else V*I integrated over
   vehicle time (trapezoid, gaps capped at ``MAX_POWER_GAP_S``);
 * HOME_POSITION: home (local NED and altitude AMSL); STATUSTEXT: the latest text.
+
+A position, velocity, yaw or home that is not finite is not folded in (counted in
+``TelemetryTracker.non_finite``): the snapshot stays finite whatever arrives.
 """
 
 from __future__ import annotations
@@ -35,6 +38,7 @@ class TelemetryTracker:
         self._integrated_j = 0.0
         self._reported_j: float | None = None
         self._last_power: tuple[float, float] | None = None  # (vehicle s, W)
+        self.non_finite = 0  # messages dropped for a NaN / infinite field
         self._handlers: dict[str, Callable[[Any, float, float], None]] = {
             "HEARTBEAT": self._heartbeat, "LOCAL_POSITION_NED": self._local_position,
             "ATTITUDE": self._attitude, "EXTENDED_SYS_STATE": self._extended_sys_state,
@@ -82,12 +86,22 @@ class TelemetryTracker:
         ch["system_status"] = int(msg.system_status)
         ch["last_heartbeat_wall_s"] = wall_s
 
+    def _finite(self, *values: float) -> bool:
+        if all(math.isfinite(v) for v in values):
+            return True
+        self.non_finite += 1
+        return False
+
     def _local_position(self, msg: Any, _w: float, _v: float) -> None:
-        self._changes["position_ned_m"] = (float(msg.x), float(msg.y), float(msg.z))
-        self._changes["velocity_ned_m_s"] = (float(msg.vx), float(msg.vy), float(msg.vz))
+        pos = (float(msg.x), float(msg.y), float(msg.z))
+        vel = (float(msg.vx), float(msg.vy), float(msg.vz))
+        if self._finite(*pos, *vel):
+            self._changes["position_ned_m"] = pos
+            self._changes["velocity_ned_m_s"] = vel
 
     def _attitude(self, msg: Any, _w: float, _v: float) -> None:
-        self._changes["yaw_rad"] = float(msg.yaw)
+        if self._finite(float(msg.yaw)):
+            self._changes["yaw_rad"] = float(msg.yaw)
 
     def _extended_sys_state(self, msg: Any, _w: float, _v: float) -> None:
         state = int(msg.landed_state)
@@ -139,8 +153,9 @@ class TelemetryTracker:
             self._last_power = (vehicle_s, power_w)
 
     def _home_position(self, msg: Any, _w: float, _v: float) -> None:
-        self._changes.update(home_set=True, home_ned_m=(float(msg.x), float(msg.y), float(msg.z)),
-                             home_alt_amsl_m=msg.altitude * 1e-3)
+        home = (float(msg.x), float(msg.y), float(msg.z))
+        if self._finite(*home):
+            self._changes.update(home_set=True, home_ned_m=home, home_alt_amsl_m=msg.altitude * 1e-3)
 
     def _status_text(self, msg: Any, _w: float, _v: float) -> None:
         text = msg.text
