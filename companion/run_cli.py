@@ -8,7 +8,9 @@ autopilot at the pymavlink-style URL (``udpin:HOST:PORT``, ``udpout:HOST:PORT``,
 ``/dev/ttyUSB0,921600``), flies it and prints a summary; everything it writes is in the log
 folder (mission.jsonl, flight.tlog, detections.rec, checkpoint.npz, report.json, report.png).
 Exit status: 0 when the vehicle came home and landed (outcome completed, returned on reserve
-or stopped by the operator), 1 for any other outcome, 2 for a bad mission file or flag.
+or stopped by the operator), 1 for any other outcome, 2 for a bad mission file or flag, and for
+a connection that failed before the flight (refused, port in use, no such device, no vehicle
+answered): one line on stderr naming the URL and the cause.
 This is the flight path: it never imports training or simulation code.
 """
 
@@ -107,13 +109,17 @@ def fly(
     resume: bool = False,
     signing_key: Path | None = None,
 ) -> dict[str, Any]:
-    """Fly one mission to its end (asyncio.run); the report."""
+    """Fly one mission to its end (asyncio.run); the report. UsageError (one line) when the link could
+    not be opened or no vehicle answered."""
     from companion.mission.daemon import MissionDaemon
 
     isolated = assets.config.planner.isolate
     daemon = MissionDaemon(assets, None if isolated else planner, connection, log_dir, resume=resume,
                            signing_key_path=signing_key)
-    return asyncio.run(daemon.run())
+    report = asyncio.run(daemon.run())
+    if daemon.connection_error is not None:
+        raise UsageError(daemon.connection_error)
+    return report
 
 
 def run(args: argparse.Namespace) -> int:

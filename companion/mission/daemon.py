@@ -34,6 +34,7 @@ import numpy as np
 from companion.mission.checkpoint import check_fits, load_checkpoint
 from companion.mission.daemon_core import DaemonCore
 from companion.mission.link import MavlinkLink
+from companion.mission.mav_transport import LinkOpenError
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
 from companion.mission.state_machine import MissionOutcome
@@ -69,7 +70,13 @@ class MissionDaemon(DaemonCore):
     """One mission against one vehicle: startup, the flight, shutdown (see the module docstring).
 
     Args: as :class:`~companion.mission.daemon_core.DaemonCore`.
+
+    ``connection_error`` is set (one line naming the URL and the cause) when the flight never
+    began because the link could not be opened or no vehicle answered (``companion run`` exits 2).
     """
+
+    connection_error: str | None = None
+    _planner_starting: asyncio.Future[None] | None = None
 
     # ------------------------------------------------------------------ lifecycle
     async def run(self) -> dict[str, Any]:
@@ -92,6 +99,10 @@ class MissionDaemon(DaemonCore):
                 await flight
             if flight.cancelled() and self.sm.outcome is None:
                 self.sm.finish(MissionOutcome.FAILED, "forced stop (second SIGINT)", self.t)
+        except LinkOpenError as exc:  # no link or no vehicle: nothing flew, one line says why
+            self.connection_error = str(exc)
+            if self.sm.outcome is None:
+                self.sm.finish(MissionOutcome.FAILED, f"{type(exc).__name__}: {exc}", self.t)
         except Exception as exc:
             log.exception("mission failed")
             if self.sm.airborne:  # we were flying it: do not leave it to the offboard-loss failsafe alone
@@ -123,6 +134,7 @@ class MissionDaemon(DaemonCore):
             self.planner = PlannerWorker(c)
             self.planner_worker = self.planner
             starting = asyncio.ensure_future(asyncio.to_thread(self.planner.start))
+            self._planner_starting = starting  # awaited in _shutdown if startup fails before it is
         else:
             starting = None
         self.bridge = ZenohBridge(
@@ -189,6 +201,11 @@ class MissionDaemon(DaemonCore):
         self.write_checkpoint("final")
         self._write_report()
         if self.planner_worker is not None:
+            starting = self._planner_starting
+            if starting is not None and not starting.done():
+                self.planner_worker.abandon()
+            if starting is not None:
+                await asyncio.gather(starting, return_exceptions=True)  # its error, if any, is retrieved
             await asyncio.to_thread(self.planner_worker.close)
         self.executor.shutdown(wait=False, cancel_futures=True)
         self.io_executor.shutdown(wait=True)

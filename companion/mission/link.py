@@ -46,7 +46,7 @@ from companion.mission.link_io import LinkIO
 from companion.mission.mav_codec import MavlinkCodec, mavlink2
 from companion.mission.mav_modes import HOLD_MODE, OFFBOARD_MODE, mode_params
 from companion.mission.mav_tlog import TlogWriter
-from companion.mission.mav_transport import open_transport, parse_url
+from companion.mission.mav_transport import DiscoveryTimeoutError, open_transport, parse_url
 from companion.mission.mav_types import Autopilot, LinkCounters, LinkEvent, VehicleState
 from companion.signing import load_signing_key
 
@@ -180,8 +180,8 @@ class MavlinkLink(LinkIO):
     async def wait_vehicle(self, timeout_s: float) -> None:
         """Wait (wall s) for the first HEARTBEAT of an autopilot; sets autopilot and target ids.
 
-        Raises TimeoutError naming the URL and what did arrive (bad frames, other senders...),
-        ConnectionError when the link is closed.
+        Raises DiscoveryTimeoutError (a TimeoutError and a LinkOpenError) naming the URL and what
+        did arrive (bad frames, other senders...), ConnectionError when the link is closed.
         """
         if self._discovered.done():
             self._discovered.result()  # ConnectionError once the link is closed
@@ -190,7 +190,7 @@ class MavlinkLink(LinkIO):
             await asyncio.wait_for(asyncio.shield(self._discovered), timeout_s)
         except TimeoutError:
             c = self.counters
-            raise TimeoutError(
+            raise DiscoveryTimeoutError(
                 f"no autopilot HEARTBEAT on {self.url} within {timeout_s:g} s (received {c.received} "
                 f"messages, {c.bad_data} bad frames, {c.bad_signature} bad signatures, "
                 f"{c.unsigned_rejected} unsigned rejected, {self._ignored_heartbeats} heartbeats of "

@@ -48,6 +48,17 @@ class LinkOpenError(ConnectionError):
     """A well-formed URL that could not be opened (port in use, no such device, refused...)."""
 
 
+class DiscoveryTimeoutError(LinkOpenError, TimeoutError):
+    """The link opened, but no autopilot's HEARTBEAT arrived in time (the message says what did)."""
+
+
+def os_reason(exc: OSError) -> str:
+    """The OS's words for an error ("Connection refused"), without asyncio's wrapping."""
+    if exc.errno:
+        return os.strerror(exc.errno)
+    return str(exc.strerror or exc)
+
+
 @dataclass(frozen=True)
 class LinkUrl:
     """A parsed connection URL.
@@ -164,8 +175,8 @@ class UdpTransport:
                 sock.bind(("0.0.0.0", 0))
         except OSError as exc:
             sock.close()
-            raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot bind "
-                                f"({exc.strerror or exc})") from None
+            raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot bind {addr[0]}:{addr[1]} "
+                                f"({os_reason(exc)})") from None
         sock.setblocking(False)
         return cls(url, sock, None if url.kind == "udpin" else addr)
 
@@ -243,7 +254,7 @@ class StreamTransport:
             await asyncio.wait_for(asyncio.get_running_loop().sock_connect(sock, addr), timeout_s)
         except (OSError, TimeoutError) as exc:
             sock.close()
-            why = "timed out" if isinstance(exc, TimeoutError) else (exc.strerror or str(exc))
+            why = "timed out" if isinstance(exc, TimeoutError) else os_reason(exc)
             raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot connect ({why})") from None
         sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
         return cls(url, sock.fileno(), sock)
@@ -254,7 +265,7 @@ class StreamTransport:
             fd = os.open(url.device, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         except OSError as exc:
             raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot open {url.device} "
-                                f"({exc.strerror or exc})") from None
+                                f"({os_reason(exc)})") from None
         try:
             configure_serial(fd, url.baud)
         except (OSError, termios.error) as exc:

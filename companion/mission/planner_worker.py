@@ -18,6 +18,8 @@ from __future__ import annotations
 import contextlib
 import multiprocessing
 import signal
+import threading
+import time
 from multiprocessing.connection import Connection
 from typing import Any
 
@@ -85,28 +87,40 @@ class PlannerWorker:
         self.name = config.planner.name
         self._conn: Connection | None = None
         self._proc: Any = None
+        self._abandoned = threading.Event()
 
     def start(self, timeout_s: float = 120.0) -> None:
-        """Start the process and wait until its planner is ready (PlannerWorkerError otherwise)."""
+        """Start the process and wait until its planner is ready (PlannerWorkerError otherwise, also
+        when :meth:`abandon` is called meanwhile from another thread)."""
         mp = multiprocessing.get_context("spawn")
         parent, child = mp.Pipe()
         self._proc = mp.Process(target=_worker_main, args=(child, self.config), name="planner", daemon=True)
         self._proc.start()
         child.close()
         self._conn = parent
-        if not parent.poll(timeout_s):
-            self.close()
-            raise PlannerWorkerError(f"planner worker not ready within {timeout_s:g} s")
+        deadline = time.monotonic() + timeout_s
+        while not parent.poll(0.05):
+            if self._abandoned.is_set():
+                self.close()
+                raise PlannerWorkerError("planner worker start abandoned (the mission ended first)")
+            if time.monotonic() >= deadline:
+                self.close()
+                raise PlannerWorkerError(f"planner worker not ready within {timeout_s:g} s")
         kind, value = self._recv()
         if kind != "ready":
             self.close()
             raise PlannerWorkerError(f"planner worker failed to start: {value}")
 
+    def abandon(self) -> None:
+        """Make a :meth:`start` running in another thread give up soon (thread-safe)."""
+        self._abandoned.set()
+
     def reset(self, seed: int | None = None) -> None:
         """Nothing to do: the worker's planner was reset with the mission's seed at start."""
 
     def _recv(self) -> tuple[str, Any]:
-        assert self._conn is not None
+        if self._conn is None:
+            raise PlannerWorkerError("planner worker is not running")
         try:
             kind, value = self._conn.recv()
         except (EOFError, OSError) as exc:
