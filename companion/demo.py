@@ -11,6 +11,9 @@
 
 Everything goes to ``--out`` (default out/demo): world.npz, mission.yaml, sitl.log and the
 mission's log folder (report.json, report.png, mission.jsonl, flight.tlog, ...).
+
+The MAVLink link is signed (MAVLink 2 signing): a fresh key per demo in ``mavlink.key`` (mode
+0600), given to the stub and to the daemon; ``--unsigned`` flies without it.
 """
 
 from __future__ import annotations
@@ -49,6 +52,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planner", default=None, help="planner name (default: the mission's, ours-lstm)")
     parser.add_argument(
         "--budget-j", type=float, default=None, help="energy budget, J (default: the mission's)"
+    )
+    parser.add_argument(
+        "--unsigned", action="store_true", help="fly the MAVLink link unsigned (default: signed, a fresh key)"
     )
     parser.add_argument(
         "--mission",
@@ -114,13 +120,26 @@ def _write_mission(args: argparse.Namespace, zenoh_port: int) -> tuple[Path, dic
     return path, mission
 
 
+def _write_signing_key(out: Path) -> Path:
+    """A fresh 32-byte MAVLink signing key, as 64 hex digits in out/mavlink.key (readable by us only)."""
+    path = out / "mavlink.key"
+    with contextlib.suppress(FileNotFoundError):
+        path.unlink()
+    fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+    with os.fdopen(fd, "w") as fh:
+        fh.write(os.urandom(32).hex() + "\n")
+    return path
+
+
 def _start_sitl(
-    args: argparse.Namespace, mav_port: int, zenoh_port: int, log_path: Path
+    args: argparse.Namespace, mav_port: int, zenoh_port: int, log_path: Path, signing_key: Path | None = None
 ) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "sitl_stub", "--mavlink", f"udpout:127.0.0.1:{mav_port}",
            "--autopilot", "px4", "--speedup", f"{args.speedup:g}", "--world", str(args.out / "world.npz"),
            "--zenoh-connect", f"tcp/127.0.0.1:{zenoh_port}", "--seed", str(args.seed),
            "--status-interval-s", "5", "--sensor-config", str(args.out / "sensor.yaml")]
+    if signing_key is not None:
+        cmd += ["--signing-key", str(signing_key)]
     with open(log_path, "wb") as log:
         log.write((" ".join(cmd) + "\n").encode())
         log.flush()
@@ -163,10 +182,11 @@ def run(args: argparse.Namespace) -> int:
         f"{assets.grid.size_m[1]:.0f} m area; SITL at {args.speedup:g}x; planner "
         f"{assets.config.planner.name}; budget {assets.config.energy.budget_j:.0f} J"
     )
-    sitl = _start_sitl(args, mav_port, zenoh_port, out / "sitl.log")
+    key = None if args.unsigned else _write_signing_key(out)
+    sitl = _start_sitl(args, mav_port, zenoh_port, out / "sitl.log", key)
     t0 = time.monotonic()
     try:
-        report = fly(assets, planner, f"udpin:127.0.0.1:{mav_port}", assets.config.log_dir)
+        report = fly(assets, planner, f"udpin:127.0.0.1:{mav_port}", assets.config.log_dir, signing_key=key)
     finally:
         _stop(sitl)
     for line in summary_lines(report) + _ground_truth_lines(report, world):

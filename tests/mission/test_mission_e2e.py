@@ -272,6 +272,6 @@ def test_discovery_timeout_is_a_failed_mission_with_a_report(tmp_path: Path) -> 
         text=True,
         timeout=120,
     )
-    assert proc.returncode == 1
+    assert proc.returncode == 2 and proc.stderr.count("\n") == 1  # a connection failure: one line, exit 2
     report = json.loads((tmp_path / "run" / "report.json").read_text())
     assert report["outcome"] == "failed" and "no autopilot HEARTBEAT" in report["reason"]
