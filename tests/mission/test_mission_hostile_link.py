@@ -122,3 +122,6 @@ def test_a_flooding_spoofer_changes_nothing(rig: MissionRig) -> None:
     assert report["mission"]["autopilot"] == "px4"
     for said in ("autopilot changed", "clock went back", "switched to", "taken_over"):
         assert said not in out, said
+    print(f"flood: {flood.sent} datagrams sent, {link['foreign_address']} dropped unread by the daemon, "
+          f"{flood.received} daemon datagrams reached the spoofer; largest setpoint gap "
+          f"{report['setpoints']['max_gap_s'] * 1e3:.0f} ms (vehicle time)")
