@@ -116,10 +116,11 @@ def test_a_flooding_spoofer_changes_nothing(rig: MissionRig) -> None:
     assert not status.armed and status.landed_state == 1 and status.failsafe == "none"
     link = report["link"]
     assert flood.sent > 5_000
-    assert link["foreign_address"] > 0.9 * flood.sent  # (the kernel may drop a few under load)
+    assert link["foreign_address"] > 0.5 * flood.sent  # (rest: kernel drops, or after it left)
     assert flood.received == 0  # 0 of the daemon's datagrams went to the spoofer
     assert link["vehicle_reboots"] == 0 and link["foreign"] == 0  # 0 spoofed frames followed
     assert report["mission"]["autopilot"] == "px4"
+    assert out.count("MAVLink signing is off") == 1  # warned once, at discovery
     for said in ("autopilot changed", "clock went back", "switched to", "taken_over"):
         assert said not in out, said
     print(f"flood: {flood.sent} datagrams sent, {link['foreign_address']} dropped unread by the daemon, "
