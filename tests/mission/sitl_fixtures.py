@@ -66,8 +66,14 @@ class MissionRig:
         mission: dict[str, Any] | None = None,
         sitl: dict[str, Any] | None = None,
         relay: bool = False,
+        signing_key: bytes | None = None,
     ) -> None:
         self.folder = folder
+        self.signing_key = signing_key  # MAVLink 2 signing: the stub gets it, run_daemon passes its file
+        self.key_path: Path | None = None
+        if signing_key is not None:
+            self.key_path = folder / "mavlink.key"
+            self.key_path.write_text(signing_key.hex())
         self.mav_port = free_port(socket.SOCK_DGRAM)  # the daemon listens here
         self.relay = UdpRelay(self.mav_port) if relay else None
         vehicle_sends_to = self.relay.vehicle_port if self.relay is not None else self.mav_port
@@ -103,7 +109,7 @@ class MissionRig:
         self.proc: subprocess.Popen[str] | None = None
 
     def _new_server(self) -> SitlServer:
-        server = RealtimeSitlServer(self.config, self.world)
+        server = RealtimeSitlServer(self.config, self.world, signing_key=self.signing_key)
         receive = server.sim.receive
 
         parser = mavlink2.MAVLink(None)
@@ -146,6 +152,7 @@ class MissionRig:
             f"udpin:127.0.0.1:{self.mav_port}",
             "--config",
             str(self.mission_path),
+            *(["--signing-key", str(self.key_path)] if self.key_path is not None else []),
             *extra,
         ]
 

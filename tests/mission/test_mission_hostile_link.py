@@ -11,6 +11,7 @@ signing is what closes that). The mission must fly as if the flood were not ther
 from __future__ import annotations
 
 import json
+import os
 import random
 import socket
 import threading
@@ -98,9 +99,9 @@ class Flood:
         self.sock.close()
 
 
-@pytest.fixture
-def rig(tmp_path: Path) -> Iterator[MissionRig]:
-    with MissionRig(tmp_path) as r:
+@pytest.fixture(params=["unsigned", "signed"])
+def rig(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[MissionRig]:
+    with MissionRig(tmp_path, signing_key=os.urandom(32) if request.param == "signed" else None) as r:
         yield r
 
 
@@ -120,9 +121,12 @@ def test_a_flooding_spoofer_changes_nothing(rig: MissionRig) -> None:
     assert flood.received == 0  # 0 of the daemon's datagrams went to the spoofer
     assert link["vehicle_reboots"] == 0 and link["foreign"] == 0  # 0 spoofed frames followed
     assert report["mission"]["autopilot"] == "px4"
-    assert out.count("MAVLink signing is off") == 1  # warned once, at discovery
+    assert out.count("MAVLink signing is off") == (0 if rig.signing_key else 1)  # warned once, at discovery
     for said in ("autopilot changed", "clock went back", "switched to", "taken_over"):
         assert said not in out, said
-    print(f"flood: {flood.sent} datagrams sent, {link['foreign_address']} dropped unread by the daemon, "
+    if rig.signing_key is not None:
+        assert status.link["bad_signature"] + status.link["unsigned_rejected"] == 0  # the daemon's all pass
+    kind = "signed" if rig.signing_key else "unsigned"
+    print(f"flood ({kind}): {flood.sent} datagrams sent, {link['foreign_address']} dropped unread, "
           f"{flood.received} daemon datagrams reached the spoofer; largest setpoint gap "
           f"{report['setpoints']['max_gap_s'] * 1e3:.0f} ms (vehicle time)")
