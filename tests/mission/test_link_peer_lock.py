@@ -108,3 +108,47 @@ def test_non_finite_telemetry_from_the_vehicle_is_not_folded_in() -> None:
     tracker.update(mavlink2.MAVLink_attitude_message(3, 0, 0, nan, 0, 0, 0), 0.0, 0.0)
     assert tracker.state.position_ned_m == (1.0, 2.0, 3.0) and tracker.state.yaw_rad == 0.0
     assert tracker.non_finite == 2
+
+
+async def _replay_while_down(tmp_key: str) -> None:
+    from pathlib import Path
+
+    key = bytes.fromhex(Path(tmp_key).read_text())
+    port = free_port()
+    link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", heartbeat_timeout_s=0.5,
+                                  signing_key_path=Path(tmp_key))
+    vehicle = MavlinkCodec(1, 1, LinkCounters(), key)
+    first, attacker, restarted = _sock(), _sock(), _sock()
+    try:
+        hb = mavlink2.MAVLink_heartbeat_message(2, 12, 129, PX4_OFFBOARD, 4, 3)
+        recorded = [vehicle.encode(hb) for _ in range(30)]
+        first.sendto(recorded[0], ("127.0.0.1", port))
+        await link.wait_vehicle(3.0)
+        for frame in recorded[1:]:  # all of them reached the daemon (and the attacker's recorder)
+            first.sendto(frame, ("127.0.0.1", port))
+            await asyncio.sleep(0.005)
+        await _until(lambda: not link.connected, 3.0)  # the vehicle went quiet: the lock may move now
+        for frame in recorded:  # ... but replayed signed heartbeats from elsewhere do not move it
+            attacker.sendto(frame, ("127.0.0.1", port))
+        await _until(lambda: link.counters.replayed == 30, 3.0)
+        assert link.locked_address == first.getsockname() and not link.connected
+        assert link.counters.received == 30
+        restarted.sendto(vehicle.encode(hb), ("127.0.0.1", port))  # the vehicle itself, from a new port
+        await _until(lambda: link.connected, 3.0)
+        assert link.locked_address == restarted.getsockname()
+        link.send_setpoint((0, 0, -5), (0, 0, 0), (0, 0, 0), 0.0)
+        await asyncio.sleep(0.2)
+        assert _drain(attacker) == 0 and _drain(restarted) >= 1
+    finally:
+        await link.close()
+        for s in (first, attacker, restarted):
+            s.close()
+
+
+def test_replayed_signed_heartbeats_cannot_move_the_lock_while_the_link_is_down(tmp_path: object) -> None:
+    import os
+    from pathlib import Path
+
+    key_file = Path(str(tmp_path)) / "k.key"
+    key_file.write_text(os.urandom(32).hex())
+    asyncio.run(_replay_while_down(str(key_file)))
