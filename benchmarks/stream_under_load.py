@@ -15,7 +15,10 @@ Phases (same run): the baseline without a flood, unsigned; the flood, unsigned; 
 MAVLink 2 signing on (a fresh key for the stub and the daemon). Reported per phase: setpoints the
 vehicle accepted, the largest gap between two of them in vehicle time (the figure PX4's 1 s
 offboard-loss timeout acts on; the goal is <= 100 ms), its p99, the daemon's own largest gap, the
-flood's achieved rate and what the daemon counted as foreign_address (dropped unread).
+flood's achieved rate, what the daemon counted as foreign_address (dropped unread), and the
+longest freeze of the machine itself over the phase (a realtime-priority probe process sleeping
+2 ms at a time: on a shared virtual machine every process can stand still for tens of ms,
+flood or not).
 """
 
 from __future__ import annotations
@@ -96,9 +99,24 @@ def _flood(port: int, rate: float, seconds: float) -> dict[str, Any]:
     return {"sent": sent, "rate_per_s": sent / (time.monotonic() - t0)}
 
 
+def _probe(seconds: float) -> dict[str, Any]:
+    with contextlib.suppress(OSError, AttributeError):
+        os.sched_setscheduler(0, os.SCHED_RR, os.sched_param(REALTIME_PRIORITY))
+    worst, t0 = 0.0, time.perf_counter()
+    last = t0
+    while last - t0 < seconds:
+        time.sleep(0.002)
+        now = time.perf_counter()
+        worst = max(worst, now - last - 0.002)
+        last = now
+    return {"worst_freeze_s": worst}
+
+
 def _child(argv: list[str]) -> int:
     kind, port, seconds = argv[0], int(argv[1]), float(argv[2])
-    if kind == "daemon":
+    if kind == "probe":
+        out = _probe(seconds)
+    elif kind == "daemon":
         out = asyncio.run(_daemon(port, seconds, argv[3] if len(argv) > 3 else None))
     else:
         out = _flood(port, float(argv[3]), seconds)
@@ -148,20 +166,23 @@ def _phase(seconds: float, rate: float, speedup: float, signed: bool) -> dict[st
                f"{stream_wall_s:g}", *([str(key_path)] if key_path else [])]
         server.start()
         daemon = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
-        flood = None
+        flood = probe = None
         try:
             deadline = time.monotonic() + 60.0
             while not arrivals and time.monotonic() < deadline and daemon.poll() is None:
                 time.sleep(0.02)
             flood_from = len(arrivals)
+            probe = subprocess.Popen([sys.executable, "-m", "benchmarks.stream_under_load", "--child",
+                                      "probe", "0", f"{stream_wall_s:g}"], stdout=subprocess.PIPE, text=True)
             if rate > 0:
                 flood = subprocess.Popen([sys.executable, "-m", "benchmarks.stream_under_load", "--child",
                                           "flood", str(port), f"{stream_wall_s:g}", f"{rate:g}"],
                                          stdout=subprocess.PIPE, text=True)
             d_out, _ = daemon.communicate(timeout=stream_wall_s + 90)
             f_out = flood.communicate(timeout=60)[0] if flood is not None else "{}"
+            p_out = probe.communicate(timeout=60)[0]
         finally:
-            for p in (daemon, flood):
+            for p in (daemon, flood, probe):
                 if p is not None and p.poll() is None:
                     p.kill()
                     p.wait()
@@ -174,7 +195,8 @@ def _phase(seconds: float, rate: float, speedup: float, signed: bool) -> dict[st
             "setpoints_at_vehicle": int(times.size), "vehicle_max_gap_ms": float(np.max(gaps_ms)),
             "vehicle_p99_gap_ms": float(np.percentile(gaps_ms, 99)),
             "daemon_max_gap_ms": 1e3 * float(d["max_gap_s"]), "daemon_overruns": d["overruns"],
-            "foreign_address": d["link"].get("foreign_address", -1), "stub_slips": server.clock.slips}
+            "foreign_address": d["link"].get("foreign_address", -1), "stub_slips": server.clock.slips,
+            "machine_freeze_ms": 1e3 * json.loads(p_out.strip().splitlines()[-1])["worst_freeze_s"]}
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -193,12 +215,12 @@ def main(argv: list[str] | None = None) -> int:
               f"flood {args.rate:g}/s, signed": _phase(args.seconds, args.rate, args.speedup, True)}
     print(f"setpoint stream at 50 Hz under a flood into the daemon's port; SITL x{args.speedup:g}; "
           f"{args.seconds:g} vehicle s per phase")
-    cols = ("flood/s", "setpoints", "max gap ms", "p99 ms", "daemon max", "dropped")
+    cols = ("flood/s", "setpoints", "max gap ms", "p99 ms", "daemon max", "dropped", "freeze ms")
     print(f"{'phase':<30} " + " ".join(f"{c:>10}" for c in cols))
     for name, r in phases.items():
         print(f"{name:<30} {r['flood_rate_per_s']:>10.0f} {r['setpoints_at_vehicle']:>10d} "
               f"{r['vehicle_max_gap_ms']:>10.1f} {r['vehicle_p99_gap_ms']:>10.1f} "
-              f"{r['daemon_max_gap_ms']:>10.1f} {r['foreign_address']:>10d}")
+              f"{r['daemon_max_gap_ms']:>10.1f} {r['foreign_address']:>10d} {r['machine_freeze_ms']:>10.1f}")
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
         result = {"speedup": args.speedup, "rate": args.rate, "phases": phases}
