@@ -22,6 +22,16 @@ Wire format, version 1 (all little-endian; ``str`` = u8 length + UTF-8 bytes)::
                     cov_nn f64, cov_ne f64, cov_ee f64 (m^2)
 
 Decoding validates everything and raises :class:`DetectionDecodeError` naming the field.
+Physical values must also lie in these ranges, whatever the mission (a value outside raises
+:class:`DetectionRangeError`, a DetectionDecodeError that says "out of range"):
+
+* ``capture_t``: ``|t| <= MAX_ABS_TIME_S`` (about 300 years);
+* ``pose`` north, east, down and object positions: ``|x| <= MAX_ABS_POSITION_M`` (10,000 km);
+* ``yaw``: ``|yaw| <= 2 pi`` (both (-pi, pi] and [0, 2 pi) conventions);
+* ``altitude``: ``MIN_ALTITUDE_M <= h <= MAX_ALTITUDE_M``;
+* object covariances: entries ``<= MAX_COVARIANCE_M2``.
+
+The receiver narrows these to its sensor model (``companion.mission.detections_intake``).
 The Zenoh key expression is ``uav/<vehicle_id>/detections`` (:func:`detections_key`).
 """
 
@@ -45,6 +55,11 @@ _HEAD = struct.Struct("<4sHH")
 _BODY = struct.Struct("<Id4ddIIddd")
 _OBJ = struct.Struct("<6d")
 MAX_CELLS = 1 << 20
+MAX_ABS_TIME_S = 1e10
+MAX_ABS_POSITION_M = 1e7
+MAX_ABS_YAW_RAD = 2 * math.pi
+MIN_ALTITUDE_M, MAX_ALTITUDE_M = -1e4, 1e5
+MAX_COVARIANCE_M2 = 1e14
 
 IntArray = npt.NDArray[np.int64]
 FloatArray = npt.NDArray[np.float64]
@@ -58,6 +73,10 @@ class DetectionDecodeError(ValueError):
         super().__init__(f"detection message field {field}: {reason}")
         self.field = field
         self.reason = reason
+
+
+class DetectionRangeError(DetectionDecodeError):
+    """A finite physical value outside its stated range (see the module docstring)."""
 
 
 def detections_key(vehicle_id: str) -> str:
@@ -74,6 +93,12 @@ def _check_id(name: str, value: str) -> None:
 def _check_finite(name: str, value: float) -> None:
     if not (isinstance(value, int | float) and math.isfinite(value)):
         raise DetectionDecodeError(name, f"{value!r} is not a finite number")
+
+
+def _check_range(name: str, value: float, lo: float, hi: float) -> None:
+    _check_finite(name, value)
+    if not lo <= value <= hi:
+        raise DetectionRangeError(name, f"{value!r} is out of range [{lo:g}, {hi:g}]")
 
 
 @dataclass(frozen=True)
@@ -98,10 +123,10 @@ class ObjectDetection:
         if not 0 < self.score <= 1:
             raise DetectionDecodeError("objects.score", f"{self.score!r} is not in (0, 1]")
         for v in self.position_ne_m:
-            _check_finite("objects.position_ne_m", v)
+            _check_range("objects.position_ne_m", v, -MAX_ABS_POSITION_M, MAX_ABS_POSITION_M)
         (nn, ne), (en, ee) = self.cov_ne_m2
         for v in (nn, ne, en, ee):
-            _check_finite("objects.cov_ne_m2", v)
+            _check_range("objects.cov_ne_m2", v, -MAX_COVARIANCE_M2, MAX_COVARIANCE_M2)
         if ne != en or nn < 0 or ee < 0 or nn * ee - ne * ne < -1e-12:
             raise DetectionDecodeError("objects.cov_ne_m2", f"{self.cov_ne_m2!r} is not symmetric PSD")
 
@@ -141,12 +166,13 @@ class DetectionMessage:
         _check_id("camera_id", self.camera_id)
         if not (isinstance(self.seq, int) and 0 <= self.seq < 2**32):
             raise DetectionDecodeError("seq", f"{self.seq!r} is not a uint32")
-        for name in ("capture_time_s", "yaw_rad", "altitude_m"):
-            _check_finite(name, getattr(self, name))
+        _check_range("capture_time_s", self.capture_time_s, -MAX_ABS_TIME_S, MAX_ABS_TIME_S)
+        _check_range("yaw_rad", self.yaw_rad, -MAX_ABS_YAW_RAD, MAX_ABS_YAW_RAD)
+        _check_range("altitude_m", self.altitude_m, MIN_ALTITUDE_M, MAX_ALTITUDE_M)
         if len(self.pose_ned_m) != 3:
             raise DetectionDecodeError("pose_ned_m", f"{self.pose_ned_m!r} is not (north, east, down)")
         for v in self.pose_ned_m:
-            _check_finite("pose_ned_m", v)
+            _check_range("pose_ned_m", v, -MAX_ABS_POSITION_M, MAX_ABS_POSITION_M)
         object.__setattr__(self, "cells", self._checked_cells())
         object.__setattr__(self, "z", self._checked_z())
         object.__setattr__(self, "error_rate", self._checked_error_rate())

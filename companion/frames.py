@@ -27,6 +27,7 @@ import numpy as np
 import numpy.typing as npt
 
 EARTH_RADIUS_M = 6_378_137.0
+_FAR_CELL = float(2**62)  # cell index of positions beyond int64 (exactly representable in float64)
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -65,10 +66,16 @@ class GridSpec:
         return self.shape[0] * self.shape[1]
 
     def cell_of(self, ne_m: npt.ArrayLike) -> IntArray:
-        """Cell indices (..., 2) of positions (..., 2) given as (north, east) metres."""
+        """Cell indices (..., 2) of positions (..., 2) given as (north, east) metres.
+
+        Positions too far away for int64 (huge, infinite) map to +-2**62 and NaN to -2**62:
+        cells far outside any grid, without a warning."""
         p = np.asarray(ne_m, dtype=np.float64)
         origin = np.asarray(self.origin_ne_m, dtype=np.float64)
-        return np.floor((p - origin) / self.cell_m).astype(np.int64)
+        with np.errstate(over="ignore", invalid="ignore"):
+            q = np.floor((p - origin) / self.cell_m)
+        q = np.nan_to_num(q, nan=-_FAR_CELL, posinf=_FAR_CELL, neginf=-_FAR_CELL)
+        return np.clip(q, -_FAR_CELL, _FAR_CELL).astype(np.int64)
 
     def center_of(self, cells: npt.ArrayLike) -> FloatArray:
         """(north, east) metres (..., 2) of the centres of cells (..., 2)."""

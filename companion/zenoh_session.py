@@ -12,6 +12,15 @@ Pitfalls this module guards against (see the project's Zenoh notes):
   :func:`wait_for_peers` tells whether anybody is actually connected;
 * a process that exits with a session still open can hang at exit: use the session as a
   context manager (``with open_session(...) as s:``) or close it in ``finally``.
+
+Security (:class:`ZenohSecurity`): mutual TLS plus an access-control list, default deny.
+Every peer holds the CA certificate, its own certificate and key (``companion keys``); a peer
+without a certificate from that CA never links (``tls/`` endpoints only). The ACL then names
+linked peers by their certificate's common name: a grant allows some message kinds (``put``,
+``declare_subscriber``) on some key expressions, in one direction (``ingress`` = the named
+peer sends to us, ``egress`` = we send to it). Everything not granted is dropped silently by
+Zenoh, before any callback runs. :func:`daemon_grants`, :func:`camera_grants` and
+:func:`ground_grants` are the three roles' lists.
 """
 
 from __future__ import annotations
@@ -20,6 +29,7 @@ import json
 import time
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 LOCATOR_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws", "unixsock-stream")
@@ -84,8 +94,156 @@ class ZenohEndpoints:
             )
 
 
-def session_config(endpoints: ZenohEndpoints) -> Any:
-    """The zenoh.Config for endpoints: mode, listen/connect, multicast and gossip scouting off."""
+class SecurityFileError(ValueError):
+    """A TLS file that is missing, unreadable or not what it should be; the message names it."""
+
+
+TLS_FILE_KINDS = {"ca_certificate": "certificate", "certificate": "certificate", "private_key": "private key"}
+
+
+def check_tls_file(name: str, path: Path) -> Path:
+    """Return path if it is a readable PEM file of the kind name says (SecurityFileError naming both)."""
+    kind = TLS_FILE_KINDS[name]
+    try:
+        data = Path(path).read_bytes()
+    except FileNotFoundError:
+        raise SecurityFileError(f"{name} {path}: no such file") from None
+    except OSError as exc:
+        raise SecurityFileError(f"{name} {path}: cannot be read ({exc.strerror or exc})") from None
+    marker = b"PRIVATE KEY-----" if kind == "private key" else b"-----BEGIN CERTIFICATE-----"
+    if marker not in data:
+        raise SecurityFileError(f"{name} {path}: not a PEM {kind}")
+    return Path(path)
+
+
+@dataclass(frozen=True)
+class TlsFiles:
+    """One peer's mutual-TLS files (PEM), each checked readable and of the right kind.
+
+    Attributes:
+        ca_certificate: the CA that signs every peer of the network.
+        certificate / private_key: this peer's own certificate (its CN is its ACL identity) and key.
+    """
+
+    ca_certificate: Path
+    certificate: Path
+    private_key: Path
+
+    def __post_init__(self) -> None:
+        for name in TLS_FILE_KINDS:
+            object.__setattr__(self, name, check_tls_file(name, getattr(self, name)))
+
+    def json(self) -> dict[str, Any]:
+        """The ``transport/link/tls`` section: same certificate to listen and to connect, mTLS on."""
+        files = (self.ca_certificate, self.certificate, self.private_key)
+        ca, cert, key = (str(Path(p).resolve()) for p in files)
+        return {
+            "root_ca_certificate": ca,
+            "listen_certificate": cert,
+            "listen_private_key": key,
+            "connect_certificate": cert,
+            "connect_private_key": key,
+            "enable_mtls": True,
+            "verify_name_on_connect": True,
+        }
+
+
+ACL_MESSAGES = ("put", "delete", "declare_subscriber", "query", "declare_queryable", "reply",
+                "liveliness_token", "declare_liveliness_subscriber", "liveliness_query")
+ACL_FLOWS = ("ingress", "egress")
+
+
+@dataclass(frozen=True)
+class AclGrant:
+    """Allow messages on key_exprs in flow with the peers whose certificate CN is in common_names.
+
+    ``ingress``: those peers send them to us; ``egress``: we send them to those peers.
+    """
+
+    messages: tuple[str, ...]
+    flow: str
+    key_exprs: tuple[str, ...]
+    common_names: tuple[str, ...]
+
+    def __post_init__(self) -> None:
+        for m in self.messages:
+            if m not in ACL_MESSAGES:
+                raise ValueError(f"ACL message {m!r} is not one of {ACL_MESSAGES}")
+        if self.flow not in ACL_FLOWS:
+            raise ValueError(f"ACL flow {self.flow!r} is not one of {ACL_FLOWS}")
+        if not self.messages or not self.key_exprs:
+            raise ValueError("an ACL grant needs at least one message kind and one key expression")
+        for cn in self.common_names:
+            if not (isinstance(cn, str) and cn and cn.strip() == cn):
+                raise ValueError(f"ACL common name {cn!r} must be a non-empty string without outer spaces")
+
+
+@dataclass(frozen=True)
+class ZenohSecurity:
+    """Mutual TLS with these files and an ACL of these grants (default deny: nothing else passes)."""
+
+    tls: TlsFiles
+    grants: tuple[AclGrant, ...]
+
+    def acl_json(self) -> dict[str, Any]:
+        """The ``access_control`` section (one rule, subject and policy per grant)."""
+        rules, subjects, policies = [], [], []
+        for k, g in enumerate(g for g in self.grants if g.common_names):
+            rules.append({"id": f"r{k}", "permission": "allow", "flows": [g.flow],
+                          "messages": list(g.messages), "key_exprs": list(g.key_exprs)})
+            subjects.append({"id": f"s{k}", "cert_common_names": list(g.common_names)})
+            policies.append({"rules": [f"r{k}"], "subjects": [f"s{k}"]})
+        return {"enabled": True, "default_permission": "deny", "rules": rules, "subjects": subjects,
+                "policies": policies}
+
+
+def daemon_grants(
+    detections_key: str, status_key: str, camera_cns: Sequence[str], ground_cns: Sequence[str]
+) -> tuple[AclGrant, ...]:
+    """The daemon: detections only from the cameras, status only to the ground stations."""
+    cams, grounds = tuple(camera_cns), tuple(ground_cns)
+    return (
+        AclGrant(("put",), "ingress", (detections_key,), cams),
+        AclGrant(("declare_subscriber",), "egress", (detections_key,), cams),
+        AclGrant(("put",), "egress", (status_key,), grounds),
+        AclGrant(("declare_subscriber",), "ingress", (status_key,), grounds),
+    )
+
+
+def camera_grants(detections_key: str, subscriber_cns: Sequence[str]) -> tuple[AclGrant, ...]:
+    """The camera: puts its detections to the named subscribers (daemon, ground); takes nothing in."""
+    subs = tuple(subscriber_cns)
+    return (
+        AclGrant(("put",), "egress", (detections_key,), subs),
+        AclGrant(("declare_subscriber",), "ingress", (detections_key,), subs),
+    )
+
+
+def ground_grants(
+    detections_key: str, status_key: str, daemon_cns: Sequence[str], camera_cns: Sequence[str]
+) -> tuple[AclGrant, ...]:
+    """A ground station: status only from the daemon, detections (to watch) only from the cameras."""
+    daemons, cams = tuple(daemon_cns), tuple(camera_cns)
+    return (
+        AclGrant(("put",), "ingress", (status_key,), daemons),
+        AclGrant(("declare_subscriber",), "egress", (status_key,), daemons),
+        AclGrant(("put",), "ingress", (detections_key,), cams),
+        AclGrant(("declare_subscriber",), "egress", (detections_key,), cams),
+    )
+
+
+def check_secure_endpoints(endpoints: ZenohEndpoints) -> None:
+    """With TLS on, every endpoint must be tls/ (a tcp/ one would carry anyone's traffic)."""
+    for ep in (*endpoints.listen, *endpoints.connect):
+        if not ep.startswith("tls/"):
+            raise EndpointError(
+                f"Zenoh endpoint {ep!r}: with TLS configured every endpoint must be tls/<host>:<port>"
+            )
+
+
+def session_config(endpoints: ZenohEndpoints, security: ZenohSecurity | None = None) -> Any:
+    """The zenoh.Config for endpoints: mode, listen/connect, multicast and gossip scouting off;
+    with security, mutual TLS and the ACL (endpoints must then all be tls/)."""
     import zenoh
 
     cfg = zenoh.Config()
@@ -94,18 +252,25 @@ def session_config(endpoints: ZenohEndpoints) -> Any:
     cfg.insert_json5("connect/endpoints", json.dumps(list(endpoints.connect)))
     cfg.insert_json5("scouting/multicast/enabled", "false")
     cfg.insert_json5("scouting/gossip/enabled", "false")
+    if security is not None:
+        check_secure_endpoints(endpoints)
+        cfg.insert_json5("transport/link/tls", json.dumps(security.tls.json()))
+        cfg.insert_json5("access_control", json.dumps(security.acl_json()))
     return cfg
 
 
-def open_session(listen: Sequence[str] = (), connect: Sequence[str] = (), mode: str = "peer") -> Any:
-    """Open a zenoh.Session (close it: ``with open_session(...) as s:``).
+def open_session(
+    listen: Sequence[str] = (), connect: Sequence[str] = (), mode: str = "peer",
+    security: ZenohSecurity | None = None,
+) -> Any:
+    """Open a zenoh.Session (close it: ``with open_session(...) as s:``); security: mTLS + ACL.
 
     Raises EndpointError naming a malformed endpoint, before anything is opened.
     """
     import zenoh
 
     endpoints = ZenohEndpoints(tuple(listen), tuple(connect), mode)
-    return zenoh.open(session_config(endpoints))
+    return zenoh.open(session_config(endpoints, security))
 
 
 def peer_count(session: Any) -> int:

@@ -16,6 +16,7 @@ import signal
 import sys
 import threading
 from collections.abc import Sequence
+from pathlib import Path
 from types import FrameType
 from typing import Any
 
@@ -239,6 +240,23 @@ def _add_camera_flags(p: argparse.ArgumentParser) -> None:
         metavar="ENDPOINT",
         help="Zenoh endpoint of a peer to connect to, repeatable",
     )
+    g.add_argument(
+        "--zenoh-ca",
+        metavar="FILE",
+        help="CA certificate (PEM) of Zenoh mutual TLS (with --zenoh-cert, --zenoh-key)",
+    )
+    g.add_argument(
+        "--zenoh-cert", metavar="FILE", help="the camera's certificate (PEM); its CN is its ACL identity"
+    )
+    g.add_argument("--zenoh-key", metavar="FILE", help="the camera's private key (PEM)")
+    g.add_argument(
+        "--zenoh-allow-subscriber",
+        action="append",
+        default=[],
+        metavar="CN",
+        help="with TLS: certificate CN allowed to receive detections, repeatable "
+        "(default: <vehicle-id>-daemon and <vehicle-id>-ground)",
+    )
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -286,8 +304,32 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         vehicle_id=args.vehicle_id,
         zenoh_listen=tuple(args.zenoh_listen),
         zenoh_connect=tuple(args.zenoh_connect),
+        zenoh_tls=_zenoh_tls(args),
+        zenoh_subscriber_cns=tuple(args.zenoh_allow_subscriber),
         max_catchup_s=args.max_catchup_s,
     )
+
+
+def _zenoh_tls(args: argparse.Namespace) -> Any:
+    """The camera's TlsFiles from --zenoh-ca/--zenoh-cert/--zenoh-key (all or none), or None."""
+    from companion.zenoh_session import TlsFiles
+
+    given = {f: getattr(args, f"zenoh_{f}") for f in ("ca", "cert", "key")}
+    if not any(given.values()):
+        if args.zenoh_allow_subscriber:
+            raise ValueError("--zenoh-allow-subscriber needs TLS (--zenoh-ca, --zenoh-cert, --zenoh-key)")
+        return None
+    missing = [f"--zenoh-{f}" for f, v in given.items() if not v]
+    if missing:
+        raise ValueError(
+            f"Zenoh TLS needs --zenoh-ca, --zenoh-cert and --zenoh-key; missing {', '.join(missing)}"
+        )
+    try:
+        return TlsFiles(Path(given["ca"]), Path(given["cert"]), Path(given["key"]))
+    except ValueError as exc:
+        flag = {"ca_certificate": "--zenoh-ca", "certificate": "--zenoh-cert", "private_key": "--zenoh-key"}
+        name = str(exc).split(" ", 1)[0]
+        raise ValueError(f"{flag.get(name, '--zenoh-*')}: {exc}") from None
 
 
 def _server(args: argparse.Namespace) -> Any:

@@ -25,7 +25,14 @@ from typing import Any
 from companion.configs import config_from_dict, load_yaml_mapping
 from companion.detections import detections_key
 from companion.energy import PowerModel
-from companion.zenoh_session import check_endpoint
+from companion.zenoh_session import (
+    TlsFiles,
+    ZenohEndpoints,
+    ZenohSecurity,
+    camera_grants,
+    check_endpoint,
+    check_secure_endpoints,
+)
 from sitl_stub.autopilot import AutopilotConfig
 from sitl_stub.battery import BatteryConfig
 from sitl_stub.camera import CameraConfig
@@ -126,6 +133,10 @@ class SitlConfig:
         models: the vehicle's models.
         vehicle_id: id in detection messages and the Zenoh key.
         zenoh_listen / zenoh_connect: Zenoh endpoints of the camera's session.
+        zenoh_tls: the camera's mutual-TLS files (None: plaintext); with them every endpoint
+            must be tls/ and an ACL (default deny) lets only zenoh_subscriber_cns subscribe.
+        zenoh_subscriber_cns: certificate CNs the camera sends detections to (default:
+            <vehicle_id>-daemon and <vehicle_id>-ground).
         max_catchup_s: simulated seconds the loop may fall behind and catch up in a burst;
             beyond, simulated time pauses (a counted slip), see sitl_stub.server.
     """
@@ -143,6 +154,8 @@ class SitlConfig:
     vehicle_id: str = "uav1"
     zenoh_listen: tuple[str, ...] = ()
     zenoh_connect: tuple[str, ...] = ()
+    zenoh_tls: TlsFiles | None = None
+    zenoh_subscriber_cns: tuple[str, ...] = ()
     max_catchup_s: float = 0.25
 
     def __post_init__(self) -> None:
@@ -178,8 +191,18 @@ class SitlConfig:
         for ep in self.zenoh_connect:
             check_endpoint(ep)
         detections_key(self.vehicle_id)
+        if self.zenoh_tls is not None and (self.zenoh_listen or self.zenoh_connect):
+            check_secure_endpoints(ZenohEndpoints(self.zenoh_listen, self.zenoh_connect))
         if not (1 <= self.system_id <= 255 and 0 <= self.component_id <= 255):
             raise ValueError(
                 f"SitlConfig.system_id must be 1..255 and component_id 0..255, "
                 f"got {self.system_id}, {self.component_id}"
             )
+
+
+def camera_security(config: SitlConfig) -> ZenohSecurity | None:
+    """The camera session's mutual TLS + ACL (None without zenoh_tls)."""
+    if config.zenoh_tls is None:
+        return None
+    cns = config.zenoh_subscriber_cns or (f"{config.vehicle_id}-daemon", f"{config.vehicle_id}-ground")
+    return ZenohSecurity(config.zenoh_tls, camera_grants(detections_key(config.vehicle_id), cns))

@@ -29,8 +29,9 @@ from typing import Any
 from companion.detections import DetectionMessage, detections_key, encode
 from companion.sensor import SensorModel
 from companion.worlds import World
+from companion.zenoh_session import ZenohSecurity
 from sitl_stub.battery import BatteryState
-from sitl_stub.config import SitlConfig
+from sitl_stub.config import SitlConfig, camera_security
 from sitl_stub.dynamics import VehicleState
 from sitl_stub.link import UdpLink
 from sitl_stub.simulation import Simulation
@@ -113,11 +114,14 @@ class SimClock:
 class DetectionPublisher:
     """Publishes detection messages on a Zenoh session it owns (closed by close())."""
 
-    def __init__(self, listen: tuple[str, ...], connect: tuple[str, ...], vehicle_id: str) -> None:
+    def __init__(
+        self, listen: tuple[str, ...], connect: tuple[str, ...], vehicle_id: str,
+        security: ZenohSecurity | None = None,
+    ) -> None:
         from companion.zenoh_session import open_session
 
         self.key = detections_key(vehicle_id)
-        self.session = open_session(listen, connect)
+        self.session = open_session(listen, connect, security=security)
         try:
             self.publisher = self.session.declare_publisher(self.key)
         except Exception:
@@ -159,7 +163,7 @@ class SitlServer:
         if world is not None and (config.zenoh_listen or config.zenoh_connect):
             try:
                 self.publisher = DetectionPublisher(
-                    config.zenoh_listen, config.zenoh_connect, config.vehicle_id
+                    config.zenoh_listen, config.zenoh_connect, config.vehicle_id, camera_security(config)
                 )
             except Exception:
                 self.link.close()

@@ -29,6 +29,7 @@ relative to home (``companion.frames``).
 from __future__ import annotations
 
 import dataclasses
+import math
 import types
 import typing
 from collections.abc import Mapping
@@ -50,14 +51,18 @@ from companion.mission.config_sections import (
     StreamConfig,
     Timeouts,
     ZenohConfig,
+    ZenohTlsConfig,
     _positive,
 )
 from companion.sensor import SensorConfig
 
+if typing.TYPE_CHECKING:
+    from companion.zenoh_session import ZenohSecurity
+
 __all__ = [
     "SHIPPED_LATTICES", "YAW_MODES", "AreaConfig", "DetectionsConfig", "EnergyConfig", "MissionConfig",
     "MissionConfigError", "PlannerConfig", "PowerConfig", "PriorConfig", "SearchLimits", "StreamConfig",
-    "Timeouts", "ZenohConfig", "load_mission", "mission_from_mapping",
+    "Timeouts", "ZenohConfig", "ZenohTlsConfig", "load_mission", "mission_from_mapping",
 ]
 
 C = TypeVar("C")
@@ -100,6 +105,13 @@ class MissionConfig:
                 f"altitude_m {self.altitude_m!r} is outside the sensor model's range "
                 f"[{sensor.min_altitude_m}, {sensor.max_altitude_m}] m"
             )
+        from companion.belief import LOG_ODDS_LIMIT
+
+        if math.log1p(-sensor.min_error_rate) - math.log(sensor.min_error_rate) > LOG_ODDS_LIMIT:
+            raise ValueError(
+                f"sensor.min_error_rate {sensor.min_error_rate!r} would let one frame move a cell "
+                f"beyond the belief's log-odds limit {LOG_ODDS_LIMIT}"
+            )
 
     def sensor_config(self) -> SensorConfig:
         """The camera model of the ``sensor`` section (ValueError naming a bad key)."""
@@ -117,9 +129,27 @@ class MissionConfig:
     def status_key(self) -> str:
         return self.zenoh.status_key or f"uav/{self.vehicle_id}/mission/status"
 
+    def zenoh_security(self) -> ZenohSecurity | None:
+        """The daemon's mutual TLS + ACL (None: zenoh.tls not given, plaintext)."""
+        from companion.keys import common_name
+        from companion.zenoh_session import TlsFiles, ZenohSecurity, daemon_grants
+
+        z = self.zenoh
+        if z.tls is None:
+            return None
+        cams = z.camera_common_names if z.camera_common_names is not None else (
+            common_name(self.vehicle_id, "camera"),)
+        grounds = z.ground_common_names if z.ground_common_names is not None else (
+            common_name(self.vehicle_id, "ground"),)
+        tls = TlsFiles(z.tls.ca_certificate, z.tls.certificate, z.tls.private_key)
+        return ZenohSecurity(tls, daemon_grants(self.detections_key, self.status_key, cams, grounds))
+
 
 # ----------------------------------------------------------------------------------- loading
-_REQUIRED_FILES = {"prior.world", "prior.map", "lattice"}
+_REQUIRED_FILES = {
+    "prior.world", "prior.map", "lattice",
+    "zenoh.tls.ca_certificate", "zenoh.tls.certificate", "zenoh.tls.private_key",
+}
 
 
 def load_mission(path: Path | str) -> MissionConfig:

@@ -128,14 +128,39 @@ class EnergyConfig:
 
 
 @dataclass(frozen=True)
+class ZenohTlsConfig:
+    """Mutual TLS of the daemon's Zenoh session (PEM files, e.g. from ``companion keys init``).
+
+    Attributes:
+        ca_certificate: the CA that signs every peer (camera, daemon, ground stations).
+        certificate / private_key: the daemon's own certificate and key.
+    """
+
+    ca_certificate: Path
+    certificate: Path
+    private_key: Path
+
+    def __post_init__(self) -> None:
+        from companion.zenoh_session import TlsFiles
+
+        TlsFiles(self.ca_certificate, self.certificate, self.private_key)  # readable PEMs, or name it
+
+
+@dataclass(frozen=True)
 class ZenohConfig:
     """Zenoh (peer mode, scouting off): endpoints and key expressions ("" = the default key).
 
     Attributes:
-        listen / connect: endpoints such as tcp/127.0.0.1:7447.
+        listen / connect: endpoints such as tcp/127.0.0.1:7447 (tls/localhost:7447 with tls).
         detections_key: where the camera publishes (default uav/<vehicle_id>/detections).
         status_key: where the live mission status goes (default uav/<vehicle_id>/mission/status).
         status_rate_hz: status messages per vehicle second (0 = none).
+        tls: mutual TLS files; given, every endpoint must be tls/ and the access-control list is
+            on (default deny). Omitted: plaintext, anyone who reaches the port can publish.
+        camera_common_names: certificate CNs allowed to put detections (default
+            [<vehicle_id>-camera]).
+        ground_common_names: certificate CNs allowed to subscribe to the status (default
+            [<vehicle_id>-ground]); they may put nothing.
     """
 
     listen: tuple[str, ...] = ()
@@ -143,13 +168,22 @@ class ZenohConfig:
     detections_key: str = ""
     status_key: str = ""
     status_rate_hz: float = 2.0
+    tls: ZenohTlsConfig | None = None
+    camera_common_names: tuple[str, ...] | None = None
+    ground_common_names: tuple[str, ...] | None = None
 
     def __post_init__(self) -> None:
-        from companion.zenoh_session import ZenohEndpoints
+        from companion.zenoh_session import ZenohEndpoints, check_secure_endpoints
 
-        ZenohEndpoints(self.listen, self.connect)
+        endpoints = ZenohEndpoints(self.listen, self.connect)
+        if self.tls is not None:
+            check_secure_endpoints(endpoints)
         if not (math.isfinite(self.status_rate_hz) and 0 <= self.status_rate_hz <= 100):
             raise ValueError(f"status_rate_hz must be in [0, 100], got {self.status_rate_hz!r}")
+        for name in ("camera_common_names", "ground_common_names"):
+            for cn in getattr(self, name) or ():
+                if not cn or cn.strip() != cn:
+                    raise ValueError(f"{name}: {cn!r} must be a non-empty name without outer spaces")
 
 
 @dataclass(frozen=True)
@@ -195,16 +229,28 @@ class DetectionsConfig:
         max_age_s: a frame captured longer ago than this (vehicle s) is stale.
         max_future_s: a frame stamped further ahead than this (vehicle s) is future-dated.
         queue_size: frames waiting for the loop; more are dropped and counted.
+        camera_ids: the camera ids whose frames are fused; any other is rejected (wrong_camera).
+            This checks the payload's label only: who may publish at all is zenoh.tls + the ACL.
     """
 
     max_age_s: float = 5.0
     max_future_s: float = 0.5
     queue_size: int = 256
+    camera_ids: tuple[str, ...] = ("down0",)
 
     def __post_init__(self) -> None:
+        from companion.detections import DetectionDecodeError, _check_id
+
         _positive(self, "max_age_s", "max_future_s")
         if self.queue_size < 1:
             raise ValueError(f"queue_size must be >= 1, got {self.queue_size!r}")
+        if not self.camera_ids:
+            raise ValueError("camera_ids must name at least one camera")
+        for cid in self.camera_ids:
+            try:
+                _check_id("camera_ids", cid)
+            except DetectionDecodeError as exc:
+                raise ValueError(str(exc)) from None
 
 
 @dataclass(frozen=True)

@@ -126,7 +126,8 @@ class MissionDaemon(DaemonCore):
         else:
             starting = None
         self.bridge = ZenohBridge(
-            c.zenoh.listen, c.zenoh.connect, c.detections_key, c.status_key, c.detections.queue_size
+            c.zenoh.listen, c.zenoh.connect, c.detections_key, c.status_key, c.detections.queue_size,
+            security=c.zenoh_security(),
         )
         self.bridge.open()
         self.link = await MavlinkLink.open(

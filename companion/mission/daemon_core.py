@@ -119,7 +119,8 @@ class DaemonCore:
         )
         self.gaps = GapStats()
         self.intake = DetectionIntake(
-            self.belief, self.config.vehicle_id, self.config.detections, self._record
+            self.belief, self.config.vehicle_id, self.config.detections, self._record,
+            sensor=self.config.sensor_config(),
         )
 
     # ------------------------------------------------------------------ helpers

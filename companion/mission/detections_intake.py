@@ -4,7 +4,15 @@ Each payload (bytes from Zenoh) is decoded with the shared schema (``companion.d
 and checked, in this order; a rejected frame is counted under its reason and changes nothing:
 
 * ``malformed``: the bytes do not decode (the schema names the field);
+* ``out_of_range``: a physical value outside its stated range: the schema's bounds
+  (``companion.detections``: time, pose, yaw, altitude, object positions), then the sensor
+  model's: altitude in ``[min_altitude_m, max_altitude_m]``, every error rate in
+  ``[min_error_rate, max_error_rate]``, so one frame moves a cell by at most
+  ``log((1 - min_error_rate) / min_error_rate)``, which must not exceed the belief's log-odds
+  limit (checked too);
 * ``wrong_vehicle``: another vehicle's id;
+* ``wrong_camera``: a camera id that is not among ``detections.camera_ids`` (the label in the
+  payload; that only the camera's certificate may publish at all is Zenoh's mTLS + ACL);
 * ``wrong_grid``: the frame's grid is not the mission's search area;
 * ``stale`` / ``future``: captured more than ``max_age_s`` before, or ``max_future_s`` after,
   the vehicle time now;
@@ -32,9 +40,9 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.belief import BeliefMap
-from companion.detections import DetectionDecodeError, DetectionMessage, decode
+from companion.detections import DetectionDecodeError, DetectionMessage, DetectionRangeError, decode
 from companion.mission.config import DetectionsConfig
-from companion.sensor import log_odds_delta
+from companion.sensor import SensorConfig, log_odds_delta
 
 IntArray = npt.NDArray[np.int64]
 MAX_SEGMENTS_KEPT = 256
@@ -42,7 +50,9 @@ MAX_SEGMENTS_KEPT = 256
 
 class Reject(enum.Enum):
     MALFORMED = "malformed"
+    OUT_OF_RANGE = "out_of_range"
     WRONG_VEHICLE = "wrong_vehicle"
+    WRONG_CAMERA = "wrong_camera"
     WRONG_GRID = "wrong_grid"
     STALE = "stale"
     FUTURE = "future"
@@ -82,9 +92,12 @@ class DetectionIntake:
     Args:
         belief: the mission's belief map (updated in place).
         vehicle_id: our vehicle's id.
-        config: staleness limits.
+        config: staleness limits and the camera ids fused.
         on_fused: called with the raw payload of every fused frame (the daemon records them, so
             the belief can be replayed and audited).
+        sensor: the camera model whose altitude and error-rate ranges frames must respect
+            (default: the built-in one). ValueError if its smallest error rate could move a
+            cell beyond the belief's log-odds limit in one frame.
     """
 
     def __init__(
@@ -93,10 +106,20 @@ class DetectionIntake:
         vehicle_id: str,
         config: DetectionsConfig,
         on_fused: Callable[[bytes], None] | None = None,
+        sensor: SensorConfig | None = None,
     ) -> None:
         self.belief = belief
         self.vehicle_id = vehicle_id
         self.config = config
+        self.sensor = SensorConfig() if sensor is None else sensor
+        self.camera_ids = frozenset(config.camera_ids)
+        self.max_frame_log_odds = _logit(1.0 - self.sensor.min_error_rate)
+        if self.max_frame_log_odds > belief.log_odds_limit:
+            raise ValueError(
+                f"sensor min_error_rate {self.sensor.min_error_rate!r} moves a cell by "
+                f"{self.max_frame_log_odds:.1f} in one frame, beyond the log-odds limit "
+                f"{belief.log_odds_limit}"
+            )
         self.counters = IntakeCounters()
         self.found_at_s: dict[tuple[int, int], float] = {}
         self._on_fused = on_fused
@@ -133,6 +156,8 @@ class DetectionIntake:
         self.counters.received += 1
         try:
             msg = decode(payload)
+        except DetectionRangeError as exc:
+            return self._reject(Reject.OUT_OF_RANGE, str(exc), None)
         except DetectionDecodeError as exc:
             return self._reject(Reject.MALFORMED, str(exc), None)
         problem = self._check(msg, now_s)
@@ -155,8 +180,13 @@ class DetectionIntake:
         grid = self.belief.grid
         if msg.vehicle_id != self.vehicle_id:
             return Reject.WRONG_VEHICLE, f"vehicle_id {msg.vehicle_id!r} is not {self.vehicle_id!r}"
+        if msg.camera_id not in self.camera_ids:
+            return Reject.WRONG_CAMERA, f"camera_id {msg.camera_id!r} is not one of {sorted(self.camera_ids)}"
         if msg.grid != grid:
             return Reject.WRONG_GRID, f"grid {msg.grid} is not the mission's {grid}"
+        out_of_range = self._check_sensor_ranges(msg)
+        if out_of_range is not None:
+            return Reject.OUT_OF_RANGE, out_of_range
         age = now_s - msg.capture_time_s
         if age > self.config.max_age_s:
             return Reject.STALE, f"captured {age:.2f} s ago (limit {self.config.max_age_s} s)"
@@ -164,6 +194,24 @@ class DetectionIntake:
             return Reject.FUTURE, f"captured {-age:.2f} s in the future (limit {self.config.max_future_s} s)"
         if not bool(grid.contains_cells(grid.cell_of(msg.pose_ned_m[:2]))):
             return Reject.OUT_OF_AREA, f"pose {msg.pose_ned_m[:2]} is outside the search area"
+        return None
+
+    def _check_sensor_ranges(self, msg: DetectionMessage) -> str | None:
+        """Altitude and error rates within the sensor model's ranges, or what is not."""
+        s = self.sensor
+        if not s.min_altitude_m <= msg.altitude_m <= s.max_altitude_m:
+            return (
+                f"altitude_m {msg.altitude_m!r} is out of the sensor model's range "
+                f"[{s.min_altitude_m:g}, {s.max_altitude_m:g}] m"
+            )
+        u = msg.error_rate
+        bad = (u < s.min_error_rate) | (u > s.max_error_rate)
+        if bad.any():
+            k = int(np.flatnonzero(bad)[0])
+            return (
+                f"error_rate[{k}] = {float(u[k])!r} is out of the sensor model's range "
+                f"[{s.min_error_rate:g}, {s.max_error_rate:g}]"
+            )
         return None
 
     def _reject(self, reason: Reject, detail: str, msg: DetectionMessage | None) -> Verdict:

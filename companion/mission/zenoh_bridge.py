@@ -8,7 +8,10 @@ loop side (``get``) is awaited by the detection intake task; everything CPU-boun
 there, in small steps, never in the callback.
 
 The session is peer mode with scouting off (``companion.zenoh_session``); ``close()`` undeclares
-and closes it (always call it: a process exiting with an open session can hang).
+and closes it (always call it: a process exiting with an open session can hang). With
+``security`` (the mission's ``zenoh.tls``) it is mutual TLS with an ACL that admits detections
+only from the camera's certificate and sends status only to the ground stations'; without, a
+warning says that anyone who reaches the endpoint can publish detections.
 """
 
 from __future__ import annotations
@@ -19,7 +22,7 @@ import logging
 from collections.abc import Sequence
 from typing import Any
 
-from companion.zenoh_session import open_session
+from companion.zenoh_session import ZenohSecurity, open_session
 
 log = logging.getLogger(__name__)
 
@@ -30,6 +33,7 @@ class ZenohBridge:
     Args:
         listen / connect: Zenoh endpoints. detections_key / status_key: key expressions.
         queue_size: payloads waiting for the loop before drops begin.
+        security: mutual TLS + ACL (None: plaintext, warned about at open).
     """
 
     def __init__(
@@ -39,8 +43,10 @@ class ZenohBridge:
         detections_key: str,
         status_key: str,
         queue_size: int,
+        security: ZenohSecurity | None = None,
     ) -> None:
         self.listen, self.connect = tuple(listen), tuple(connect)
+        self.security = security
         self.detections_key, self.status_key = detections_key, status_key
         self.queue: asyncio.Queue[bytes] = asyncio.Queue(maxsize=queue_size)
         self.received = 0
@@ -54,7 +60,12 @@ class ZenohBridge:
     def open(self) -> None:
         """Open the session, declare the subscriber and the publisher (call on the loop)."""
         self._loop = asyncio.get_running_loop()
-        self._session = open_session(self.listen, self.connect)
+        if self.security is None:
+            log.warning(
+                "Zenoh is plaintext (no zenoh.tls in the mission): anyone who reaches %s can publish "
+                "detections", ", ".join((*self.listen, *self.connect)),
+            )
+        self._session = open_session(self.listen, self.connect, security=self.security)
         try:
             self._publisher = self._session.declare_publisher(self.status_key)
             self._subscriber = self._session.declare_subscriber(self.detections_key, self._on_sample)
