@@ -264,5 +264,5 @@ class _Loader:
         if key != "log_dir" and not p.is_absolute():  # inputs: from the mission's folder; outputs: cwd
             p = self.base_dir / p
         if key in _REQUIRED_FILES and not p.is_file():
-            raise self.fail(key, f"no such file: {p}")
+            raise self.fail(key, f"no such file: {p}" if not p.exists() else f"not a readable file: {p}")
         return p

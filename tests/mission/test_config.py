@@ -92,3 +92,68 @@ def test_missing_mission_file_and_bad_yaml(tmp_path: Path) -> None:
 def test_mapping_without_a_file() -> None:
     c = mission_from_mapping({"area": SMALL_AREA, "altitude_m": 10.0, "prior": {"uniform": 0.5}})
     assert c.source is None and c.grid.n_cells == 144
+
+
+# --- zenoh security keys (issue 21) --------------------------------------------------------
+def _tls_mission(tmp_path: Path, **tls: str) -> dict[str, object]:
+    from companion.keys import init_keys
+
+    keys = tmp_path / "keys"
+    if not (keys / "ca.pem").exists():
+        init_keys(keys, "uav1")
+    files = {
+        "ca_certificate": "keys/ca.pem",
+        "certificate": "keys/daemon.pem",
+        "private_key": "keys/daemon-key.pem",
+    }
+    return {"zenoh": {"listen": ["tls/127.0.0.1:17001"], "tls": {**files, **tls}}}
+
+
+def test_zenoh_tls_keys_load_relative_to_the_mission_and_make_the_acl(tmp_path: Path) -> None:
+    config = load_mission(write_mission(tmp_path, **_tls_mission(tmp_path)))
+    assert config.zenoh.tls is not None and config.zenoh.tls.certificate == tmp_path / "keys" / "daemon.pem"
+    security = config.zenoh_security()
+    assert security is not None
+    acl = security.acl_json()
+    assert acl["enabled"] is True and acl["default_permission"] == "deny"
+    put_in = [r for r in acl["rules"] if r["messages"] == ["put"] and r["flows"] == ["ingress"]]
+    assert [r["key_exprs"] for r in put_in] == [["uav/uav1/detections"]]
+    subjects = {s["id"]: s["cert_common_names"] for s in acl["subjects"]}
+    who = {p["rules"][0]: subjects[p["subjects"][0]] for p in acl["policies"]}
+    assert who[put_in[0]["id"]] == ["uav1-camera"]
+    assert load_mission(write_mission(tmp_path)).zenoh_security() is None  # no tls: plaintext
+
+
+@pytest.mark.parametrize(
+    ("tls", "needle"),
+    [
+        ({"certificate": "keys/nope.pem"}, r"zenoh\.tls\.certificate: no such file: .*keys/nope\.pem"),
+        ({"private_key": "keys/daemon.pem"}, r"zenoh\.tls: private_key .*daemon\.pem: not a PEM private key"),
+        ({"ca_certificate": "keys/daemon-key.pem"}, r"ca_certificate .*-key\.pem: not a PEM certificate"),
+        ({"ca_certificate": "keys"}, r"zenoh\.tls\.ca_certificate: not a readable file: .*keys$"),
+    ],
+)
+def test_zenoh_tls_file_problems_name_the_key_and_path(
+    tmp_path: Path, tls: dict[str, str], needle: str
+) -> None:
+    with pytest.raises(MissionConfigError, match=needle) as info:
+        load_mission(write_mission(tmp_path, **_tls_mission(tmp_path, **tls)))
+    assert "\n" not in str(info.value)
+
+
+def test_zenoh_tls_needs_tls_endpoints_and_sane_names(tmp_path: Path) -> None:
+    data = _tls_mission(tmp_path)
+    data["zenoh"]["listen"] = ["tcp/127.0.0.1:17001"]  # type: ignore[index]
+    with pytest.raises(MissionConfigError, match="every endpoint must be tls/"):
+        load_mission(write_mission(tmp_path, **data))
+    data = _tls_mission(tmp_path)
+    data["zenoh"]["camera_common_names"] = [" x"]  # type: ignore[index]
+    with pytest.raises(MissionConfigError, match="camera_common_names"):
+        load_mission(write_mission(tmp_path, **data))
+
+
+def test_camera_ids_and_a_sensor_too_sure_of_itself(tmp_path: Path) -> None:
+    config = load_mission(write_mission(tmp_path, detections={"camera_ids": ["down0", "down1"]}))
+    assert config.detections.camera_ids == ("down0", "down1")
+    with pytest.raises(MissionConfigError, match="log-odds limit"):
+        load_mission(write_mission(tmp_path, sensor={"min_error_rate": 1e-9}))

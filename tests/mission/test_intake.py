@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -120,3 +121,77 @@ def test_detection_record_round_trip(tmp_path: Path) -> None:
             write_record(fh, payload(seq=k))
         fh.write(b"\x10\x00")  # a torn last record
     assert read_record(path) == [payload(seq=k) for k in range(3)]
+
+
+# --- issue 21 finding 2: sender ids and physical ranges ------------------------------------
+def _forced(msg: object, **fields: object) -> bytes:
+    """The wire bytes of msg with fields forced past the constructor's checks (a hostile sender)."""
+    for name, value in fields.items():
+        object.__setattr__(msg, name, value)
+    return encode(msg)  # type: ignore[arg-type]
+
+
+RANGE_CASES = [
+    ({"altitude_m": 1e308}, "altitude_m"),
+    ({"altitude_m": 100.0}, "sensor model's range [2, 60] m"),
+    ({"altitude_m": 1.0}, "sensor model's range"),
+    ({"yaw_rad": 1e308}, "yaw_rad"),
+    ({"yaw_rad": 7.0}, "yaw_rad"),
+    ({"pose_ned_m": (1e308, 5.0, -10.0)}, "pose_ned_m"),
+    ({"pose_ned_m": (5.0, -1e308, -10.0)}, "pose_ned_m"),
+    ({"pose_ned_m": (5.0, 5.0, 1e308)}, "pose_ned_m"),
+    ({"capture_time_s": 1e308}, "capture_time_s"),
+    ({"error_rate": np.full(9, 1e-9)}, "error_rate[0] = 1e-09 is out of the sensor model's range"),
+    ({"error_rate": np.full(9, 0.49)}, "error_rate[0] = 0.49"),
+]
+
+
+@pytest.mark.parametrize(("fields", "detail"), RANGE_CASES)
+def test_absurd_but_finite_values_are_out_of_range_and_change_nothing(
+    fields: dict[str, object], detail: str
+) -> None:
+    intake = _intake()
+    before = intake.belief.to_arrays()
+    data = _forced(frame(t_s=NOW), **fields)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # finding 2: a 1e308 pose raised a RuntimeWarning in frames.py
+        verdict = intake.handle(data, NOW)
+    assert verdict.reject is Reject.OUT_OF_RANGE and detail in verdict.detail, verdict.detail
+    assert intake.counters.rejected["out_of_range"] == 1 and intake.counters.fused == 0
+    after = intake.belief.to_arrays()
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_only_the_configured_camera_ids_are_fused() -> None:
+    belief = BeliefMap(SMALL_GRID, np.full(SMALL_GRID.shape, 0.3))
+    intake = DetectionIntake(belief, "uav1", DetectionsConfig(camera_ids=("down0", "down1")))
+    intake.begin_segment(0, 90.0)
+    evil = _forced(frame(t_s=NOW), camera_id="evil")
+    verdict = intake.handle(evil, NOW)
+    assert verdict.reject is Reject.WRONG_CAMERA and "'evil'" in verdict.detail
+    assert intake.handle(_forced(frame(t_s=NOW), camera_id="down1"), NOW).fused
+    assert intake.counters.as_dict()["rejected"]["wrong_camera"] == 1  # type: ignore[index]
+
+
+def test_one_frame_moves_a_cell_by_at_most_the_sensor_bound_below_the_limit() -> None:
+    intake = _intake()
+    lo_before = np.array(intake.belief.log_odds)
+    sensor = intake.sensor
+    # the most confident frame the sensor model allows: every cell at min_error_rate, z = 1
+    assert intake.handle(payload(t_s=NOW, z=1, u=sensor.min_error_rate), NOW).fused
+    moved = np.abs(np.array(intake.belief.log_odds) - lo_before).max()
+    bound = np.log((1 - sensor.min_error_rate) / sensor.min_error_rate)
+    assert moved == pytest.approx(bound) and bound < intake.belief.log_odds_limit
+    # u = 1e-9 would move a cell by 20.7 > 16: rejected (see RANGE_CASES); a sensor model that
+    # allows it is refused up front, by the intake and by the mission file
+    from companion.sensor import SensorConfig
+
+    with pytest.raises(ValueError, match="beyond the log-odds limit"):
+        DetectionIntake(intake.belief, "uav1", DetectionsConfig(), sensor=SensorConfig(min_error_rate=1e-9))
+
+
+def test_camera_ids_are_validated() -> None:
+    with pytest.raises(ValueError, match="at least one camera"):
+        DetectionsConfig(camera_ids=())
+    with pytest.raises(ValueError, match="camera_ids"):
+        DetectionsConfig(camera_ids=("bad id",))
