@@ -205,7 +205,7 @@ class DetectionMessage:
         k = self.cells.shape[0]
         if z.shape != (k,):
             raise DetectionDecodeError("z", f"must have shape ({k},) like cells, got {z.shape}")
-        if z.size and not np.isin(z, (0, 1)).all():
+        if z.size and not ((z == 0) | (z == 1)).all():
             raise DetectionDecodeError("z", "readings must be 0 or 1")
         return z.astype(np.uint8)
 

@@ -28,6 +28,7 @@ import numpy.typing as npt
 
 EARTH_RADIUS_M = 6_378_137.0
 _FAR_CELL = float(2**62)  # cell index of positions beyond int64 (exactly representable in float64)
+_PLAIN_M = 1e12  # positions and origins up to this (m), cells >= 1 um: cell indices fit int64 as they are
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -72,6 +73,12 @@ class GridSpec:
         cells far outside any grid, without a warning."""
         p = np.asarray(ne_m, dtype=np.float64)
         origin = np.asarray(self.origin_ne_m, dtype=np.float64)
+        on, oe = self.origin_ne_m
+        if p.size == 0 or (
+            self.cell_m >= 1e-6 and abs(on) <= _PLAIN_M and abs(oe) <= _PLAIN_M
+            and float(p.min()) >= -_PLAIN_M and float(p.max()) <= _PLAIN_M  # NaN fails
+        ):
+            return np.floor((p - origin) / self.cell_m).astype(np.int64)  # |quotient| < 2**62
         with np.errstate(over="ignore", invalid="ignore"):
             q = np.floor((p - origin) / self.cell_m)
         q = np.nan_to_num(q, nan=-_FAR_CELL, posinf=_FAR_CELL, neginf=-_FAR_CELL)

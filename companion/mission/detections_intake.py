@@ -154,6 +154,8 @@ class DetectionIntake:
     def handle(self, payload: bytes, now_s: float) -> Verdict:
         """Process one payload at vehicle time now_s (see the module docstring)."""
         self.counters.received += 1
+        if not isinstance(payload, bytes | bytearray | memoryview):
+            return self._reject(Reject.MALFORMED, f"payload is a {type(payload).__name__}, not bytes", None)
         try:
             msg = decode(payload)
         except DetectionRangeError as exc:
