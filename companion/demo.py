@@ -9,8 +9,12 @@
 4. Prints a summary -- targets found (and how many of them are real, from the world's ground
    truth, which the daemon never sees), coverage, energy used -- and writes the report.
 
-Everything goes to ``--out`` (default out/demo): world.npz, mission.yaml, sitl.log and the
-mission's log folder (report.json, report.png, mission.jsonl, flight.tlog, ...).
+Everything goes to ``--out`` (default out/demo): world.npz, mission.yaml, sitl.log, keys/ and
+the mission's log folder (report.json, report.png, mission.jsonl, flight.tlog, ...).
+
+Zenoh is secured by default: a fresh demo CA and certificates (``companion keys init``) go to
+``keys/``; the camera and the daemon talk mutual TLS, and the daemon's ACL takes detections only
+from the camera's certificate. ``--insecure`` flies plaintext TCP instead.
 """
 
 from __future__ import annotations
@@ -56,6 +60,11 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
         default=default_config_path("mission"),
         help="mission file to start from (default: the shipped companion/configs/mission.yaml)",
     )
+    parser.add_argument(
+        "--insecure",
+        action="store_true",
+        help="plaintext Zenoh (no TLS, no ACL): anyone on the network can publish detections",
+    )
 
 
 def _realtime_allowed() -> bool:
@@ -96,10 +105,38 @@ def _write_world(out: Path, mission: dict[str, Any], seed: int) -> Any:
     return world
 
 
+def _zenoh_tls(args: argparse.Namespace, vehicle_id: str) -> dict[str, Any]:
+    """Fresh demo keys in out/keys; the mission's zenoh.tls section ({} with --insecure)."""
+    if args.insecure:
+        return {}
+    from companion.keys import init_keys
+
+    daemon = init_keys(args.out / "keys", vehicle_id, force=True)["daemon"]
+    files = (("ca_certificate", daemon.ca_certificate), ("certificate", daemon.certificate),
+             ("private_key", daemon.private_key))
+    return {"tls": {key: str(path.resolve()) for key, path in files}}
+
+
+def _camera_tls_flags(args: argparse.Namespace) -> list[str]:
+    """The stub's flags for the camera's certificate ([] with --insecure)."""
+    if args.insecure:
+        return []
+    from companion.keys import peer_files
+
+    f = peer_files(args.out / "keys", "camera")
+    return ["--zenoh-ca", str(f.ca_certificate), "--zenoh-cert", str(f.certificate),
+            "--zenoh-key", str(f.private_key)]
+
+
+def _zenoh_endpoint(args: argparse.Namespace, zenoh_port: int) -> str:
+    return f"{'tcp' if args.insecure else 'tls'}/127.0.0.1:{zenoh_port}"
+
+
 def _write_mission(args: argparse.Namespace, zenoh_port: int) -> tuple[Path, dict[str, Any]]:
     mission = load_yaml_mapping(args.mission)
     mission["prior"] = {"world": "world.npz"}
-    mission["zenoh"] = {**mission.get("zenoh", {}), "listen": [f"tcp/127.0.0.1:{zenoh_port}"], "connect": []}
+    mission["zenoh"] = {**mission.get("zenoh", {}), "listen": [_zenoh_endpoint(args, zenoh_port)],
+                        "connect": [], **_zenoh_tls(args, str(mission.get("vehicle_id", "uav1")))}
     mission["log_dir"] = str(args.out.resolve() / "mission")
     if args.planner:
         mission["planner"] = {"name": args.planner, "params": {}}
@@ -119,8 +156,9 @@ def _start_sitl(
 ) -> subprocess.Popen[bytes]:
     cmd = [sys.executable, "-m", "sitl_stub", "--mavlink", f"udpout:127.0.0.1:{mav_port}",
            "--autopilot", "px4", "--speedup", f"{args.speedup:g}", "--world", str(args.out / "world.npz"),
-           "--zenoh-connect", f"tcp/127.0.0.1:{zenoh_port}", "--seed", str(args.seed),
-           "--status-interval-s", "5", "--sensor-config", str(args.out / "sensor.yaml")]
+           "--zenoh-connect", _zenoh_endpoint(args, zenoh_port), "--seed", str(args.seed),
+           "--status-interval-s", "5", "--sensor-config", str(args.out / "sensor.yaml"),
+           *_camera_tls_flags(args)]
     with open(log_path, "wb") as log:
         log.write((" ".join(cmd) + "\n").encode())
         log.flush()
@@ -161,7 +199,8 @@ def run(args: argparse.Namespace) -> int:
     print(
         f"demo: world seed {args.seed} ({world.n_targets} targets) on a {assets.grid.size_m[0]:.0f} m x "
         f"{assets.grid.size_m[1]:.0f} m area; SITL at {args.speedup:g}x; planner "
-        f"{assets.config.planner.name}; budget {assets.config.energy.budget_j:.0f} J"
+        f"{assets.config.planner.name}; budget {assets.config.energy.budget_j:.0f} J; Zenoh "
+        + ("PLAINTEXT (--insecure)" if args.insecure else f"mutual TLS + ACL (keys in {out / 'keys'})")
     )
     sitl = _start_sitl(args, mav_port, zenoh_port, out / "sitl.log")
     t0 = time.monotonic()

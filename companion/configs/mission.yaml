@@ -38,6 +38,12 @@ zenoh:
   detections_key: ""             # "" = uav/<vehicle_id>/detections
   status_key: ""                 # "" = uav/<vehicle_id>/mission/status
   status_rate_hz: 2.0            # live status messages per vehicle second
+  # tls:                         # mutual TLS + default-deny ACL (README "Zenoh security"); every endpoint
+  #   ca_certificate: keys/ca.pem  # must then be tls/. Files from: companion keys init keys --vehicle-id uav1
+  #   certificate: keys/daemon.pem
+  #   private_key: keys/daemon-key.pem
+  # camera_common_names: [uav1-camera]  # certificate CNs that may put detections (default <vehicle_id>-camera)
+  # ground_common_names: [uav1-ground]  # CNs that may subscribe to the status (default <vehicle_id>-ground)
 stream:
   rate_hz: 50.0                  # setpoints per vehicle second
   yaw: constant                  # or velocity (along the horizontal velocity)
@@ -49,6 +55,8 @@ detections:
   max_age_s: 5.0                 # older frames are stale (vehicle s)
   max_future_s: 0.5              # frames stamped further ahead are future-dated (vehicle s)
   queue_size: 256                # frames waiting for the loop before drops are counted
+  camera_ids: [down0]            # only these camera ids are fused (the payload's label; the ACL decides
+                                 # who may publish at all)
 search:
   max_decisions: 0               # 0 = no limit: the search ends when the budget says return
   max_time_s: 0.0                # 0 = no limit (vehicle s of search)

@@ -10,7 +10,7 @@ A mission file is YAML (``companion/configs/mission.yaml`` is the documented def
     planner: {name: greedy, params: {}}
     sensor: {}                         # companion.sensor.SensorConfig keys (the camera model)
     energy: {budget_j: 120000, reserve_j: 15000, ...}
-    zenoh: {listen: [tcp/127.0.0.1:7447], connect: []}
+    zenoh: {listen: [tcp/127.0.0.1:7447], connect: [], tls: {...}}   # tls: mutual TLS + ACL
     stream: {rate_hz: 50, ...}
     detections: {max_age_s: 5, ...}
     search: {max_decisions: 0, ...}
