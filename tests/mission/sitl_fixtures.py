@@ -25,6 +25,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mission.status import MissionStatus, decode_status
 from companion.worlds import WorldConfig, generate_world, save_world
+from companion.zenoh_session import TlsFiles
 from sitl_stub.config import SitlConfig
 from sitl_stub.server import SitlServer
 from tests.conftest import free_port
@@ -54,6 +55,13 @@ class RealtimeSitlServer(SitlServer):
         super().run()
 
 
+def _daemon_tls(keys: Path | None) -> dict[str, Any]:
+    if keys is None:
+        return {}
+    names = {"ca_certificate": "ca.pem", "certificate": "daemon.pem", "private_key": "daemon-key.pem"}
+    return {"tls": {k: str(keys / v) for k, v in names.items()}}
+
+
 class MissionRig:
     """World + mission + SITL (+ the daemon when run_daemon is called); a context manager."""
 
@@ -66,12 +74,15 @@ class MissionRig:
         mission: dict[str, Any] | None = None,
         sitl: dict[str, Any] | None = None,
         relay: bool = False,
+        keys: Path | None = None,
     ) -> None:
+        """keys: a `companion keys init` folder: Zenoh is then mutual TLS + ACL (camera, daemon certs)."""
         self.folder = folder
         self.mav_port = free_port(socket.SOCK_DGRAM)  # the daemon listens here
         self.relay = UdpRelay(self.mav_port) if relay else None
         vehicle_sends_to = self.relay.vehicle_port if self.relay is not None else self.mav_port
         self.zenoh_port = free_port(socket.SOCK_STREAM)
+        self.zenoh_endpoint = f"{'tls' if keys else 'tcp'}/127.0.0.1:{self.zenoh_port}"
         cfg = WorldConfig(rows=12, cols=12, cell_m=CELL_M, origin_n_m=-5.0, origin_e_m=-5.0)
         self.world = generate_world(WORLD_SEED, cfg)
         save_world(self.world, folder / "world.npz")
@@ -81,7 +92,7 @@ class MissionRig:
             "altitude_m": 10.0,
             "prior": {"world": "world.npz"},
             "energy": {"budget_j": budget_j, "reserve_j": 3000.0},
-            "zenoh": {"listen": [f"tcp/127.0.0.1:{self.zenoh_port}"], "status_rate_hz": 4.0},
+            "zenoh": {"listen": [self.zenoh_endpoint], "status_rate_hz": 4.0, **_daemon_tls(keys)},
             "stream": {"realtime_priority": REALTIME_PRIORITY},
             "checkpoint_interval_s": 5.0,
             "log_dir": str(self.log_dir),
@@ -93,7 +104,10 @@ class MissionRig:
             mavlink=f"udpout:127.0.0.1:{vehicle_sends_to}",
             speedup=speedup,
             seed=3,
-            zenoh_connect=(f"tcp/127.0.0.1:{self.zenoh_port}",),
+            zenoh_connect=(self.zenoh_endpoint,),
+            zenoh_tls=None if keys is None else TlsFiles(
+                keys / "ca.pem", keys / "camera.pem", keys / "camera-key.pem"
+            ),
             **(sitl or {}),
         )
         self.server: SitlServer = self._new_server()
