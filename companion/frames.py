@@ -73,16 +73,16 @@ class GridSpec:
         cells far outside any grid, without a warning."""
         p = np.asarray(ne_m, dtype=np.float64)
         origin = np.asarray(self.origin_ne_m, dtype=np.float64)
-        on, oe = self.origin_ne_m
-        if p.size == 0 or (
-            self.cell_m >= 1e-6 and abs(on) <= _PLAIN_M and abs(oe) <= _PLAIN_M
-            and float(p.min()) >= -_PLAIN_M and float(p.max()) <= _PLAIN_M  # NaN fails
-        ):
+        if self._plain_grid() and _plain_positions(p):
             return np.floor((p - origin) / self.cell_m).astype(np.int64)  # |quotient| < 2**62
         with np.errstate(over="ignore", invalid="ignore"):
             q = np.floor((p - origin) / self.cell_m)
         q = np.nan_to_num(q, nan=-_FAR_CELL, posinf=_FAR_CELL, neginf=-_FAR_CELL)
         return np.clip(q, -_FAR_CELL, _FAR_CELL).astype(np.int64)
+
+    def _plain_grid(self) -> bool:
+        on, oe = self.origin_ne_m
+        return self.cell_m >= 1e-6 and abs(on) <= _PLAIN_M and abs(oe) <= _PLAIN_M
 
     def center_of(self, cells: npt.ArrayLike) -> FloatArray:
         """(north, east) metres (..., 2) of the centres of cells (..., 2)."""
@@ -103,6 +103,13 @@ class GridSpec:
         lo = np.asarray(self.origin_ne_m) - margin_m
         hi = np.asarray(self.origin_ne_m) + np.asarray(self.size_m) + margin_m
         return np.all((p >= lo) & (p <= hi), axis=-1)
+
+
+def _plain_positions(p: FloatArray) -> bool:
+    """Whether every value of p is within +-_PLAIN_M (NaN is not); cheap for a single point."""
+    if p.size <= 8:
+        return all(-_PLAIN_M <= v <= _PLAIN_M for v in p.ravel().tolist())
+    return bool(float(p.min()) >= -_PLAIN_M and float(p.max()) <= _PLAIN_M)
 
 
 def ned_to_geodetic(
