@@ -27,6 +27,8 @@ import numpy as np
 import numpy.typing as npt
 
 EARTH_RADIUS_M = 6_378_137.0
+_FAR_CELL = float(2**62)  # cell index of positions beyond int64 (exactly representable in float64)
+_PLAIN_M = 1e12  # positions and origins up to this (m), cells >= 1 um: cell indices fit int64 as they are
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
@@ -65,10 +67,22 @@ class GridSpec:
         return self.shape[0] * self.shape[1]
 
     def cell_of(self, ne_m: npt.ArrayLike) -> IntArray:
-        """Cell indices (..., 2) of positions (..., 2) given as (north, east) metres."""
+        """Cell indices (..., 2) of positions (..., 2) given as (north, east) metres.
+
+        Positions too far away for int64 (huge, infinite) map to +-2**62 and NaN to -2**62:
+        cells far outside any grid, without a warning."""
         p = np.asarray(ne_m, dtype=np.float64)
         origin = np.asarray(self.origin_ne_m, dtype=np.float64)
-        return np.floor((p - origin) / self.cell_m).astype(np.int64)
+        if self._plain_grid() and _plain_positions(p):
+            return np.floor((p - origin) / self.cell_m).astype(np.int64)  # |quotient| < 2**62
+        with np.errstate(over="ignore", invalid="ignore"):
+            q = np.floor((p - origin) / self.cell_m)
+        q = np.nan_to_num(q, nan=-_FAR_CELL, posinf=_FAR_CELL, neginf=-_FAR_CELL)
+        return np.clip(q, -_FAR_CELL, _FAR_CELL).astype(np.int64)
+
+    def _plain_grid(self) -> bool:
+        on, oe = self.origin_ne_m
+        return self.cell_m >= 1e-6 and abs(on) <= _PLAIN_M and abs(oe) <= _PLAIN_M
 
     def center_of(self, cells: npt.ArrayLike) -> FloatArray:
         """(north, east) metres (..., 2) of the centres of cells (..., 2)."""
@@ -89,6 +103,13 @@ class GridSpec:
         lo = np.asarray(self.origin_ne_m) - margin_m
         hi = np.asarray(self.origin_ne_m) + np.asarray(self.size_m) + margin_m
         return np.all((p >= lo) & (p <= hi), axis=-1)
+
+
+def _plain_positions(p: FloatArray) -> bool:
+    """Whether every value of p is within +-_PLAIN_M (NaN is not); cheap for a single point."""
+    if p.size <= 8:
+        return all(-_PLAIN_M <= v <= _PLAIN_M for v in p.ravel().tolist())
+    return bool(float(p.min()) >= -_PLAIN_M and float(p.max()) <= _PLAIN_M)
 
 
 def ned_to_geodetic(
