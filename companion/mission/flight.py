@@ -54,6 +54,8 @@ class FlightController(SearchPhases):
     async def fly(self) -> None:
         d = self.d
         await self.link.wait_vehicle(self.cfg.timeouts.discovery_s)
+        if d.bridge is not None:
+            d.bridge.warn_if_plaintext()
         self.to(
             S.PREFLIGHT, f"{self.link.autopilot.value} vehicle {self.link.target_system} on {d.connection}"
         )

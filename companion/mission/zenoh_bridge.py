@@ -33,7 +33,7 @@ class ZenohBridge:
     Args:
         listen / connect: Zenoh endpoints. detections_key / status_key: key expressions.
         queue_size: payloads waiting for the loop before drops begin.
-        security: mutual TLS + ACL (None: plaintext, warned about at open).
+        security: mutual TLS + ACL (None: plaintext, warned about by :meth:`warn_if_plaintext`).
     """
 
     def __init__(
@@ -60,11 +60,6 @@ class ZenohBridge:
     def open(self) -> None:
         """Open the session, declare the subscriber and the publisher (call on the loop)."""
         self._loop = asyncio.get_running_loop()
-        if self.security is None:
-            log.warning(
-                "Zenoh is plaintext (no zenoh.tls in the mission): anyone who reaches %s can publish "
-                "detections", ", ".join((*self.listen, *self.connect)),
-            )
         self._session = open_session(self.listen, self.connect, security=self.security)
         try:
             self._publisher = self._session.declare_publisher(self.status_key)
@@ -72,6 +67,15 @@ class ZenohBridge:
         except Exception:
             self.close()
             raise
+
+    def warn_if_plaintext(self) -> None:
+        """Log once that Zenoh is unsecured (called after discovery, so that a connection failure
+        stays one line on stderr)."""
+        if self.security is None:
+            log.warning(
+                "Zenoh is plaintext (no zenoh.tls in the mission): anyone who reaches %s can publish "
+                "detections", ", ".join((*self.listen, *self.connect)),
+            )
 
     def _on_sample(self, sample: Any) -> None:
         """Zenoh's thread: hand the bytes over, nothing else."""
