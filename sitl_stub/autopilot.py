@@ -13,12 +13,17 @@ Failsafes (each announced with a STATUSTEXT, each clears when the operator selec
 * battery: the first time the charge falls to LOW / CRITICAL / EMERGENCY while flying ->
   ``battery_low_action`` (warn, return or land) / ``battery_critical_action`` (return or land)
   / land. From CRITICAL on, only landing, returning and disarming are accepted. At 0 % the
-  motors stop wherever the vehicle is.
+  motors stop wherever the vehicle is;
+* geofence (:mod:`sitl_stub.geofence`, enabled by ``fence_enabled``): while flying (not
+  in a return or a landing), the point where the vehicle would come to rest
+  (``geofence.stop_point``) leaving the fence triggers ``fence_action`` once (hold at the
+  last stop point inside, return or land); arming is refused outside the fence.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 from sitl_stub.autopilot_types import (
@@ -36,14 +41,16 @@ from sitl_stub.autopilot_types import (
     BatteryAction,
     CommandResult,
     Failsafe,
+    FenceAction,
     LandedState,
     LossAction,
     StatusText,
 )
 from sitl_stub.battery import BatteryLevel, BatteryState
 from sitl_stub.dynamics import Setpoint, Vec3, VehicleState
+from sitl_stub.geofence import Fence, stop_point
 from sitl_stub.modes import Behaviour, Flavour, FlightMode
-from sitl_stub.pilot_tasks import TaskTargets
+from sitl_stub.pilot_tasks import HOLD_LOOKAHEAD_S, TaskTargets
 
 __all__ = [
     "ACCEPTED",
@@ -61,6 +68,7 @@ __all__ = [
     "BatteryAction",
     "CommandResult",
     "Failsafe",
+    "FenceAction",
     "LandedState",
     "LossAction",
     "StatusText",
@@ -88,11 +96,94 @@ class Autopilot:
         self._last_sp_s = -math.inf
         self._stream_started = False
         self._battery_handled = BatteryLevel.OK
+        self.uploaded_fence = Fence(inclusion_rule=self._inclusion_rule)
+        self.fence = self._effective_fence()
+        self.fence_breaches = 0
+        self._fence_outside = False
+        self._fence_last_inside: Vec3 | None = None
 
     def reconfigure(self, config: AutopilotConfig) -> None:
         """Take new parameters (already validated: AutopilotConfig checks itself)."""
         self.config = config
         self.tasks.config = config
+        self.fence = self._effective_fence()
+
+    # ----------------------------------------------------------------- geofence
+    @property
+    def _inclusion_rule(self) -> str:
+        return "any" if self.flavour.name == "px4" else "all"
+
+    def set_fence(self, fence: Fence) -> None:
+        """Zones uploaded with the mission protocol (an empty Fence clears them)."""
+        self.uploaded_fence = dataclasses.replace(fence, inclusion_rule=self._inclusion_rule)
+        self.fence = self._effective_fence()
+        self._fence_outside = False
+
+    def _effective_fence(self) -> Fence:
+        """What is enforced: the uploaded zones and, on ArduPilot, FENCE_TYPE's own limits."""
+        up, cfg = self.uploaded_fence, self.config
+        if self.flavour.name == "px4":
+            return up
+        types = int(cfg.fence_types)
+        return dataclasses.replace(
+            up if types & 4 else Fence(inclusion_rule=up.inclusion_rule),
+            max_alt_m=cfg.fence_max_alt_m if types & 1 and cfg.fence_max_alt_m > 0 else math.inf,
+            home_radius_m=cfg.fence_radius_m if types & 2 and cfg.fence_radius_m > 0 else math.inf,
+        )
+
+    def fence_active(self) -> bool:
+        return (
+            self.config.fence_enabled
+            and self.config.fence_action is not FenceAction.NONE
+            and not self.fence.empty
+        )
+
+    def fence_violation(self, pos_ned_m: Vec3) -> str:
+        """Why a position breaches the enforced fence ('' inside, or with the fence off)."""
+        if not self.fence_active():
+            return ""
+        home = self.home_ned_m
+        return self.fence.violation((pos_ned_m[0], pos_ned_m[1]), home[2] - pos_ned_m[2], (home[0], home[1]))
+
+    def enable_fence(self, enable: bool) -> CommandResult:
+        """MAV_CMD_DO_FENCE_ENABLE (and ArduPilot's FENCE_ENABLE parameter)."""
+        self.reconfigure(dataclasses.replace(self.config, fence_enabled=enable))
+        self._fence_outside = False
+        self._say(SEV_INFO, f"Fence {'enabled' if enable else 'disabled'}")
+        return CommandResult(ACCEPTED)
+
+    def _check_fence(self, now_s: float, vehicle: VehicleState) -> None:
+        if not self.armed or self._landed or not self.fence_active():
+            self._fence_outside = False
+            return
+        if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
+            return
+        p, v = vehicle.pos_ned_m, vehicle.vel_ned_m_s
+        n, e = stop_point((p[0], p[1]), (v[0], v[1]), HOLD_LOOKAHEAD_S)
+        stop = (n, e, min(p[2] + v[2] * HOLD_LOOKAHEAD_S, 0.0))
+        reason = self.fence_violation(stop)
+        if not reason:
+            self._fence_outside = False
+            self._fence_last_inside = stop
+            return
+        if self._fence_outside:  # already handled this breach
+            return
+        self._fence_outside = True
+        self.fence_breaches += 1
+        action = self.config.fence_action
+        self._say(SEV_CRITICAL, f"Geofence breach: {reason}, {action.value}")
+        if action is FenceAction.WARN:
+            return
+        target = {
+            FenceAction.HOLD: self.flavour.hold_mode,
+            FenceAction.LAND: self.flavour.land_mode,
+            FenceAction.RETURN: self.flavour.return_mode,
+        }[action]
+        self._enter(self.flavour.mode(target), now_s, vehicle)
+        self.failsafe = Failsafe.GEOFENCE
+        inside = self._fence_last_inside
+        if action is FenceAction.HOLD and inside is not None:
+            self.tasks.hold_at(inside, vehicle.yaw_rad)  # come to rest at the last stop point inside
 
     # ----------------------------------------------------------------- queries
     @property
@@ -192,6 +283,9 @@ class Autopilot:
             return "no GPS fix yet"
         if not self.mode.armable:
             return f"mode {self.mode.name} is not armable"
+        fence = self.fence_violation(self.home_ned_m)
+        if fence:
+            return f"home is outside the geofence ({fence})"
         if (
             self.mode.behaviour is Behaviour.OFFBOARD
             and self.flavour.name == "px4"
@@ -233,6 +327,38 @@ class Autopilot:
         self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
         return CommandResult(ACCEPTED)
 
+    def reposition(
+        self, target_ned_m: Vec3, yaw_rad: float, speed_m_s: float, change_mode: bool, vehicle: VehicleState
+    ) -> CommandResult:
+        """MAV_CMD_DO_REPOSITION: fly to a point and hold there (PX4: in AUTO.LOITER; ArduPilot: GUIDED).
+
+        yaw_rad NaN keeps the heading; speed_m_s <= 0 or NaN flies at the cruise speed.
+        """
+        if not self.armed or self._landed:
+            return CommandResult(DENIED, "reposition needs the vehicle flying")
+        if self._battery_handled.value >= BatteryLevel.CRITICAL.value:
+            return CommandResult(DENIED, "battery critical: only land or return")
+        fence = self.fence_violation(target_ned_m)
+        if fence:
+            return CommandResult(DENIED, f"param5/6: target is outside the geofence ({fence})")
+        px4 = self.flavour.name == "px4"
+        target_mode = self.flavour.mode(self.flavour.hold_mode if px4 else self.flavour.offboard_mode)
+        if self.mode != target_mode and not change_mode:
+            return CommandResult(
+                DENIED, f"param2: not in {target_mode.name} and MAV_DO_REPOSITION_FLAGS_CHANGE_MODE not set"
+            )
+        if self.mode != target_mode:
+            self._enter(target_mode, 0.0, vehicle)
+        self.failsafe = Failsafe.NONE
+        yaw = vehicle.yaw_rad if math.isnan(yaw_rad) else yaw_rad
+        speed = speed_m_s if math.isfinite(speed_m_s) and speed_m_s > 0 else self.config.return_speed_m_s
+        if px4:
+            self.tasks.hold_at(target_ned_m, yaw, speed)
+        else:
+            self.tasks.clear()
+            self._offboard_sp = Setpoint(pos_ned_m=target_ned_m, yaw_rad=yaw, max_speed_h_m_s=speed)
+        return CommandResult(ACCEPTED)
+
     def set_home(self, home_ned_m: Vec3) -> CommandResult:
         if not all(math.isfinite(v) for v in home_ned_m):
             return CommandResult(DENIED, "home position must be finite")
@@ -247,6 +373,7 @@ class Autopilot:
         if self.armed and not self._landed:
             self._took_off = True
         self._check_battery(now_s, vehicle, battery)
+        self._check_fence(now_s, vehicle)
         self._check_offboard_loss(now_s, vehicle)
         self._check_auto_disarm(now_s)
         if self.armed and battery.depleted:  # the pack is empty: the motors stop, wherever it is

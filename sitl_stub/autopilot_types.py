@@ -30,9 +30,20 @@ class BatteryAction(enum.Enum):
     LAND = "land"
 
 
+class FenceAction(enum.Enum):
+    """What a geofence breach does (PX4 GF_ACTION, ArduPilot FENCE_ACTION)."""
+
+    NONE = "none"  # PX4 0: nothing at all
+    WARN = "warn"  # PX4 1 / ArduPilot 0: a STATUSTEXT only
+    HOLD = "hold"  # PX4 2 Hold / ArduPilot 4 Brake
+    RETURN = "return"  # PX4 3 Return / ArduPilot 1 RTL
+    LAND = "land"  # PX4 5 / ArduPilot 2
+
+
 class Failsafe(enum.Enum):
     NONE = "none"
     OFFBOARD_LOSS = "offboard_loss"
+    GEOFENCE = "geofence"
     BATTERY_LOW = "battery_low"
     BATTERY_CRITICAL = "battery_critical"
     BATTERY_EMERGENCY = "battery_emergency"
@@ -68,6 +79,14 @@ class AutopilotConfig:
             [COM_DISARM_PRFLT].
         gps_ready_after_s: time after boot until the GPS has a fix (health bits, arming), s.
         land_detect_s: time on the ground before the vehicle counts as landed, s.
+        fence_enabled: enforce the geofence [ArduPilot FENCE_ENABLE; MAV_CMD_DO_FENCE_ENABLE].
+            On by default on both flavours, so an uploaded fence is all it takes (real
+            ArduPilot boots with FENCE_ENABLE 0; PX4 enforces any uploaded fence).
+        fence_action: what a breach does [GF_ACTION, FENCE_ACTION].
+        fence_types: ArduPilot's FENCE_TYPE bits: 1 maximum altitude, 2 circle around home,
+            4 uploaded polygons and circles (PX4 always enforces its uploaded zones).
+        fence_max_alt_m: ArduPilot FENCE_ALT_MAX, m above home (with fence_types bit 1).
+        fence_radius_m: ArduPilot FENCE_RADIUS, m from home (with fence_types bit 2).
     """
 
     takeoff_alt_m: float = 2.5
@@ -85,6 +104,11 @@ class AutopilotConfig:
     disarm_preflight_s: float = 10.0
     gps_ready_after_s: float = 0.0
     land_detect_s: float = 0.5
+    fence_enabled: bool = True
+    fence_action: FenceAction = FenceAction.HOLD
+    fence_types: int = 4
+    fence_max_alt_m: float = 100.0
+    fence_radius_m: float = 300.0
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():
@@ -102,6 +126,10 @@ class AutopilotConfig:
         ):
             if getattr(self, name) <= 0:
                 raise ValueError(f"AutopilotConfig.{name} must be > 0, got {getattr(self, name)!r}")
+        if self.fence_types != int(self.fence_types) or not 0 <= self.fence_types <= 15:
+            raise ValueError(
+                f"AutopilotConfig.fence_types must be a bitmask in 0..15, got {self.fence_types!r}"
+            )
         if self.battery_critical_action is BatteryAction.WARN:
             raise ValueError("AutopilotConfig.battery_critical_action must be return or land, got warn")
 

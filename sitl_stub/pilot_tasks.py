@@ -36,6 +36,7 @@ class TaskTargets:
     def clear(self) -> None:
         self._hold: Vec3 = (NAN, NAN, NAN)
         self._hold_yaw = NAN
+        self._hold_speed_m_s = NAN
         self._takeoff: tuple[float, float, float, float, float] | None = None  # n, e, start_d, target_d, t0
         self._land_ne: tuple[float, float] | None = None
         self._return_d: float | None = None
@@ -61,14 +62,15 @@ class TaskTargets:
         self._hold = (p[0] + v[0] * HOLD_LOOKAHEAD_S, p[1] + v[1] * HOLD_LOOKAHEAD_S, down)
         self._hold_yaw = vehicle.yaw_rad
 
-    def hold_at(self, pos_ned_m: Vec3, yaw_rad: float) -> None:
+    def hold_at(self, pos_ned_m: Vec3, yaw_rad: float, max_speed_h_m_s: float = NAN) -> None:
+        """Fly to pos_ned_m and hold there (at most max_speed_h_m_s on the way; NaN: no limit)."""
         self.clear()
-        self._hold, self._hold_yaw = pos_ned_m, yaw_rad
+        self._hold, self._hold_yaw, self._hold_speed_m_s = pos_ned_m, yaw_rad, max_speed_h_m_s
 
     def hold_setpoint(self) -> Setpoint:
         if not math.isfinite(self._hold[0]):
             return self.ground_idle()
-        return Setpoint(pos_ned_m=self._hold, yaw_rad=self._hold_yaw)
+        return Setpoint(pos_ned_m=self._hold, yaw_rad=self._hold_yaw, max_speed_h_m_s=self._hold_speed_m_s)
 
     def ground_idle(self) -> Setpoint:
         """Armed on the ground: push gently into it (idle thrust), keep the heading."""

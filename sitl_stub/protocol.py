@@ -7,6 +7,12 @@ addressed to this vehicle (COMMAND_LONG, COMMAND_INT, SET_MODE) is answered by a
 COMMAND_ACK; unknown commands get MAV_RESULT_UNSUPPORTED, bad parameters MAV_RESULT_DENIED
 with the parameter named in a STATUSTEXT. Setpoints have no acknowledgement in MAVLink:
 rejected ones are counted (and the reason sent as a STATUSTEXT at most once a second).
+
+STATUSTEXT longer than 50 bytes goes out in MAVLink 2 chunks (one ``id`` per text,
+``chunk_seq`` 0, 1, ..., the last chunk shorter than 50 bytes or empty), as PX4 and
+ArduPilot send them. The mission, fence and rally lists are served by
+:class:`sitl_stub.mission.MissionService`; an accepted fence list becomes the autopilot's
+geofence (:mod:`sitl_stub.geofence`).
 """
 
 from __future__ import annotations
@@ -19,6 +25,7 @@ from typing import Any
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.frames import geodetic_to_ned
+from sitl_stub import mission as mission_mod
 from sitl_stub import telemetry
 from sitl_stub.autopilot import (
     ACCEPTED,
@@ -29,9 +36,39 @@ from sitl_stub.autopilot import (
     UNSUPPORTED,
     CommandResult,
 )
-from sitl_stub.params import ParameterTable, ParamSpec, param_id
+from sitl_stub.battery import BatteryConfig
+from sitl_stub.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
+from sitl_stub.geofence import Fence, FenceError, FenceVertex, fence_from_items
+from sitl_stub.mission import GLOBAL_FRAMES, MissionItem, MissionService
+from sitl_stub.params import ParameterTable, ParamSpec, param_id, vehicle_params
 from sitl_stub.setpoints import RawTarget, SetpointError, global_setpoint, local_setpoint
 from sitl_stub.telemetry import Snapshot, TelemetryStreams
+
+STATUSTEXT_CHUNK = 50
+MAX_STATUSTEXT_BYTES = 50 * 20
+FRAME_GLOBAL_RELATIVE = frozenset({3, 6})  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
+DO_REPOSITION_CHANGE_MODE = 1
+# ArduPilot's REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) -> the streamed messages in each
+DATA_STREAMS: dict[int, tuple[str, ...]] = {
+    2: ("SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT", "EXTENDED_SYS_STATE"),  # EXTENDED_STATUS
+    6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),  # POSITION
+    10: ("ATTITUDE",),  # EXTRA1
+    11: ("VFR_HUD",),  # EXTRA2
+    12: ("BATTERY_STATUS", "SYSTEM_TIME", "HOME_POSITION"),  # EXTRA3
+}
+DATA_STREAMS[0] = tuple(n for names in DATA_STREAMS.values() for n in names)  # ALL
+
+
+def statustext_messages(severity: int, text: str, chunk_id: int) -> list[Any]:
+    """STATUSTEXT message(s) for a text: one if it fits 50 bytes, else chunks sharing chunk_id."""
+    data = text.encode("utf-8", errors="replace")[:MAX_STATUSTEXT_BYTES]
+    if len(data) <= STATUSTEXT_CHUNK:
+        return [mavlink2.MAVLink_statustext_message(severity, data, 0, 0)]
+    chunks = [data[i : i + STATUSTEXT_CHUNK] for i in range(0, len(data), STATUSTEXT_CHUNK)]
+    if len(chunks[-1]) == STATUSTEXT_CHUNK:
+        chunks.append(b"")  # the empty chunk ends a text of a whole number of chunks
+    return [mavlink2.MAVLink_statustext_message(severity, c, chunk_id, k) for k, c in enumerate(chunks)]
+
 
 # commands whose params 5/6 are latitude/longitude (COMMAND_INT sends them as degE7 integers)
 _LAT_LON_COMMANDS = frozenset(
@@ -64,14 +101,28 @@ class VehicleProtocol:
     """Dispatches incoming MAVLink messages for one vehicle (system_id, component_id)."""
 
     def __init__(
-        self, streams: TelemetryStreams, flavour_name: str, system_id: int = 1, component_id: int = 1
+        self,
+        streams: TelemetryStreams,
+        flavour_name: str,
+        system_id: int = 1,
+        component_id: int = 1,
+        origin: tuple[float, float, float] = (0.0, 0.0, 0.0),
+        battery: BatteryConfig | None = None,
     ) -> None:
         self.streams = streams
-        self.params = ParameterTable(flavour_name)
+        self.flavour_name = flavour_name
+        self.params = ParameterTable(
+            flavour_name, vehicle_params(flavour_name, battery or BatteryConfig(), system_id)
+        )
         self.system_id = system_id
         self.component_id = component_id
+        self.origin = origin
         self.counters = ProtocolCounters()
+        self.mission = MissionService(self._check_list, self._on_list_change)
+        self._pending_fence: Fence | None = None
+        self._text_id = 0
         self._requested: list[str] = []
+        self._command_frame: int | None = None
         self._last_reject_text_s = -math.inf
         self._handlers: dict[str, Callable[[Any, Snapshot], list[Any]]] = {
             "COMMAND_LONG": self._on_command_long,
@@ -85,6 +136,8 @@ class VehicleProtocol:
             "PARAM_REQUEST_LIST": self._on_param_list,
             "PARAM_REQUEST_READ": self._on_param_read,
             "PARAM_SET": self._on_param_set,
+            "REQUEST_DATA_STREAM": self._on_request_data_stream,
+            **dict.fromkeys(MissionService.MESSAGES, self._on_mission),
         }
         self._commands: dict[int, Callable[[tuple[float, ...], Snapshot], CommandResult]] = {
             mavlink2.MAV_CMD_COMPONENT_ARM_DISARM: self._cmd_arm,
@@ -99,6 +152,10 @@ class VehicleProtocol:
             mavlink2.MAV_CMD_GET_MESSAGE_INTERVAL: self._cmd_get_interval,
             mavlink2.MAV_CMD_REQUEST_MESSAGE: self._cmd_request_message,
             mavlink2.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES: self._cmd_capabilities,
+            mavlink2.MAV_CMD_REQUEST_PROTOCOL_VERSION: self._cmd_protocol_version,
+            mavlink2.MAV_CMD_DO_FENCE_ENABLE: self._cmd_fence_enable,
+            mavlink2.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
+            mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
         }
         self._replies: list[Any] = []
 
@@ -124,14 +181,33 @@ class VehicleProtocol:
             return []
         return handler(msg, snap)
 
+    @property
+    def busy(self) -> bool:
+        """Whether outgoing() has work besides due telemetry (an upload to time out)."""
+        return self.mission.uploading
+
     def outgoing(self, snap: Snapshot, due: list[str]) -> list[Any]:
         """The telemetry messages named in due (from TelemetryStreams.due) and queued STATUSTEXTs."""
-        out = [telemetry.build(name, snap) for name in due]
+        out = [self._build(name, snap) for name in due]
+        out.extend(self.mission.poll(snap.t_s))
+        for text in self.mission.take_errors():
+            out.extend(self.statustext(SEV_WARNING, text))
         events = snap.autopilot.events
         while events:
             ev = events.popleft()
-            out.append(mavlink2.MAVLink_statustext_message(ev.severity, ev.text.encode()[:50], 0, 0))
+            out.extend(self.statustext(ev.severity, ev.text))
         return out
+
+    def statustext(self, severity: int, text: str) -> list[Any]:
+        """STATUSTEXT message(s) for text (chunked beyond 50 bytes, see the module docstring)."""
+        if len(text.encode("utf-8", errors="replace")) > STATUSTEXT_CHUNK:
+            self._text_id = self._text_id % 0xFFFF + 1
+        return statustext_messages(severity, text, self._text_id)
+
+    def _build(self, name: str, snap: Snapshot) -> Any:
+        if name == "MISSION_CURRENT":
+            return self.mission.mission_current()
+        return telemetry.build(name, snap)
 
     def _ack(self, command: int, result: CommandResult, msg: Any, snap: Snapshot) -> list[Any]:
         c = self.counters
@@ -144,9 +220,7 @@ class VehicleProtocol:
         ]
         if result.result != ACCEPTED and result.text:
             sev = SEV_NOTICE if result.result == UNSUPPORTED else SEV_WARNING
-            out.append(
-                mavlink2.MAVLink_statustext_message(sev, f"cmd {command}: {result.text}".encode()[:50], 0, 0)
-            )
+            out.extend(self.statustext(sev, f"cmd {command}: {result.text}"))
         return out
 
     def _run_command(self, command: int, params: tuple[float, ...], msg: Any, snap: Snapshot) -> list[Any]:
@@ -159,18 +233,24 @@ class VehicleProtocol:
                 self.counters.out_of_range += 1
         out = self._ack(command, result, msg, snap)
         out.extend(self._replies)
-        out.extend(telemetry.build(name, snap) for name in self._requested)
+        out.extend(self._build(name, snap) for name in self._requested)
         self._replies.clear()
         self._requested.clear()
         return out
 
     def _on_command_long(self, msg: Any, snap: Snapshot) -> list[Any]:
         params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+        self._command_frame = None
         return self._run_command(msg.command, tuple(float(p) for p in params), msg, snap)
 
     def _on_command_int(self, msg: Any, snap: Snapshot) -> list[Any]:
-        scale = 1e-7 if msg.command in _LAT_LON_COMMANDS else 1.0
-        params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.x * scale, msg.y * scale, msg.z)
+        latlon = msg.command in _LAT_LON_COMMANDS
+        scale = 1e-7 if latlon else 1.0
+        # INT32_MAX in x/y means "not given" for position commands (as NaN in COMMAND_LONG)
+        x = math.nan if latlon and msg.x == 0x7FFFFFFF else msg.x * scale
+        y = math.nan if latlon and msg.y == 0x7FFFFFFF else msg.y * scale
+        params = (msg.param1, msg.param2, msg.param3, msg.param4, x, y, msg.z)
+        self._command_frame = int(msg.frame)
         return self._run_command(msg.command, tuple(float(p) for p in params), msg, snap)
 
     def _on_set_mode(self, msg: Any, snap: Snapshot) -> list[Any]:
@@ -261,7 +341,7 @@ class VehicleProtocol:
         if not force and snap.t_s - self._last_reject_text_s < 1.0:
             return []
         self._last_reject_text_s = snap.t_s
-        return [mavlink2.MAVLink_statustext_message(SEV_WARNING, text.encode()[:50], 0, 0)]
+        return self.statustext(SEV_WARNING, text)
 
     # ------------------------------------------------------------------ commands
     def _cmd_arm(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
@@ -312,6 +392,9 @@ class VehicleProtocol:
 
     def _cmd_request_message(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
         msg_id = int(p[0]) if math.isfinite(p[0]) and 0 <= p[0] < 2**24 else -1
+        if msg_id == MAVLINK_MSG_ID_PROTOCOL_VERSION:
+            self._replies.append(protocol_version())
+            return CommandResult(ACCEPTED)
         name = telemetry.NAME_OF_ID.get(msg_id)
         if name is None:
             return CommandResult(UNSUPPORTED, f"message id {msg_id} is not provided")
@@ -321,3 +404,97 @@ class VehicleProtocol:
     def _cmd_capabilities(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
         self._requested.append("AUTOPILOT_VERSION")
         return CommandResult(ACCEPTED)
+
+    # ------------------------------------------------------------------ mission, fence, rally
+    def _on_mission(self, msg: Any, snap: Snapshot) -> list[Any]:
+        out = self.mission.handle(msg, snap.t_s)
+        fence, self._pending_fence = self._pending_fence, None
+        if fence is not None:
+            snap.autopilot.set_fence(fence)
+        for text in self.mission.take_errors():
+            out.extend(self.statustext(SEV_WARNING, text))
+        return out
+
+    def _fence_of(self, items: tuple[MissionItem, ...]) -> Fence:
+        for it in items:
+            if it.frame not in GLOBAL_FRAMES:
+                raise FenceError(it.seq, f"frame {it.frame} is not a global (latitude/longitude) frame")
+        vertices = [FenceVertex(it.command, it.param1, it.lat_deg, it.lon_deg) for it in items]
+        return fence_from_items(vertices, self.origin)
+
+    def _check_list(self, kind: int, items: tuple[MissionItem, ...]) -> str:
+        if kind != mission_mod.FENCE:
+            return ""
+        try:
+            self._fence_of(items)
+        except FenceError as exc:
+            return str(exc)
+        return ""
+
+    def _on_list_change(self, kind: int, items: tuple[MissionItem, ...]) -> None:
+        if kind == mission_mod.FENCE:
+            self._pending_fence = self._fence_of(items)
+
+    def _cmd_set_mission_current(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        seq = p[0]
+        if not (math.isfinite(seq) and seq == int(seq)):
+            return CommandResult(DENIED, f"param1: mission item {seq!r} is not an integer")
+        reason = self.mission.set_current(int(seq))
+        if reason:
+            return CommandResult(DENIED, f"param1: {reason}")
+        self._requested.append("MISSION_CURRENT")
+        return CommandResult(ACCEPTED)
+
+    def _cmd_fence_enable(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        if p[0] == 2.0:  # ArduPilot: disable the floor only (the stub has no floor)
+            return CommandResult(ACCEPTED)
+        if p[0] not in (0.0, 1.0):
+            return CommandResult(DENIED, f"param1 must be 0 (disable), 1 (enable) or 2, got {p[0]!r}")
+        return snap.autopilot.enable_fence(p[0] == 1.0)
+
+    # ------------------------------------------------------------------ more commands
+    def _cmd_protocol_version(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        self._replies.append(protocol_version())
+        return CommandResult(ACCEPTED)
+
+    def _cmd_reposition(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        ap, v = snap.autopilot, snap.vehicle
+        speed, flags, yaw_deg, lat, lon, alt = p[0], p[1], p[3], p[4], p[5], p[6]
+        if not math.isfinite(flags) or flags != int(flags) or not 0 <= flags < 256:
+            return CommandResult(DENIED, f"param2: flags {flags!r} are not a bitmask")
+        if not (math.isnan(yaw_deg) or (math.isfinite(yaw_deg) and abs(yaw_deg) <= 360)):
+            return CommandResult(DENIED, f"param4: yaw {yaw_deg!r} deg is not NaN or within +-360")
+        n, e, d = v.pos_ned_m
+        if not (math.isnan(lat) and math.isnan(lon)):
+            if not (math.isfinite(lat) and -90 <= lat <= 90 and math.isfinite(lon) and -180 <= lon <= 180):
+                return CommandResult(DENIED, f"param5/6: ({lat!r}, {lon!r}) is not a latitude/longitude")
+            n, e, _ = geodetic_to_ned(lat, lon, snap.origin[2], *snap.origin)
+            if math.hypot(n, e) > 100_000:
+                return CommandResult(DENIED, "param5/6: target is more than 100 km from the origin")
+        if not math.isnan(alt):
+            if not (math.isfinite(alt) and abs(alt) < 20_000):
+                return CommandResult(DENIED, f"param7: altitude {alt!r} m is not finite")
+            home_amsl = snap.origin[2] - ap.home_ned_m[2]
+            amsl = alt + home_amsl if self._command_frame in FRAME_GLOBAL_RELATIVE else alt
+            d = snap.origin[2] - amsl
+            if d > ap.home_ned_m[2] - 0.5:
+                return CommandResult(DENIED, f"param7: altitude {alt!r} m is less than 0.5 m above home")
+        yaw = math.nan if math.isnan(yaw_deg) else math.radians(yaw_deg)
+        return ap.reposition((n, e, d), yaw, speed, bool(int(flags) & DO_REPOSITION_CHANGE_MODE), v)
+
+    def _on_request_data_stream(self, msg: Any, snap: Snapshot) -> list[Any]:
+        """ArduPilot's stream-group rates (PX4 ignores the message, as does its flavour here)."""
+        if self.flavour_name != "ardupilot":
+            return []
+        if not 0 <= msg.req_stream_id <= 12:
+            return self._rejection(f"REQUEST_DATA_STREAM: {msg.req_stream_id} is not a MAV_DATA_STREAM", snap)
+        names = DATA_STREAMS.get(msg.req_stream_id, ())  # RAW_SENSORS, RC_CHANNELS ...: none simulated
+        hz = float(msg.req_message_rate) if msg.start_stop else 0.0
+        for name in names:
+            self.streams.set_rate_hz(name, hz)
+        return []
+
+
+def protocol_version() -> Any:
+    """PROTOCOL_VERSION: MAVLink 2 (200), min 100; the hashes are unknown (zero)."""
+    return MAVLink_protocol_version_message(200, 100, 200, [0] * 8, [0] * 8)

@@ -52,7 +52,9 @@ class Simulation:
         self.battery = battery_mod.initial_state(m.battery)
         self.autopilot = Autopilot(m.autopilot, flavour(config.autopilot), now_s=0.0)
         self.streams = TelemetryStreams(dict(config.rates_hz))
-        self.protocol = VehicleProtocol(self.streams, config.autopilot, config.system_id, config.component_id)
+        self.protocol = VehicleProtocol(
+            self.streams, config.autopilot, config.system_id, config.component_id, config.home, m.battery
+        )
         self.codec = MavlinkCodec(config.system_id, config.component_id, signing_key)
         self.world = world
         self.sensor = sensor if sensor is not None else SensorModel()
@@ -135,7 +137,7 @@ class Simulation:
         self._estimate = None
         frames: list[bytes] = []
         due = self.streams.due(self.t_s)
-        if due or self.autopilot.events:
+        if due or self.autopilot.events or self.protocol.busy:
             for msg in self.protocol.outgoing(self.snapshot(), due):
                 self._encode_into(msg, frames)
         return StepOutput(frames, self._camera_due())

@@ -23,6 +23,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "VFR_HUD": 4.0,
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
+    "MISSION_CURRENT": 1.0,
 }
 ON_REQUEST_ONLY = ("AUTOPILOT_VERSION",)
 MAX_RATE_HZ = 500.0
@@ -72,6 +73,13 @@ class TelemetryStreams:
         else:
             return f"param2: interval {interval_us!r} us is not -1, 0 or >= {1e6 / MAX_RATE_HZ:g}"
         return ""
+
+    def set_rate_hz(self, name: str, hz: float) -> None:
+        """A stream's rate, Hz (0 or less stops it; capped at MAX_RATE_HZ), e.g. from REQUEST_DATA_STREAM."""
+        if name not in self.interval_s:
+            raise KeyError(f"{name!r} is not a streamed message")
+        hz = min(hz, MAX_RATE_HZ) if math.isfinite(hz) else 0.0
+        self.interval_s[name] = 1.0 / hz if hz > 0 else 0.0
 
     def interval_us(self, msg_id: int) -> int:
         """Current interval of a message, us (-1: disabled or not streamed), for MESSAGE_INTERVAL."""

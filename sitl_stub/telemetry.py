@@ -48,7 +48,18 @@ CAPABILITIES = (
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
+# flight_sw_version = major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE (255 = official)
+FLIGHT_SW_VERSION = {
+    "px4": (1 << 24) | (14 << 16) | (0 << 8) | 0xFF,  # PX4 v1.14.0
+    "ardupilot": (4 << 24) | (5 << 16) | (7 << 8) | 0xFF,  # ArduCopter V4.5.7
+}
+# the first 8 hex digits of each release's git hash, as flight_custom_version bytes
+FLIGHT_CUSTOM_VERSION = {"px4": b"b2ed6cc8", "ardupilot": b"2a3dc4b7"}
 
 
 @dataclass(frozen=True)
@@ -300,17 +311,18 @@ def system_time(snap: Snapshot) -> Any:
 
 
 def autopilot_version(snap: Snapshot) -> Any:
-    # flight_sw_version: major.minor.patch.type (0xFF = release), like PX4 v1.14.0
-    sw = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF
-    px4 = snap.autopilot.flavour.name == "px4"
+    name = snap.autopilot.flavour.name
+    sw = FLIGHT_SW_VERSION[name]
+    px4 = name == "px4"
     caps = CAPABILITIES | (
         mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         if px4
         else mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     )
     uid = 0x5157 + snap.autopilot.flavour.mav_autopilot  # a fixed hardware uid per flavour
+    custom = list(FLIGHT_CUSTOM_VERSION[name])
     return mavlink2.MAVLink_autopilot_version_message(
-        caps, sw, sw, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+        caps, sw, sw, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 
