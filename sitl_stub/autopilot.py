@@ -182,8 +182,15 @@ class Autopilot:
         self._enter(self.flavour.mode(target), now_s, vehicle)
         self.failsafe = Failsafe.GEOFENCE
         inside = self._fence_last_inside
-        if action is FenceAction.HOLD and inside is not None:
-            self.tasks.hold_at(inside, vehicle.yaw_rad)  # come to rest at the last stop point inside
+        if inside is None:
+            return
+        # come to rest at the last stop point that was inside, not where the breach was seen
+        if action is FenceAction.HOLD:
+            self.tasks.hold_at(inside, vehicle.yaw_rad)
+        elif action is FenceAction.LAND:
+            self.tasks.start_land(vehicle, (inside[0], inside[1]))
+        else:
+            self.tasks.start_return(vehicle, self.home_ned_m, (inside[0], inside[1]))
 
     # ----------------------------------------------------------------- queries
     @property

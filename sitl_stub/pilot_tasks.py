@@ -126,8 +126,13 @@ class TaskTargets:
         return Setpoint((self._land_ne[0], self._land_ne[1], NAN), (NAN, NAN, speed), yaw_rad=self._hold_yaw)
 
     # ---------------------------------------------------------------- return
-    def start_return(self, vehicle: VehicleState, home_ned_m: Vec3) -> None:
+    def start_return(
+        self, vehicle: VehicleState, home_ned_m: Vec3, climb_at_ne_m: tuple[float, float] | None = None
+    ) -> None:
+        """Return home; the climb holds climb_at_ne_m (default: where the vehicle stops)."""
         self.hold_here(vehicle)
+        if climb_at_ne_m is not None:
+            self._hold = (climb_at_ne_m[0], climb_at_ne_m[1], self._hold[2])
         self._return_d = min(vehicle.pos_ned_m[2], home_ned_m[2] - self.config.return_alt_m)
         self._return_climb = vehicle.pos_ned_m[2] > self._return_d + 0.5
 
