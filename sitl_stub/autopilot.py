@@ -15,9 +15,10 @@ Failsafes (each announced with a STATUSTEXT, each clears when the operator selec
   / land. From CRITICAL on, only landing, returning and disarming are accepted. At 0 % the
   motors stop wherever the vehicle is;
 * geofence (:mod:`sitl_stub.geofence`, enabled by ``fence_enabled``): while flying (not
-  in a return or a landing), the point where the vehicle would come to rest
+  in a return or a landing), the predicted position ``FENCE_PREDICT_S`` ahead
   (``geofence.stop_point``) leaving the fence triggers ``fence_action`` once (hold at the
-  last stop point inside, return or land); arming is refused outside the fence.
+  last stop point inside, or return, or land from there); arming is refused with home
+  outside the fence.
 """
 
 from __future__ import annotations
@@ -51,6 +52,10 @@ from sitl_stub.dynamics import Setpoint, Vec3, VehicleState
 from sitl_stub.geofence import Fence, stop_point
 from sitl_stub.modes import Behaviour, Flavour, FlightMode
 from sitl_stub.pilot_tasks import HOLD_LOOKAHEAD_S, TaskTargets
+
+# the geofence is checked at the point the vehicle reaches in this time at its velocity, half a
+# second beyond where the hold controller stops it: the margin absorbs the tracking overshoot
+FENCE_PREDICT_S = HOLD_LOOKAHEAD_S + 0.5
 
 __all__ = [
     "ACCEPTED",
@@ -159,12 +164,12 @@ class Autopilot:
         if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
             return
         p, v = vehicle.pos_ned_m, vehicle.vel_ned_m_s
-        n, e = stop_point((p[0], p[1]), (v[0], v[1]), HOLD_LOOKAHEAD_S)
-        stop = (n, e, min(p[2] + v[2] * HOLD_LOOKAHEAD_S, 0.0))
-        reason = self.fence_violation(stop)
+        n, e = stop_point((p[0], p[1]), (v[0], v[1]), FENCE_PREDICT_S)
+        reason = self.fence_violation((n, e, p[2] + v[2] * FENCE_PREDICT_S))
         if not reason:
             self._fence_outside = False
-            self._fence_last_inside = stop
+            n, e = stop_point((p[0], p[1]), (v[0], v[1]), HOLD_LOOKAHEAD_S)
+            self._fence_last_inside = (n, e, min(p[2] + v[2] * HOLD_LOOKAHEAD_S, 0.0))
             return
         if self._fence_outside:  # already handled this breach
             return
@@ -410,6 +415,11 @@ class Autopilot:
             self._disarm("landed")
             if self.flavour.name == "px4":
                 self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, None)
+            elif self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND):
+                # RTL and LAND are not armable, and MAVSDK's arm() switches them to its "hold",
+                # BRAKE, which is not armable either: leave the vehicle in an armable mode, as PX4
+                # does after an autonomous landing (ArduPilot itself would stay in RTL / LAND).
+                self._enter(self.flavour.mode(self.flavour.landed_mode), now_s, None)
         elif (
             not self._took_off
             and self.config.disarm_preflight_s > 0

@@ -17,6 +17,9 @@ Messages in, messages out, time passed in (:meth:`MissionService.handle`,
   MISSION_ITEM_INT, MISSION_REQUEST(seq) -> MISSION_ITEM; stateless, so a client's retries
   cost nothing; a seq past the end gets MISSION_ACK INVALID_SEQUENCE.
 * MISSION_CLEAR_ALL (mission_type ALL clears the three), MISSION_SET_CURRENT -> MISSION_CURRENT.
+* ArduPilot (``home_slot``): mission item 0 is the home position, as on the real vehicle:
+  it is what a download returns as item 0 (whatever was uploaded there), and a cleared
+  mission still counts one item, home. MAVSDK's and MAVProxy's ArduPilot code expect this.
 
 Every list is kept as MISSION_ITEM_INT fields (:class:`MissionItem`; legacy float degrees are
 converted to 1e-7 degrees in global frames). pymavlink 2.4's dialect has no ``opaque_id``
@@ -170,8 +173,11 @@ class MissionService:
         check_list: ListCheck | None = None,
         on_change: ListListener | None = None,
         supported_types: tuple[int, ...] = (MISSION, FENCE, RALLY),
+        home_slot: bool = False,
     ) -> None:
         self.lists: dict[int, tuple[MissionItem, ...]] = {t: () for t in supported_types}
+        self.home_slot = home_slot
+        self._home = MissionItem(0, 0, 16, 0, 1, 0.0, 0.0, 0.0, 0.0, 0, 0, 0.0, MISSION)
         self.current_seq = 0
         self.counters = MissionCounters()
         self._check_list = check_list
@@ -202,6 +208,31 @@ class MissionService:
         "MISSION_ACK",
     )
 
+    def set_home(self, lat_deg: float, lon_deg: float, alt_amsl_m: float) -> None:
+        """Where the home slot (ArduPilot's mission item 0) points."""
+        self._home = MissionItem(
+            0,
+            0,
+            16,
+            0,
+            1,
+            0.0,
+            0.0,
+            0.0,
+            0.0,
+            round(lat_deg * 1e7),
+            round(lon_deg * 1e7),
+            alt_amsl_m,
+            MISSION,
+        )
+
+    def served(self, mission_type: int) -> tuple[MissionItem, ...]:
+        """The list a download returns (with ArduPilot's home as mission item 0)."""
+        items = self.lists[mission_type]
+        if mission_type != MISSION or not self.home_slot:
+            return items
+        return (self._home, *items[1:])
+
     @property
     def uploading(self) -> bool:
         return self._upload is not None
@@ -229,7 +260,7 @@ class MissionService:
         return [self._request(up, t_s)]
 
     def mission_current(self) -> Any:
-        n = len(self.lists.get(MISSION, ()))
+        n = len(self.served(MISSION)) if MISSION in self.lists else 0
         return mavlink2.MAVLink_mission_current_message(min(self.current_seq, max(n - 1, 0)), n, 0, 0)
 
     # ------------------------------------------------------------------ helpers
@@ -325,7 +356,7 @@ class MissionService:
         partner, kind = self._partner(msg), self._type_of(msg)
         if kind not in self.lists:
             return [self._ack(partner, kind, UNSUPPORTED, f"mission_type {kind} is not supported")]
-        items = self.lists[kind]
+        items = self.served(kind)
         self.counters.downloads += 1
         return [mavlink2.MAVLink_mission_count_message(partner[0], partner[1], len(items), kind)]
 
@@ -333,7 +364,7 @@ class MissionService:
         partner, kind = self._partner(msg), self._type_of(msg)
         if kind not in self.lists:
             return [self._ack(partner, kind, UNSUPPORTED, f"mission_type {kind} is not supported")]
-        items = self.lists[kind]
+        items = self.served(kind)
         if not 0 <= msg.seq < len(items):
             return [self._ack(partner, kind, INVALID_SEQUENCE, f"no item {msg.seq} ({len(items)} stored)")]
         it = items[msg.seq]
@@ -393,7 +424,7 @@ class MissionService:
 
     def set_current(self, seq: int) -> str:
         """Make item seq current (the reason when refused, '' when done)."""
-        n = len(self.lists.get(MISSION, ()))
+        n = len(self.served(MISSION)) if MISSION in self.lists else 0
         if not 0 <= seq < n:
             return f"no mission item {seq} ({n} stored)"
         self.current_seq = seq

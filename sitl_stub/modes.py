@@ -92,6 +92,7 @@ class Flavour:
             (failsafes, NAV_LAND, NAV_RETURN_TO_LAUNCH, end of a PX4 takeoff).
         takeoff_mode: mode NAV_TAKEOFF switches to (ArduPilot takes off inside GUIDED).
         offboard_mode: the mode in which external setpoints are tracked.
+        landed_mode: the armable mode left after an autonomous landing disarms.
     """
 
     name: str
@@ -103,6 +104,7 @@ class Flavour:
     return_mode: str
     takeoff_mode: str
     offboard_mode: str
+    landed_mode: str
 
     def mode(self, name: str) -> FlightMode:
         """The mode called name (KeyError naming it and the known names otherwise)."""
@@ -140,6 +142,7 @@ PX4 = Flavour(
     return_mode="AUTO.RTL",
     takeoff_mode="AUTO.TAKEOFF",
     offboard_mode="OFFBOARD",
+    landed_mode="AUTO.LOITER",
 )
 ARDUPILOT = Flavour(
     "ardupilot",
@@ -151,6 +154,7 @@ ARDUPILOT = Flavour(
     return_mode="RTL",
     takeoff_mode="GUIDED",
     offboard_mode="GUIDED",
+    landed_mode="LOITER",
 )
 FLAVOURS = {"px4": PX4, "ardupilot": ARDUPILOT}
 

@@ -24,7 +24,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import geodetic_to_ned
+from companion.frames import geodetic_to_ned, ned_to_geodetic
 from sitl_stub import mission as mission_mod
 from sitl_stub import telemetry
 from sitl_stub.autopilot import (
@@ -118,7 +118,9 @@ class VehicleProtocol:
         self.component_id = component_id
         self.origin = origin
         self.counters = ProtocolCounters()
-        self.mission = MissionService(self._check_list, self._on_list_change)
+        self.mission = MissionService(
+            self._check_list, self._on_list_change, home_slot=flavour_name == "ardupilot"
+        )
         self._pending_fence: Fence | None = None
         self._text_id = 0
         self._requested: list[str] = []
@@ -407,6 +409,9 @@ class VehicleProtocol:
 
     # ------------------------------------------------------------------ mission, fence, rally
     def _on_mission(self, msg: Any, snap: Snapshot) -> list[Any]:
+        if self.mission.home_slot:
+            h = snap.autopilot.home_ned_m
+            self.mission.set_home(*ned_to_geodetic(h[0], h[1], h[2], *snap.origin))
         out = self.mission.handle(msg, snap.t_s)
         fence, self._pending_fence = self._pending_fence, None
         if fence is not None:

@@ -166,4 +166,4 @@ def test_mavsdk_flies_the_ardupilot_flavour(gcs_port: int) -> None:
     status = server.status()
     assert server.error is None
     assert 2.0 < north < 4.5  # about 1 m/s for 3 s, plus the stop
-    assert status.mode == "LAND" and not status.armed and status.vehicle.on_ground
+    assert status.mode == "LOITER" and not status.armed and status.vehicle.on_ground  # armable again
