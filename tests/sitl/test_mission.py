@@ -202,3 +202,15 @@ def test_legacy_mission_item_as_mavproxy_sends_it() -> None:
     assert of(send(s, c, legacy[1]), "MISSION_ACK")[0].type == ms.ACCEPTED
     got = of(send(s, c, mavlink2.MAVLink_mission_request_message(1, 1, 1, ms.MISSION)), "MISSION_ITEM")[0]
     assert abs(got.x - lat) < 1e-6 and abs(got.y - lon) < 1e-6 and got.z == 15.0
+
+
+def test_ardupilot_mission_item_0_is_home() -> None:
+    s, c = sim(autopilot="ardupilot"), Client()
+    assert [(m.seq, m.x) for m in download(s, c)] == [(0, round(DEFAULT_HOME[0] * 1e7))]  # home only
+    items = [item(i, n=10.0 * i + 5.0) for i in range(3)]
+    assert upload(s, c, items).type == ms.ACCEPTED
+    got = download(s, c)
+    assert got[0].x == round(DEFAULT_HOME[0] * 1e7) and got[0].z == DEFAULT_HOME[2]  # not what was sent
+    assert [(m.x, m.z) for m in got[1:]] == [(i.x, i.z) for i in items[1:]]
+    assert upload(s, c, [item(0)]).type == ms.ACCEPTED  # MAVSDK's "clear": a home-only list
+    assert len(download(s, c)) == 1
