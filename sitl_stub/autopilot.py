@@ -50,6 +50,7 @@ from sitl_stub.autopilot_types import (
 from sitl_stub.battery import BatteryLevel, BatteryState
 from sitl_stub.dynamics import Setpoint, Vec3, VehicleState
 from sitl_stub.geofence import Fence, stop_point
+from sitl_stub.mission_flight import MissionRunner, MissionStep, StepKind
 from sitl_stub.modes import Behaviour, Flavour, FlightMode
 from sitl_stub.pilot_tasks import HOLD_LOOKAHEAD_S, TaskTargets
 
@@ -106,12 +107,71 @@ class Autopilot:
         self.fence_breaches = 0
         self._fence_outside = False
         self._fence_last_inside: Vec3 | None = None
+        self.mission_steps: tuple[MissionStep, ...] = ()
+        self.mission_index = 0
+        # ("reached", seq) / ("current", seq) for MISSION_ITEM_REACHED / MISSION_CURRENT
+        self.mission_progress: collections.deque[tuple[str, int]] = collections.deque(maxlen=256)
+        self._runner: MissionRunner | None = None
+        self._mission_done = False
 
     def reconfigure(self, config: AutopilotConfig) -> None:
         """Take new parameters (already validated: AutopilotConfig checks itself)."""
         self.config = config
         self.tasks.config = config
         self.fence = self._effective_fence()
+
+    # ----------------------------------------------------------------- mission
+    def set_mission(self, steps: tuple[MissionStep, ...]) -> None:
+        """A newly uploaded (or cleared) mission; flying restarts at its first item."""
+        self.mission_steps = steps
+        self.mission_index = 0
+        self._mission_done = False
+        if self._runner is not None:
+            self._runner = MissionRunner(steps, 0, self.config.return_speed_m_s)
+
+    def set_mission_index(self, index: int) -> None:
+        """MISSION_SET_CURRENT: fly item index next."""
+        self.mission_index = index
+        self._mission_done = False
+        if self._runner is not None:
+            self._runner = MissionRunner(self.mission_steps, index, self.config.return_speed_m_s)
+
+    def _mission_setpoint(self, now_s: float, vehicle: VehicleState) -> Setpoint:
+        if self._mission_done:
+            return self.tasks.hold_setpoint()
+        runner = self._runner
+        if runner is None:
+            runner = self._runner = MissionRunner(
+                self.mission_steps, self.mission_index, self.config.return_speed_m_s
+            )
+        sp, task = runner.setpoint(now_s, vehicle)
+        if task is not None:
+            runner.finish_task()
+        self._report_progress(runner)
+        if task is StepKind.RETURN:
+            self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
+            return self.tasks.return_setpoint(vehicle, self.home_ned_m)
+        if task is StepKind.LAND:
+            self._enter(self.flavour.mode(self.flavour.land_mode), now_s, vehicle)
+            return self.tasks.land_setpoint(vehicle)
+        if sp is not None:
+            return sp
+        self._say(SEV_INFO, "Mission finished")
+        if self.flavour.name == "px4":
+            self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, vehicle)
+        else:  # ArduPilot stays in AUTO, holding where the last item left it
+            self.tasks.hold_here(vehicle)
+            self._mission_done = True
+        return self.tasks.hold_setpoint()
+
+    def _report_progress(self, runner: MissionRunner) -> None:
+        for seq in runner.reached:
+            self.mission_progress.append(("reached", seq))
+        runner.reached.clear()
+        if runner.index != self.mission_index and self.mission_steps:
+            self.mission_index = runner.index
+            last = self.mission_steps[min(runner.index, len(self.mission_steps) - 1)]
+            self.mission_progress.append(("current", last.seq))  # past the end: the last item
 
     # ----------------------------------------------------------------- geofence
     @property
@@ -250,7 +310,7 @@ class Autopilot:
             return CommandResult(ACCEPTED)
         if (
             self._battery_handled.value >= BatteryLevel.CRITICAL.value
-            and mode.behaviour in (Behaviour.OFFBOARD, Behaviour.TAKEOFF, Behaviour.HOLD)
+            and mode.behaviour in (Behaviour.OFFBOARD, Behaviour.TAKEOFF, Behaviour.HOLD, Behaviour.MISSION)
             and self.armed
         ):
             return CommandResult(DENIED, f"battery {self._battery_handled.name.lower()}: only land or return")
@@ -262,6 +322,10 @@ class Autopilot:
             return CommandResult(TEMPORARILY_REJECTED, "no offboard setpoint stream")
         if mode.behaviour is Behaviour.TAKEOFF and not self.armed:
             return CommandResult(DENIED, "takeoff needs the vehicle armed")
+        if mode.behaviour is Behaviour.MISSION and not any(
+            st.kind is not StepKind.SKIP for st in self.mission_steps
+        ):
+            return CommandResult(DENIED, "no mission to fly (upload one first)")
         self.failsafe = Failsafe.NONE
         self._enter(mode, now_s, vehicle)
         return CommandResult(ACCEPTED)
@@ -485,6 +549,8 @@ class Autopilot:
             self._say(SEV_INFO, f"Mode {mode.name}")
         self.tasks.clear()
         self._stream_started = False
+        self._runner = None
+        self._mission_done = False
         if vehicle is None:
             return
         if mode.behaviour is Behaviour.HOLD:
@@ -511,6 +577,8 @@ class Autopilot:
             return sp
         if behaviour is Behaviour.OFFBOARD and self._offboard_sp is not None:
             return self._offboard_sp
+        if behaviour is Behaviour.MISSION and not self.tasks.returning and not self.tasks.landing:
+            return self._mission_setpoint(now_s, vehicle)
         if self._landed and behaviour is not Behaviour.OFFBOARD:
             return self.tasks.ground_idle()
         if behaviour is Behaviour.RETURN or self.tasks.returning:

@@ -28,6 +28,7 @@ class Behaviour(enum.Enum):
     LAND = "land"  # descend at the landing speed, disarm after touchdown
     RETURN = "return"  # climb to the return altitude, fly home, land
     OFFBOARD = "offboard"  # track the external setpoint stream
+    MISSION = "mission"  # fly the uploaded mission (sitl_stub.mission_flight)
     NEEDS_RC = "needs_rc"  # not selectable without an RC transmitter (not simulated)
 
 
@@ -58,6 +59,7 @@ _PX4_MODES = (
     FlightMode("ALTCTL", px4_custom_mode(2), Behaviour.NEEDS_RC, False),
     FlightMode("POSCTL", px4_custom_mode(3), Behaviour.NEEDS_RC, False),
     FlightMode("AUTO.TAKEOFF", px4_custom_mode(4, 2), Behaviour.TAKEOFF, True),
+    FlightMode("AUTO.MISSION", px4_custom_mode(4, 4), Behaviour.MISSION, True),
     FlightMode("AUTO.LOITER", px4_custom_mode(4, 3), Behaviour.HOLD, True),
     FlightMode("AUTO.RTL", px4_custom_mode(4, 5), Behaviour.RETURN, False),
     FlightMode("AUTO.LAND", px4_custom_mode(4, 6), Behaviour.LAND, False),
@@ -70,6 +72,7 @@ _ARDUPILOT_MODES = (
     FlightMode("STABILIZE", 0, Behaviour.HOLD, True),
     FlightMode("ACRO", 1, Behaviour.NEEDS_RC, False),
     FlightMode("ALT_HOLD", 2, Behaviour.NEEDS_RC, False),
+    FlightMode("AUTO", 3, Behaviour.MISSION, False),
     FlightMode("GUIDED", 4, Behaviour.OFFBOARD, True),
     FlightMode("LOITER", 5, Behaviour.HOLD, True),
     FlightMode("RTL", 6, Behaviour.RETURN, False),
@@ -93,6 +96,7 @@ class Flavour:
         takeoff_mode: mode NAV_TAKEOFF switches to (ArduPilot takes off inside GUIDED).
         offboard_mode: the mode in which external setpoints are tracked.
         landed_mode: the armable mode left after an autonomous landing disarms.
+        mission_mode: the mode that flies the uploaded mission.
     """
 
     name: str
@@ -105,6 +109,7 @@ class Flavour:
     takeoff_mode: str
     offboard_mode: str
     landed_mode: str
+    mission_mode: str
 
     def mode(self, name: str) -> FlightMode:
         """The mode called name (KeyError naming it and the known names otherwise)."""
@@ -143,6 +148,7 @@ PX4 = Flavour(
     takeoff_mode="AUTO.TAKEOFF",
     offboard_mode="OFFBOARD",
     landed_mode="AUTO.LOITER",
+    mission_mode="AUTO.MISSION",
 )
 ARDUPILOT = Flavour(
     "ardupilot",
@@ -155,6 +161,7 @@ ARDUPILOT = Flavour(
     takeoff_mode="GUIDED",
     offboard_mode="GUIDED",
     landed_mode="LOITER",
+    mission_mode="AUTO",
 )
 FLAVOURS = {"px4": PX4, "ardupilot": ARDUPILOT}
 

@@ -34,12 +34,14 @@ from sitl_stub.autopilot import (
     SEV_NOTICE,
     SEV_WARNING,
     UNSUPPORTED,
+    Autopilot,
     CommandResult,
 )
 from sitl_stub.battery import BatteryConfig
 from sitl_stub.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_protocol_version_message
 from sitl_stub.geofence import Fence, FenceError, FenceVertex, fence_from_items
 from sitl_stub.mission import GLOBAL_FRAMES, MissionItem, MissionService
+from sitl_stub.mission_flight import MissionStep, steps_from_items
 from sitl_stub.params import ParameterTable, ParamSpec, param_id, vehicle_params
 from sitl_stub.setpoints import RawTarget, SetpointError, global_setpoint, local_setpoint
 from sitl_stub.telemetry import Snapshot, TelemetryStreams
@@ -122,6 +124,7 @@ class VehicleProtocol:
             self._check_list, self._on_list_change, home_slot=flavour_name == "ardupilot"
         )
         self._pending_fence: Fence | None = None
+        self._pending_mission: tuple[MissionItem, ...] | None = None
         self._text_id = 0
         self._requested: list[str] = []
         self._command_frame: int | None = None
@@ -158,6 +161,7 @@ class VehicleProtocol:
             mavlink2.MAV_CMD_DO_FENCE_ENABLE: self._cmd_fence_enable,
             mavlink2.MAV_CMD_DO_REPOSITION: self._cmd_reposition,
             mavlink2.MAV_CMD_DO_SET_MISSION_CURRENT: self._cmd_set_mission_current,
+            mavlink2.MAV_CMD_MISSION_START: self._cmd_mission_start,
         }
         self._replies: list[Any] = []
 
@@ -183,15 +187,22 @@ class VehicleProtocol:
             return []
         return handler(msg, snap)
 
-    @property
-    def busy(self) -> bool:
-        """Whether outgoing() has work besides due telemetry (an upload to time out)."""
-        return self.mission.uploading
+    def busy(self, autopilot: Autopilot) -> bool:
+        """Whether outgoing() has work besides due telemetry (an upload to time out, mission progress)."""
+        return self.mission.uploading or bool(autopilot.mission_progress)
 
     def outgoing(self, snap: Snapshot, due: list[str]) -> list[Any]:
         """The telemetry messages named in due (from TelemetryStreams.due) and queued STATUSTEXTs."""
         out = [self._build(name, snap) for name in due]
         out.extend(self.mission.poll(snap.t_s))
+        progress = snap.autopilot.mission_progress
+        while progress:
+            kind, seq = progress.popleft()
+            if kind == "reached":
+                out.append(mavlink2.MAVLink_mission_item_reached_message(seq))
+            else:
+                self.mission.current_seq = seq
+                out.append(self.mission.mission_current())
         for text in self.mission.take_errors():
             out.extend(self.statustext(SEV_WARNING, text))
         events = snap.autopilot.events
@@ -416,6 +427,11 @@ class VehicleProtocol:
         fence, self._pending_fence = self._pending_fence, None
         if fence is not None:
             snap.autopilot.set_fence(fence)
+        items, self._pending_mission = self._pending_mission, None
+        if items is not None:
+            snap.autopilot.set_mission(self.mission_steps(items, snap))
+        if msg.get_type() == "MISSION_SET_CURRENT" and out:
+            snap.autopilot.set_mission_index(self.mission.current_seq)
         for text in self.mission.take_errors():
             out.extend(self.statustext(SEV_WARNING, text))
         return out
@@ -439,6 +455,23 @@ class VehicleProtocol:
     def _on_list_change(self, kind: int, items: tuple[MissionItem, ...]) -> None:
         if kind == mission_mod.FENCE:
             self._pending_fence = self._fence_of(items)
+        elif kind == mission_mod.MISSION:
+            self._pending_mission = items
+
+    def mission_steps(self, items: tuple[MissionItem, ...], snap: Snapshot) -> tuple[MissionStep, ...]:
+        return steps_from_items(items, snap.origin, snap.autopilot.home_ned_m, self.mission.home_slot)
+
+    def _cmd_mission_start(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
+        ap = snap.autopilot
+        first = p[0]
+        if not (math.isfinite(first) and first == int(first) and first >= 0):
+            return CommandResult(DENIED, f"param1: first item {first!r} is not an index")
+        if first > 0:
+            reason = self.mission.set_current(int(first))
+            if reason:
+                return CommandResult(DENIED, f"param1: {reason}")
+            ap.set_mission_index(int(first))
+        return ap.request_mode(ap.flavour.mode(ap.flavour.mission_mode).custom_mode, snap.t_s, snap.vehicle)
 
     def _cmd_set_mission_current(self, p: tuple[float, ...], snap: Snapshot) -> CommandResult:
         seq = p[0]
@@ -447,6 +480,7 @@ class VehicleProtocol:
         reason = self.mission.set_current(int(seq))
         if reason:
             return CommandResult(DENIED, f"param1: {reason}")
+        snap.autopilot.set_mission_index(int(seq))
         self._requested.append("MISSION_CURRENT")
         return CommandResult(ACCEPTED)
 

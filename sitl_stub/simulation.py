@@ -137,7 +137,7 @@ class Simulation:
         self._estimate = None
         frames: list[bytes] = []
         due = self.streams.due(self.t_s)
-        if due or self.autopilot.events or self.protocol.busy:
+        if due or self.autopilot.events or self.protocol.busy(self.autopilot):
             for msg in self.protocol.outgoing(self.snapshot(), due):
                 self._encode_into(msg, frames)
         return StepOutput(frames, self._camera_due())

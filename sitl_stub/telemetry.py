@@ -132,7 +132,13 @@ def _ms(t_s: float) -> int:
 def heartbeat(snap: Snapshot) -> Any:
     ap = snap.autopilot
     base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if ap.mode.behaviour in (Behaviour.TAKEOFF, Behaviour.HOLD, Behaviour.LAND, Behaviour.RETURN):
+    if ap.mode.behaviour in (
+        Behaviour.TAKEOFF,
+        Behaviour.HOLD,
+        Behaviour.LAND,
+        Behaviour.RETURN,
+        Behaviour.MISSION,
+    ):
         base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
     elif ap.mode.behaviour is Behaviour.OFFBOARD:
         base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED

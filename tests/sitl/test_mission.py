@@ -214,3 +214,52 @@ def test_ardupilot_mission_item_0_is_home() -> None:
     assert [(m.x, m.z) for m in got[1:]] == [(i.x, i.z) for i in items[1:]]
     assert upload(s, c, [item(0)]).type == ms.ACCEPTED  # MAVSDK's "clear": a home-only list
     assert len(download(s, c)) == 1
+
+
+def mission_plan(first_seq: int = 0) -> list[Any]:
+    """Takeoff to 10 m, two waypoints (one held 2 s), return to launch."""
+    out = [item(first_seq, cmd=22, z=10.0)]
+    out.append(item(first_seq + 1, n=30.0, e=0.0, z=10.0, param1=2.0))
+    out.append(item(first_seq + 2, n=30.0, e=20.0, z=15.0))
+    out.append(item(first_seq + 3, cmd=20, z=0.0))
+    return out
+
+
+def test_px4_flies_the_mission_reporting_items_reached_and_current() -> None:
+    s, c = sim(), Client()
+    assert of(c.parse(s.receive(c.command(176, 1, 4, 4))), "COMMAND_ACK")[0].result == 2  # no mission yet
+    assert upload(s, c, mission_plan()).type == ms.ACCEPTED
+    assert of(c.parse(s.receive(c.command(400, 1))), "COMMAND_ACK")[0].result == 0
+    assert of(c.parse(s.receive(c.command(176, 1 | 128, 4, 4))), "COMMAND_ACK")[0].result == 0
+    assert s.autopilot.mode.name == "AUTO.MISSION"
+    msgs: list[Any] = []
+    for _ in range(8):
+        msgs += c.parse(run(s, 5.0))
+        if s.autopilot.mode.name == "AUTO.RTL":
+            break
+    reached = [m.seq for m in of(msgs, "MISSION_ITEM_REACHED")]
+    assert reached == [0, 1, 2, 3]
+    current = [m.seq for m in of(msgs, "MISSION_CURRENT")]
+    assert [q for i, q in enumerate(current) if i == 0 or q != current[i - 1]] == [0, 1, 2, 3]
+    assert s.autopilot.mode.name == "AUTO.RTL"
+    n, e, d = s.vehicle.pos_ned_m
+    assert math.hypot(n - 30.0, e - 20.0) < 3.0 and d < -14.0  # left from the last waypoint
+
+
+def test_ardupilot_mission_start_skips_home_and_set_current_jumps() -> None:
+    s, c = sim(autopilot="ardupilot"), Client()
+    plan = [item(0, z=0.0), *mission_plan(first_seq=1)]
+    assert upload(s, c, plan).type == ms.ACCEPTED
+    s.receive(c.command(176, 1, 4))  # GUIDED: AUTO is not armable on ArduPilot
+    assert of(c.parse(s.receive(c.command(400, 1))), "COMMAND_ACK")[0].result == 0
+    set_current = mavlink2.MAVLink_mission_set_current_message(1, 1, 3)
+    assert of(send(s, c, set_current), "MISSION_CURRENT")[0].seq == 3
+    assert (
+        of(c.parse(s.receive(c.command(mavlink2.MAV_CMD_MISSION_START, 0, 0))), "COMMAND_ACK")[0].result == 0
+    )
+    assert s.autopilot.mode.name == "AUTO"
+    msgs = c.parse(run(s, 15.0))
+    reached = [m.seq for m in of(msgs, "MISSION_ITEM_REACHED")]
+    assert reached[:1] == [3]  # straight to item 3 (30 m N, 20 m E at 15 m)
+    n, e, _ = s.vehicle.pos_ned_m
+    assert s.autopilot.mode.name in ("AUTO", "RTL") and math.hypot(n - 30.0, e - 20.0) < 25.0

@@ -41,7 +41,7 @@ def test_ardupilot_heartbeat_uses_its_mode_numbers() -> None:
 
 def test_every_command_is_acknowledged_and_unknown_ones_are_unsupported() -> None:
     s, c = sim(), Client()
-    for cmd in (31000, 12345, mavlink2.MAV_CMD_DO_DIGICAM_CONTROL, mavlink2.MAV_CMD_MISSION_START):
+    for cmd in (31000, 12345, mavlink2.MAV_CMD_DO_DIGICAM_CONTROL, mavlink2.MAV_CMD_DO_SET_SERVO):
         ack = acks(c, s.receive(c.command(cmd)))
         assert [(a.command, a.result) for a in ack] == [(cmd, UNSUPPORTED)]
     bad = acks(c, s.receive(c.command(400, 7)))[0]
