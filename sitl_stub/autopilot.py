@@ -196,6 +196,11 @@ class Autopilot:
             home_radius_m=cfg.fence_radius_m if types & 2 and cfg.fence_radius_m > 0 else math.inf,
         )
 
+    @property
+    def fence_breached(self) -> bool:
+        """Whether the vehicle is (predicted) outside the enforced fence now."""
+        return self._fence_outside
+
     def fence_active(self) -> bool:
         return (
             self.config.fence_enabled

@@ -42,6 +42,7 @@ _SENSORS = (
 _GPS = mavlink2.MAV_SYS_STATUS_SENSOR_GPS
 _BATTERY = mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
 _PREARM = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+_GEOFENCE = mavlink2.MAV_SYS_STATUS_GEOFENCE
 CAPABILITIES = (
     mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
@@ -156,6 +157,8 @@ def heartbeat(snap: Snapshot) -> Any:
 
 
 def sys_status(snap: Snapshot) -> Any:
+    """SYS_STATUS; the geofence bit is present with a fence to enforce, enabled while it is
+    enforced and healthy unless breached (as ArduPilot; MAVProxy reads it)."""
     ap, b = snap.autopilot, snap.battery
     present = _SENSORS | _GPS | _BATTERY | _PREARM
     health = _SENSORS
@@ -165,9 +168,16 @@ def sys_status(snap: Snapshot) -> Any:
         health |= _BATTERY
     if ap.armed or not ap.arming_check(snap.t_s, b):
         health |= _PREARM
+    enabled = present
+    if not ap.fence.empty:
+        present |= _GEOFENCE
+    if ap.fence_active():
+        enabled |= _GEOFENCE
+    if not ap.fence_breached:
+        health |= _GEOFENCE
     return mavlink2.MAVLink_sys_status_message(
         present,
-        present,
+        enabled,
         health,
         250,
         _clamp_int(b.voltage_v * 1000, 0, 65534),

@@ -173,3 +173,29 @@ def test_ardupilot_arm_and_takeoff_again_after_an_rtl_landing(gcs_port: int) -> 
 
     server = with_mavsdk(gcs_port, "ardupilot", flight, speedup=5.0)
     assert server.status().protocol["commands_by_result"].get(2, 0) == 0  # nothing denied
+
+
+def test_mavsdk_flies_an_uploaded_mission_and_follows_its_progress(gcs_port: int) -> None:
+    """PX4 flavour at 5x: mission_raw upload, arm, start_mission, progress to the end."""
+
+    async def flight(system: Any, server: SitlServer) -> None:
+        from mavsdk.asyncio.plugins.action import ActionAsync
+        from mavsdk.asyncio.plugins.mission_raw import MissionRawAsync
+
+        mission, action = MissionRawAsync(system), ActionAsync(system)
+        items = [raw_item(0, 0.0, 0.0, 10.0, command=22)]
+        items += [raw_item(i, 15.0 * i, 5.0 * i, 10.0) for i in (1, 2, 3)]
+        await mission.upload_mission(items)
+        await action.arm()
+        await mission.start_mission()
+        seen = []
+        async for progress in mission.subscribe_mission_progress():
+            seen.append((progress.current, progress.total))
+            if progress.current == progress.total:
+                break
+        assert seen[-1] == (4, 4) and len(set(seen)) >= 3
+        assert await mission.is_mission_finished()
+
+    server = with_mavsdk(gcs_port, "px4", flight, speedup=5.0)
+    n, e, _ = server.status().vehicle.pos_ned_m
+    assert math.hypot(n - 45.0, e - 15.0) < 3.0 and server.status().mode == "AUTO.LOITER"
