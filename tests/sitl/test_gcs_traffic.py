@@ -9,6 +9,7 @@
 
 from __future__ import annotations
 
+import math
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -204,3 +205,40 @@ def test_mavproxy_wp_load_list_clear_and_fence(link: tuple[SitlServer, UdpClient
     assert ap.config.fence_enabled
     assert ask(gcs, mavlink2.MAVLink_mission_clear_all_message(1, 1, FENCE), {"MISSION_ACK": 1})
     assert download(gcs, FENCE) == [] and ap.fence.empty  # fence clear
+
+
+def test_guided_flight_towards_outside_an_uploaded_fence_is_held_inside() -> None:
+    """ArduPilot flavour at 5x over UDP: fence upload, GUIDED takeoff, velocity setpoints north."""
+    port = free_port()
+    gcs = UdpClient(port)
+    server = SitlServer(SitlConfig(mavlink=f"udpout:127.0.0.1:{port}", autopilot="ardupilot", speedup=5.0))
+    server.start()
+    try:
+        assert gcs.wait_for("HEARTBEAT") is not None
+        square = [(-25, -25), (-25, 25), (25, 25), (25, -25)]
+        assert upload(gcs, [item_int(i, FENCE, 5001, n, e, 4) for i, (n, e) in enumerate(square)], FENCE) == 0
+        for cmd in (command(176, 1, 4), command(400, 1), command(22, 0, 0, 0, 0, 0, 0, 5.0)):
+            assert ask(gcs, cmd, {"COMMAND_ACK": 1})["COMMAND_ACK"][0].result == 0
+        deadline = time.monotonic() + 4.0  # 20 s of vehicle time
+        while time.monotonic() < deadline and server.status().vehicle.altitude_m < 4.8:
+            gcs.recv(0.05)
+        north = mavlink2.MAVLink_set_position_target_local_ned_message(
+            0, 1, 1, 1, 0x0DC7, 0, 0, 0, 6.0, 0.0, 0.0, 0, 0, 0, 0, 0
+        )
+        texts: list[str] = []
+        deadline = time.monotonic() + 6.0  # 30 s of vehicle time at 6 m/s: 180 m, far past the edge
+        while time.monotonic() < deadline and server.status().mode == "GUIDED":
+            gcs.send(gcs.codec.pack(north))
+            texts += [m.text for m in gcs.recv(0.04) if m.get_type() == "STATUSTEXT"]
+        time.sleep(1.5)  # let it come to rest
+        texts += [m.text for m in gcs.recv(0.1) if m.get_type() == "STATUSTEXT"]
+        status = server.status()
+        assert status.mode == "BRAKE" and status.failsafe == "geofence"
+        assert 18.0 < status.vehicle.pos_ned_m[0] < 25.0 and math.hypot(*status.vehicle.vel_ned_m_s[:2]) < 0.2
+        assert any(t.startswith("Geofence breach: outside the inclusion fence") for t in texts)
+        sys_status = gcs.wait_for("SYS_STATUS")
+        assert sys_status.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_GEOFENCE
+    finally:
+        server.stop()
+        gcs.close()
+    assert server.error is None
