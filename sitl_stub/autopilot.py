@@ -104,6 +104,7 @@ class Autopilot:
         self._battery_handled = BatteryLevel.OK
         self.uploaded_fence = Fence(inclusion_rule=self._inclusion_rule)
         self.fence = self._effective_fence()
+        self._update_fence_on()
         self.fence_breaches = 0
         self._fence_outside = False
         self._fence_last_inside: Vec3 | None = None
@@ -119,6 +120,7 @@ class Autopilot:
         self.config = config
         self.tasks.config = config
         self.fence = self._effective_fence()
+        self._update_fence_on()
 
     # ----------------------------------------------------------------- mission
     def set_mission(self, steps: tuple[MissionStep, ...]) -> None:
@@ -182,6 +184,7 @@ class Autopilot:
         """Zones uploaded with the mission protocol (an empty Fence clears them)."""
         self.uploaded_fence = dataclasses.replace(fence, inclusion_rule=self._inclusion_rule)
         self.fence = self._effective_fence()
+        self._update_fence_on()
         self._fence_outside = False
 
     def _effective_fence(self) -> Fence:
@@ -202,7 +205,11 @@ class Autopilot:
         return self._fence_outside
 
     def fence_active(self) -> bool:
-        return (
+        """Whether a fence is enforced now (cached: checked every physics step)."""
+        return self._fence_on
+
+    def _update_fence_on(self) -> None:
+        self._fence_on = (
             self.config.fence_enabled
             and self.config.fence_action is not FenceAction.NONE
             and not self.fence.empty
@@ -223,7 +230,7 @@ class Autopilot:
         return CommandResult(ACCEPTED)
 
     def _check_fence(self, now_s: float, vehicle: VehicleState) -> None:
-        if not self.armed or self._landed or not self.fence_active():
+        if not self._fence_on or not self.armed or self._landed:
             self._fence_outside = False
             return
         if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
