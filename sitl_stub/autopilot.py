@@ -57,6 +57,9 @@ from sitl_stub.pilot_tasks import HOLD_LOOKAHEAD_S, TaskTargets
 # the geofence is checked at the point the vehicle reaches in this time at its velocity, half a
 # second beyond where the hold controller stops it: the margin absorbs the tracking overshoot
 FENCE_PREDICT_S = HOLD_LOOKAHEAD_S + 0.5
+# and every FENCE_CHECK_S of simulated time (25 Hz: a 256-vertex fence costs little), well
+# inside that margin
+FENCE_CHECK_S = 0.04
 
 __all__ = [
     "ACCEPTED",
@@ -108,6 +111,7 @@ class Autopilot:
         self.fence_breaches = 0
         self._fence_outside = False
         self._fence_last_inside: Vec3 | None = None
+        self._fence_next_check_s = -math.inf
         self.mission_steps: tuple[MissionStep, ...] = ()
         self.mission_index = 0
         # ("reached", seq) / ("current", seq) for MISSION_ITEM_REACHED / MISSION_CURRENT
@@ -188,10 +192,15 @@ class Autopilot:
         self._fence_outside = False
 
     def _effective_fence(self) -> Fence:
-        """What is enforced: the uploaded zones and, on ArduPilot, FENCE_TYPE's own limits."""
+        """What is enforced: the uploaded zones and the flavour's own limits (PX4 GF_MAX_*_DIST,
+        ArduPilot FENCE_TYPE's altitude and circle)."""
         up, cfg = self.uploaded_fence, self.config
         if self.flavour.name == "px4":
-            return up
+            return dataclasses.replace(
+                up,
+                max_alt_m=cfg.fence_max_ver_dist_m if cfg.fence_max_ver_dist_m > 0 else math.inf,
+                home_radius_m=cfg.fence_max_hor_dist_m if cfg.fence_max_hor_dist_m > 0 else math.inf,
+            )
         types = int(cfg.fence_types)
         return dataclasses.replace(
             up if types & 4 else Fence(inclusion_rule=up.inclusion_rule),
@@ -235,6 +244,9 @@ class Autopilot:
             return
         if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
             return
+        if now_s < self._fence_next_check_s:
+            return
+        self._fence_next_check_s = now_s + FENCE_CHECK_S
         p, v = vehicle.pos_ned_m, vehicle.vel_ned_m_s
         n, e = stop_point((p[0], p[1]), (v[0], v[1]), FENCE_PREDICT_S)
         reason = self.fence_violation((n, e, p[2] + v[2] * FENCE_PREDICT_S))

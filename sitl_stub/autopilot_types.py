@@ -87,6 +87,8 @@ class AutopilotConfig:
             4 uploaded polygons and circles (PX4 always enforces its uploaded zones).
         fence_max_alt_m: ArduPilot FENCE_ALT_MAX, m above home (with fence_types bit 1).
         fence_radius_m: ArduPilot FENCE_RADIUS, m from home (with fence_types bit 2).
+        fence_max_hor_dist_m / fence_max_ver_dist_m: PX4 GF_MAX_HOR_DIST / GF_MAX_VER_DIST,
+            largest distance from home / altitude above home, m (0: none).
     """
 
     takeoff_alt_m: float = 2.5
@@ -109,6 +111,8 @@ class AutopilotConfig:
     fence_types: int = 4
     fence_max_alt_m: float = 100.0
     fence_radius_m: float = 300.0
+    fence_max_hor_dist_m: float = 0.0
+    fence_max_ver_dist_m: float = 0.0
 
     def __post_init__(self) -> None:
         for name, value in vars(self).items():

@@ -93,8 +93,8 @@ PX4_PARAMS = (
             (5, FenceAction.LAND),
         ),
     ),
-    _stored("GF_MAX_HOR_DIST", 0.0, REAL32),  # 0: no limit (not simulated)
-    _stored("GF_MAX_VER_DIST", 0.0, REAL32),
+    ParamSpec("GF_MAX_HOR_DIST", "fence_max_hor_dist_m"),
+    ParamSpec("GF_MAX_VER_DIST", "fence_max_ver_dist_m"),
     _stored("GF_SOURCE", 0),
     _stored("GF_PREDICT", 1),
     _stored("SYS_AUTOSTART", 10016),  # PX4 SITL's generic quadrotor airframe

@@ -111,3 +111,14 @@ def test_reposition_outside_the_fence_is_refused() -> None:
     assert ok.result == ACCEPTED and r.ap.mode.name == "AUTO.LOITER"
     r.run(20.0)
     assert r.v.pos_ned_m == pytest.approx((20.0, 10.0, -8.0), abs=0.1)
+
+
+def test_px4_maximum_distance_and_altitude_from_home() -> None:
+    r = Rig(PX4, AutopilotConfig(fence_max_hor_dist_m=20.0, fence_max_ver_dist_m=12.0, takeoff_alt_m=5.0))
+    assert not r.ap.fence.empty and r.ap.fence_active()
+    r.fly_up()
+    fly_offboard(r, NORTH_5, 10.0)
+    assert r.ap.mode.name == "AUTO.LOITER" and 15.0 < r.v.pos_ned_m[0] < 20.0
+    up = dyn.Setpoint(vel_ned_m_s=(0.0, 0.0, -2.0))
+    fly_offboard(r, up, 10.0)
+    assert r.ap.fence_breaches == 2 and 8.0 < r.v.altitude_m < 12.0
