@@ -530,7 +530,7 @@ class VehicleProtocol:
         names = DATA_STREAMS.get(msg.req_stream_id, ())  # RAW_SENSORS, RC_CHANNELS ...: none simulated
         hz = float(msg.req_message_rate) if msg.start_stop else 0.0
         for name in names:
-            self.streams.set_rate_hz(name, hz)
+            self.streams.set_group_rate_hz(name, hz)
         return []
 
 

@@ -57,6 +57,7 @@ class TelemetryStreams:
         self.defaults_hz = dict(rates)
         self.interval_s = {n: (1.0 / hz if hz > 0 else 0.0) for n, hz in rates.items()}
         self._next_s = dict.fromkeys(rates, 0.0)
+        self._explicit: set[str] = set()  # set per message by SET_MESSAGE_INTERVAL
 
     def set_interval_us(self, msg_id: int, interval_us: float) -> str:
         """MAV_CMD_SET_MESSAGE_INTERVAL; returns an error text ('' when accepted)."""
@@ -65,19 +66,29 @@ class TelemetryStreams:
             return f"param1: message id {msg_id} is not streamed"
         if interval_us == -1:
             self.interval_s[name] = 0.0
+            self._explicit.add(name)
         elif interval_us == 0:
             hz = self.defaults_hz[name]
             self.interval_s[name] = 1.0 / hz if hz > 0 else 0.0
+            self._explicit.discard(name)
         elif math.isfinite(interval_us) and interval_us >= 1e6 / MAX_RATE_HZ:
             self.interval_s[name] = interval_us * 1e-6
+            self._explicit.add(name)
         else:
             return f"param2: interval {interval_us!r} us is not -1, 0 or >= {1e6 / MAX_RATE_HZ:g}"
         return ""
 
-    def set_rate_hz(self, name: str, hz: float) -> None:
-        """A stream's rate, Hz (0 or less stops it; capped at MAX_RATE_HZ), e.g. from REQUEST_DATA_STREAM."""
+    def set_group_rate_hz(self, name: str, hz: float) -> None:
+        """A stream's rate from ArduPilot's REQUEST_DATA_STREAM, Hz (0 or less stops it; capped).
+
+        One link serves every client here, where a real vehicle gives each serial port its own
+        rates: a ground station's stream-group request leaves alone the messages another client
+        set one by one with SET_MESSAGE_INTERVAL (the companion's control-loop telemetry).
+        """
         if name not in self.interval_s:
             raise KeyError(f"{name!r} is not a streamed message")
+        if name in self._explicit:
+            return
         hz = min(hz, MAX_RATE_HZ) if math.isfinite(hz) else 0.0
         self.interval_s[name] = 1.0 / hz if hz > 0 else 0.0
 

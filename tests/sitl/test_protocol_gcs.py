@@ -68,6 +68,10 @@ def test_request_data_stream_sets_ardupilot_group_rates_and_px4_ignores_it() -> 
     s.receive(c.pack(mavlink2.MAVLink_request_data_stream_message(1, 1, 0, 0, 0)))  # ALL, stop
     msgs = c.parse(run(s, 2.0))
     assert of(msgs, "ATTITUDE") == [] and of(msgs, "SYS_STATUS") == [] and of(msgs, "HEARTBEAT")
+    s.receive(c.command(511, mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED, 20_000))  # a client's own 50 Hz
+    s.receive(c.pack(mavlink2.MAVLink_request_data_stream_message(1, 1, 6, 4, 1)))  # a GCS asks 4 Hz
+    msgs = c.parse(run(s, 1.0))
+    assert len(of(msgs, "LOCAL_POSITION_NED")) >= 49 and len(of(msgs, "GLOBAL_POSITION_INT")) in (4, 5)
     p = sim()
     p.receive(c.pack(mavlink2.MAVLink_request_data_stream_message(1, 1, 6, 2, 1)))
     assert len(of(c.parse(run(p, 1.0)), "GLOBAL_POSITION_INT")) >= 29
