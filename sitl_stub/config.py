@@ -6,7 +6,7 @@ sections and keys are errors naming them)::
     dynamics: {max_tilt_deg: 30, max_speed_h_m_s: 10, drag_per_s: 0.3}      # DynamicsConfig
     battery:  {capacity_wh: 90, start_pct: 40, low_pct: 30}                  # BatteryConfig
     power:    {hover_w: 250, accel_w_per_m_s2: 25, drag_w_per_m3_s3: 0.6}    # PowerModel
-    autopilot: {takeoff_alt_m: 10, offboard_loss_action: land}               # AutopilotConfig
+    autopilot: {takeoff_alt_m: 10, offboard_loss_action: land, fence_action: return}  # AutopilotConfig
     wind:     {mean_ned_m_s: [2, 1, 0], gust_sigma_m_s: 0.5, gust_tau_s: 4}  # WindConfig
     noise:    {pos_sigma_m: 0.1, vel_sigma_m_s: 0.05, att_sigma_deg: 0.5}    # NoiseConfig
     camera:   {camera_id: down0, rate_hz: 2, report_objects: true}           # CameraConfig

@@ -122,3 +122,16 @@ def test_px4_maximum_distance_and_altitude_from_home() -> None:
     up = dyn.Setpoint(vel_ned_m_s=(0.0, 0.0, -2.0))
     fly_offboard(r, up, 10.0)
     assert r.ap.fence_breaches == 2 and 8.0 < r.v.altitude_m < 12.0
+
+
+def test_the_vehicle_file_sets_the_fence_failsafe() -> None:
+    from sitl_stub.config import models_from_mapping
+
+    m = models_from_mapping(
+        {"autopilot": {"fence_action": "return", "fence_enabled": False, "fence_types": 7}}
+    )
+    assert m.autopilot.fence_action is FenceAction.RETURN and not m.autopilot.fence_enabled
+    with pytest.raises(ValueError, match="fence_action must be one of"):
+        models_from_mapping({"autopilot": {"fence_action": "explode"}})
+    with pytest.raises(ValueError, match="fence_types must be a bitmask"):
+        AutopilotConfig(fence_types=16)
