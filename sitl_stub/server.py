@@ -23,7 +23,7 @@ import select
 import threading
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from companion.detections import DetectionMessage, detections_key, encode
@@ -46,6 +46,8 @@ class ServerStatus:
         slipped_s: simulated seconds lost to slips. vehicle/battery: true states.
         mode / armed / failsafe / landed_state: autopilot state.
         link / protocol: counter dicts. camera_frames / camera_skipped / detections_published.
+        mission: the mission protocol's counters, the stored list sizes ("mission", "fence",
+            "rally") and the current item. fence_breaches: geofence breaches so far.
     """
 
     t_s: float
@@ -64,6 +66,8 @@ class ServerStatus:
     camera_frames: int
     camera_skipped: int
     detections_published: int
+    mission: dict[str, Any] = field(default_factory=dict)
+    fence_breaches: int = 0
 
 
 def _copy(d: dict[Any, Any]) -> dict[Any, Any]:
@@ -280,4 +284,15 @@ class SitlServer:
             camera_frames=sim.camera_frames,
             camera_skipped=sim.camera_skipped,
             detections_published=self.publisher.published if self.publisher is not None else 0,
+            mission=self._mission_view(),
+            fence_breaches=ap.fence_breaches,
         )
+
+    def _mission_view(self) -> dict[str, Any]:
+        service = self.sim.protocol.mission
+        view: dict[str, Any] = _copy(vars(service.counters))
+        view["by_result"] = _copy(service.counters.by_result)
+        for kind, name in ((0, "mission"), (1, "fence"), (2, "rally")):
+            view[name] = len(service.lists.get(kind, ()))
+        view["current"] = service.current_seq
+        return view

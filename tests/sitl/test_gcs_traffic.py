@@ -156,9 +156,16 @@ def test_qgroundcontrol_connect_time_traffic_is_answered(link: tuple[SitlServer,
         gcs.send(gcs.codec.pack(mavlink2.MAVLink_request_data_stream_message(1, 1, 0, 4, 1)))
         assert gcs.wait_for("ATTITUDE") is not None
 
-    proto = server.status().protocol
-    assert proto["unhandled_messages"] == 0, proto["unhandled_by_type"]
-    assert server.sim.protocol.mission.counters.uploads_rejected == 0
+    status = server.status()
+    assert status.protocol["unhandled_messages"] == 0, status.protocol["unhandled_by_type"]
+    m = status.mission
+    assert (m["mission"], m["fence"], m["rally"], m["uploads_accepted"], m["uploads_rejected"]) == (
+        3,
+        4,
+        1,
+        3,
+        0,
+    )
 
 
 def wpl_file(path: Path, points: list[tuple[float, float, float]]) -> Path:
