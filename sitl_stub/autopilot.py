@@ -112,6 +112,7 @@ class Autopilot:
         self._fence_outside = False
         self._fence_last_inside: Vec3 | None = None
         self._fence_next_check_s = -math.inf
+        self.last_fence_breach: tuple[float, str] | None = None  # (time s, reason)
         self.mission_steps: tuple[MissionStep, ...] = ()
         self.mission_index = 0
         # ("reached", seq) / ("current", seq) for MISSION_ITEM_REACHED / MISSION_CURRENT
@@ -259,6 +260,7 @@ class Autopilot:
             return
         self._fence_outside = True
         self.fence_breaches += 1
+        self.last_fence_breach = (now_s, reason)
         action = self.config.fence_action
         self._say(SEV_CRITICAL, f"Geofence breach: {reason}, {action.value}")
         if action is FenceAction.WARN:

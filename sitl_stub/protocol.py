@@ -52,7 +52,7 @@ FRAME_GLOBAL_RELATIVE = frozenset({3, 6})  # MAV_FRAME_GLOBAL_RELATIVE_ALT(_INT)
 DO_REPOSITION_CHANGE_MODE = 1
 # ArduPilot's REQUEST_DATA_STREAM groups (MAV_DATA_STREAM) -> the streamed messages in each
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
-    2: ("SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT", "EXTENDED_SYS_STATE"),  # EXTENDED_STATUS
+    2: ("SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT", "EXTENDED_SYS_STATE", "FENCE_STATUS"),  # EXT_STATUS
     6: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),  # POSITION
     10: ("ATTITUDE",),  # EXTRA1
     11: ("VFR_HUD",),  # EXTRA2
@@ -193,7 +193,9 @@ class VehicleProtocol:
 
     def outgoing(self, snap: Snapshot, due: list[str]) -> list[Any]:
         """The telemetry messages named in due (from TelemetryStreams.due) and queued STATUSTEXTs."""
-        out = [self._build(name, snap) for name in due]
+        out = [
+            self._build(name, snap) for name in due if name != "FENCE_STATUS" or self._fence_status_due(snap)
+        ]
         out.extend(self.mission.poll(snap.t_s))
         progress = snap.autopilot.mission_progress
         while progress:
@@ -216,6 +218,9 @@ class VehicleProtocol:
         if len(text.encode("utf-8", errors="replace")) > STATUSTEXT_CHUNK:
             self._text_id = self._text_id % 0xFFFF + 1
         return statustext_messages(severity, text, self._text_id)
+
+    def _fence_status_due(self, snap: Snapshot) -> bool:
+        return self.flavour_name == "ardupilot" and snap.autopilot.fence_active()
 
     def _build(self, name: str, snap: Snapshot) -> Any:
         if name == "MISSION_CURRENT":

@@ -24,6 +24,7 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "HOME_POSITION": 0.5,
     "SYSTEM_TIME": 1.0,
     "MISSION_CURRENT": 1.0,
+    "FENCE_STATUS": 1.0,  # ArduPilot only, while a fence is enforced (sitl_stub.protocol)
 }
 ON_REQUEST_ONLY = ("AUTOPILOT_VERSION",)
 MAX_RATE_HZ = 500.0

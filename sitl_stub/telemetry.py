@@ -322,6 +322,24 @@ def home_position(snap: Snapshot) -> Any:
     )
 
 
+def fence_status(snap: Snapshot) -> Any:
+    """FENCE_STATUS (ArduPilot sends it while a fence is enabled): breach flag, count, type, time."""
+    ap = snap.autopilot
+    last = ap.last_fence_breach
+    kind = mavlink2.FENCE_BREACH_NONE
+    if last is not None:
+        kind = (
+            mavlink2.FENCE_BREACH_MAXALT if last[1].startswith("altitude") else mavlink2.FENCE_BREACH_BOUNDARY
+        )
+    return mavlink2.MAVLink_fence_status_message(
+        int(ap.fence_breached),
+        min(ap.fence_breaches, 0xFFFF),
+        kind,
+        _ms(last[0]) if last is not None else 0,
+        mavlink2.FENCE_MITIGATE_UNKNOWN,
+    )
+
+
 def system_time(snap: Snapshot) -> Any:
     return mavlink2.MAVLink_system_time_message(int((snap.wall_start_unix_s + snap.t_s) * 1e6), _ms(snap.t_s))
 
@@ -354,6 +372,7 @@ BUILDERS = {
     "VFR_HUD": vfr_hud,
     "HOME_POSITION": home_position,
     "SYSTEM_TIME": system_time,
+    "FENCE_STATUS": fence_status,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 

@@ -245,6 +245,9 @@ def test_guided_flight_towards_outside_an_uploaded_fence_is_held_inside() -> Non
         assert any(t.startswith("Geofence breach: outside the inclusion fence") for t in texts)
         sys_status = gcs.wait_for("SYS_STATUS")
         assert sys_status.onboard_control_sensors_present & mavlink2.MAV_SYS_STATUS_GEOFENCE
+        fence_status = gcs.wait_for("FENCE_STATUS")
+        assert (fence_status.breach_count, fence_status.breach_type) == (1, mavlink2.FENCE_BREACH_BOUNDARY)
+        assert fence_status.breach_status == 0  # held back inside
     finally:
         server.stop()
         gcs.close()

@@ -197,3 +197,15 @@ def test_connect_time_parameters_ardupilot_and_the_fence_switch() -> None:
     assert s.autopilot.config.fence_action.value == "return"
     bad = c.parse(s.receive(param_set(c, "FENCE_TYPE", 2.5, 2)))
     assert "not an integer" in reassemble(bad)[0] and s.autopilot.config.fence_types == 4
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_fence_status_is_streamed_by_ardupilot_while_a_fence_is_enforced(flavour: str) -> None:
+    s, c = sim(autopilot=flavour), Client()
+    assert of(c.parse(run(s, 2.0)), "FENCE_STATUS") == []  # no fence yet
+    s.autopilot.set_fence(Fence((Polygon(((-50.0, -50.0), (-50.0, 50.0), (50.0, 0.0)), inclusion=True),)))
+    status = of(c.parse(run(s, 2.1)), "FENCE_STATUS")
+    if flavour == "px4":
+        assert status == []
+    else:
+        assert len(status) == 2 and (status[-1].breach_status, status[-1].breach_count) == (0, 0)
