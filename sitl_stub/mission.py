@@ -8,7 +8,8 @@ Messages in, messages out, time passed in (:meth:`MissionService.handle`,
   answers with them is asked with MISSION_REQUEST from then on. An item out of sequence
   is answered by re-requesting the expected one; a request that gets no item is repeated
   every ``ITEM_TIMEOUT_S`` (1.5 s, the spec's default), and after ``MAX_RETRIES`` (5) the
-  upload is abandoned with MISSION_ACK OPERATION_CANCELLED. The list replaces the stored
+  upload is abandoned with MISSION_ACK OPERATION_CANCELLED; a MISSION_ACK from the uploading
+  client (MAVSDK's cancel) abandons it at once. The list replaces the stored
   one only when complete and valid: an invalid item, an invalid whole list (the check
   injected per mission type: the fence's geometry) or too many items (``MAX_ITEMS``,
   MAV_MISSION_NO_SPACE) leave the stored list as it was. A second client's MISSION_COUNT
@@ -140,6 +141,7 @@ class MissionCounters:
     uploads_accepted: int = 0
     uploads_rejected: int = 0
     uploads_timed_out: int = 0
+    uploads_cancelled: int = 0
     downloads: int = 0
     items_out_of_sequence: int = 0
     items_ignored: int = 0
@@ -193,7 +195,7 @@ class MissionService:
             "MISSION_REQUEST": self._on_request,
             "MISSION_CLEAR_ALL": self._on_clear,
             "MISSION_SET_CURRENT": self._on_set_current,
-            "MISSION_ACK": lambda m, t: [],  # the end of a download: nothing to answer
+            "MISSION_ACK": self._on_ack,
         }
 
     MESSAGES = (
@@ -350,6 +352,14 @@ class MissionService:
         self._commit(kind, items)
         self.counters.uploads_accepted += 1
         return [self._ack(partner, kind, ACCEPTED)]
+
+    def _on_ack(self, msg: Any, t_s: float) -> list[Any]:
+        """The end of a download (nothing to answer), or the uploading client cancelling."""
+        up = self._upload
+        if up is not None and up.partner == self._partner(msg) and self._type_of(msg) == up.mission_type:
+            self._upload = None
+            self.counters.uploads_cancelled += 1
+        return []
 
     # ------------------------------------------------------------------ download
     def _on_request_list(self, msg: Any, t_s: float) -> list[Any]:

@@ -263,3 +263,14 @@ def test_ardupilot_mission_start_skips_home_and_set_current_jumps() -> None:
     assert reached[:1] == [3]  # straight to item 3 (30 m N, 20 m E at 15 m)
     n, e, _ = s.vehicle.pos_ned_m
     assert s.autopilot.mode.name in ("AUTO", "RTL") and math.hypot(n - 30.0, e - 20.0) < 25.0
+
+
+def test_the_uploading_client_can_cancel() -> None:
+    s, c = sim(), Client()
+    assert upload(s, c, [item(0)]).type == ms.ACCEPTED
+    send(s, c, mavlink2.MAVLink_mission_count_message(1, 1, 3, ms.MISSION))
+    send(s, c, item(0))
+    assert send(s, c, mavlink2.MAVLink_mission_ack_message(1, 1, ms.OPERATION_CANCELLED, ms.MISSION)) == []
+    counters = s.protocol.mission.counters
+    assert not s.protocol.mission.uploading and counters.uploads_cancelled == 1
+    assert of(c.parse(run(s, 10.0)), "MISSION_REQUEST_INT") == [] and len(download(s, c)) == 1  # kept
