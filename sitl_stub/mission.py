@@ -271,7 +271,7 @@ class MissionService:
         c.by_result[result] = c.by_result.get(result, 0) + 1
         if result != ACCEPTED and reason:
             c.last_error = f"{TYPE_NAMES.get(mission_type, mission_type)}: {reason}"
-            self._errors.append(f"Mission {c.last_error}")
+            self._errors.append(f"Mission protocol, {c.last_error}")
         return mavlink2.MAVLink_mission_ack_message(partner[0], partner[1], result, mission_type)
 
     def _request(self, up: _Upload, t_s: float) -> Any:
