@@ -119,6 +119,7 @@ class Autopilot:
         self.mission_progress: collections.deque[tuple[str, int]] = collections.deque(maxlen=256)
         self._runner: MissionRunner | None = None
         self._mission_done = False
+        self._mission_flown = False
 
     def reconfigure(self, config: AutopilotConfig) -> None:
         """Take new parameters (already validated: AutopilotConfig checks itself)."""
@@ -133,6 +134,7 @@ class Autopilot:
         self.mission_steps = steps
         self.mission_index = 0
         self._mission_done = False
+        self._mission_flown = False
         if self._runner is not None:
             self._runner = MissionRunner(steps, 0, self.config.return_speed_m_s)
 
@@ -151,6 +153,7 @@ class Autopilot:
             runner = self._runner = MissionRunner(
                 self.mission_steps, self.mission_index, self.config.return_speed_m_s
             )
+            self._mission_flown = True
         sp, task = runner.setpoint(now_s, vehicle)
         if task is not None:
             runner.finish_task()
@@ -170,6 +173,17 @@ class Autopilot:
             self.tasks.hold_here(vehicle)
             self._mission_done = True
         return self.tasks.hold_setpoint()
+
+    @property
+    def mission_state(self) -> int:
+        """MISSION_STATE for MISSION_CURRENT: 1 none, 2 not started, 3 active, 4 paused, 5 complete."""
+        if not any(st.kind is not StepKind.SKIP for st in self.mission_steps):
+            return 1
+        if self.mission_index >= len(self.mission_steps):
+            return 5
+        if self.mode.behaviour is Behaviour.MISSION:
+            return 3
+        return 4 if self._mission_flown else 2
 
     def _report_progress(self, runner: MissionRunner) -> None:
         for seq in runner.reached:

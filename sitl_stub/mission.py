@@ -261,9 +261,11 @@ class MissionService:
         self.counters.requests_resent += 1
         return [self._request(up, t_s)]
 
-    def mission_current(self) -> Any:
+    def mission_current(self, mission_state: int = 0, mission_mode: int = 0) -> Any:
+        """MISSION_CURRENT (state and mode as the flight side reports them; 0: unknown)."""
         n = len(self.served(MISSION)) if MISSION in self.lists else 0
-        return mavlink2.MAVLink_mission_current_message(min(self.current_seq, max(n - 1, 0)), n, 0, 0)
+        seq = min(self.current_seq, max(n - 1, 0))
+        return mavlink2.MAVLink_mission_current_message(seq, n, mission_state, mission_mode)
 
     # ------------------------------------------------------------------ helpers
     def _ack(self, partner: tuple[int, int], mission_type: int, result: int, reason: str = "") -> Any:

@@ -42,6 +42,7 @@ from sitl_stub.extra_messages import MAVLINK_MSG_ID_PROTOCOL_VERSION, MAVLink_pr
 from sitl_stub.geofence import Fence, FenceError, FenceVertex, fence_from_items
 from sitl_stub.mission import GLOBAL_FRAMES, MissionItem, MissionService
 from sitl_stub.mission_flight import MissionStep, steps_from_items
+from sitl_stub.modes import Behaviour
 from sitl_stub.params import ParameterTable, ParamSpec, param_id, vehicle_params
 from sitl_stub.setpoints import RawTarget, SetpointError, global_setpoint, local_setpoint
 from sitl_stub.telemetry import Snapshot, TelemetryStreams
@@ -204,7 +205,7 @@ class VehicleProtocol:
                 out.append(mavlink2.MAVLink_mission_item_reached_message(seq))
             else:
                 self.mission.current_seq = seq
-                out.append(self.mission.mission_current())
+                out.append(self._mission_current(snap))
         for text in self.mission.take_errors():
             out.extend(self.statustext(SEV_WARNING, text))
         events = snap.autopilot.events
@@ -222,9 +223,14 @@ class VehicleProtocol:
     def _fence_status_due(self, snap: Snapshot) -> bool:
         return self.flavour_name == "ardupilot" and snap.autopilot.fence_active()
 
+    def _mission_current(self, snap: Snapshot) -> Any:
+        ap = snap.autopilot
+        in_mission = ap.mode.behaviour is Behaviour.MISSION
+        return self.mission.mission_current(ap.mission_state, 1 if in_mission else 2)
+
     def _build(self, name: str, snap: Snapshot) -> Any:
         if name == "MISSION_CURRENT":
-            return self.mission.mission_current()
+            return self._mission_current(snap)
         return telemetry.build(name, snap)
 
     def _ack(self, command: int, result: CommandResult, msg: Any, snap: Snapshot) -> list[Any]:

@@ -228,7 +228,9 @@ def mission_plan(first_seq: int = 0) -> list[Any]:
 def test_px4_flies_the_mission_reporting_items_reached_and_current() -> None:
     s, c = sim(), Client()
     assert of(c.parse(s.receive(c.command(176, 1, 4, 4))), "COMMAND_ACK")[0].result == 2  # no mission yet
+    assert of(c.parse(run(s, 1.1)), "MISSION_CURRENT")[-1].mission_state == 1  # MISSION_STATE_NO_MISSION
     assert upload(s, c, mission_plan()).type == ms.ACCEPTED
+    assert of(c.parse(run(s, 1.1)), "MISSION_CURRENT")[-1].mission_state == 2  # not started
     assert of(c.parse(s.receive(c.command(400, 1))), "COMMAND_ACK")[0].result == 0
     assert of(c.parse(s.receive(c.command(176, 1 | 128, 4, 4))), "COMMAND_ACK")[0].result == 0
     assert s.autopilot.mode.name == "AUTO.MISSION"
@@ -242,6 +244,8 @@ def test_px4_flies_the_mission_reporting_items_reached_and_current() -> None:
     current = [m.seq for m in of(msgs, "MISSION_CURRENT")]
     assert [q for i, q in enumerate(current) if i == 0 or q != current[i - 1]] == [0, 1, 2, 3]
     assert s.autopilot.mode.name == "AUTO.RTL"
+    states = [(m.mission_state, m.mission_mode) for m in of(msgs, "MISSION_CURRENT")]
+    assert states[0] == (3, 1) and states[-1] == (5, 2)  # active in AUTO.MISSION, then complete
     n, e, d = s.vehicle.pos_ned_m
     assert math.hypot(n - 30.0, e - 20.0) < 3.0 and d < -14.0  # left from the last waypoint
 
