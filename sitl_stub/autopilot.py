@@ -13,12 +13,18 @@ Failsafes (each announced with a STATUSTEXT, each clears when the operator selec
 * battery: the first time the charge falls to LOW / CRITICAL / EMERGENCY while flying ->
   ``battery_low_action`` (warn, return or land) / ``battery_critical_action`` (return or land)
   / land. From CRITICAL on, only landing, returning and disarming are accepted. At 0 % the
-  motors stop wherever the vehicle is.
+  motors stop wherever the vehicle is;
+* geofence (:mod:`sitl_stub.geofence`, enabled by ``fence_enabled``): while flying (not
+  in a return or a landing), the predicted position ``FENCE_PREDICT_S`` ahead
+  (``geofence.stop_point``) leaving the fence triggers ``fence_action`` once (hold at the
+  last stop point inside, or return, or land from there); arming is refused with home
+  outside the fence.
 """
 
 from __future__ import annotations
 
 import collections
+import dataclasses
 import math
 
 from sitl_stub.autopilot_types import (
@@ -36,14 +42,24 @@ from sitl_stub.autopilot_types import (
     BatteryAction,
     CommandResult,
     Failsafe,
+    FenceAction,
     LandedState,
     LossAction,
     StatusText,
 )
 from sitl_stub.battery import BatteryLevel, BatteryState
 from sitl_stub.dynamics import Setpoint, Vec3, VehicleState
+from sitl_stub.geofence import Fence, stop_point
+from sitl_stub.mission_flight import MissionRunner, MissionStep, StepKind
 from sitl_stub.modes import Behaviour, Flavour, FlightMode
-from sitl_stub.pilot_tasks import TaskTargets
+from sitl_stub.pilot_tasks import HOLD_LOOKAHEAD_S, TaskTargets
+
+# the geofence is checked at the point the vehicle reaches in this time at its velocity, half a
+# second beyond where the hold controller stops it: the margin absorbs the tracking overshoot
+FENCE_PREDICT_S = HOLD_LOOKAHEAD_S + 0.5
+# and every FENCE_CHECK_S of simulated time (25 Hz: a 256-vertex fence costs little), well
+# inside that margin
+FENCE_CHECK_S = 0.04
 
 __all__ = [
     "ACCEPTED",
@@ -61,6 +77,7 @@ __all__ = [
     "BatteryAction",
     "CommandResult",
     "Failsafe",
+    "FenceAction",
     "LandedState",
     "LossAction",
     "StatusText",
@@ -88,11 +105,197 @@ class Autopilot:
         self._last_sp_s = -math.inf
         self._stream_started = False
         self._battery_handled = BatteryLevel.OK
+        self.uploaded_fence = Fence(inclusion_rule=self._inclusion_rule)
+        self.fence = self._effective_fence()
+        self._update_fence_on()
+        self.fence_breaches = 0
+        self._fence_outside = False
+        self._fence_last_inside: Vec3 | None = None
+        self._fence_next_check_s = -math.inf
+        self.last_fence_breach: tuple[float, str] | None = None  # (time s, reason)
+        self.mission_steps: tuple[MissionStep, ...] = ()
+        self.mission_index = 0
+        # ("reached", seq) / ("current", seq) for MISSION_ITEM_REACHED / MISSION_CURRENT
+        self.mission_progress: collections.deque[tuple[str, int]] = collections.deque(maxlen=256)
+        self._runner: MissionRunner | None = None
+        self._mission_done = False
+        self._mission_flown = False
 
     def reconfigure(self, config: AutopilotConfig) -> None:
         """Take new parameters (already validated: AutopilotConfig checks itself)."""
         self.config = config
         self.tasks.config = config
+        self.fence = self._effective_fence()
+        self._update_fence_on()
+
+    # ----------------------------------------------------------------- mission
+    def set_mission(self, steps: tuple[MissionStep, ...]) -> None:
+        """A newly uploaded (or cleared) mission; flying restarts at its first item."""
+        self.mission_steps = steps
+        self.mission_index = 0
+        self._mission_done = False
+        self._mission_flown = False
+        if self._runner is not None:
+            self._runner = MissionRunner(steps, 0, self.config.return_speed_m_s)
+
+    def set_mission_index(self, index: int) -> None:
+        """MISSION_SET_CURRENT: fly item index next."""
+        self.mission_index = index
+        self._mission_done = False
+        if self._runner is not None:
+            self._runner = MissionRunner(self.mission_steps, index, self.config.return_speed_m_s)
+
+    def _mission_setpoint(self, now_s: float, vehicle: VehicleState) -> Setpoint:
+        if self._mission_done:
+            return self.tasks.hold_setpoint()
+        runner = self._runner
+        if runner is None:
+            runner = self._runner = MissionRunner(
+                self.mission_steps, self.mission_index, self.config.return_speed_m_s
+            )
+            self._mission_flown = True
+        sp, task = runner.setpoint(now_s, vehicle)
+        if task is not None:
+            runner.finish_task()
+        self._report_progress(runner)
+        if task is StepKind.RETURN:
+            self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
+            return self.tasks.return_setpoint(vehicle, self.home_ned_m)
+        if task is StepKind.LAND:
+            self._enter(self.flavour.mode(self.flavour.land_mode), now_s, vehicle)
+            return self.tasks.land_setpoint(vehicle)
+        if sp is not None:
+            return sp
+        self._say(SEV_INFO, "Mission finished")
+        if self.flavour.name == "px4":
+            self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, vehicle)
+        else:  # ArduPilot stays in AUTO, holding where the last item left it
+            self.tasks.hold_here(vehicle)
+            self._mission_done = True
+        return self.tasks.hold_setpoint()
+
+    @property
+    def mission_state(self) -> int:
+        """MISSION_STATE for MISSION_CURRENT: 1 none, 2 not started, 3 active, 4 paused, 5 complete."""
+        if not any(st.kind is not StepKind.SKIP for st in self.mission_steps):
+            return 1
+        if self.mission_index >= len(self.mission_steps):
+            return 5
+        if self.mode.behaviour is Behaviour.MISSION:
+            return 3
+        return 4 if self._mission_flown else 2
+
+    def _report_progress(self, runner: MissionRunner) -> None:
+        for seq in runner.reached:
+            self.mission_progress.append(("reached", seq))
+        runner.reached.clear()
+        if runner.index != self.mission_index and self.mission_steps:
+            self.mission_index = runner.index
+            last = self.mission_steps[min(runner.index, len(self.mission_steps) - 1)]
+            self.mission_progress.append(("current", last.seq))  # past the end: the last item
+
+    # ----------------------------------------------------------------- geofence
+    @property
+    def _inclusion_rule(self) -> str:
+        return "any" if self.flavour.name == "px4" else "all"
+
+    def set_fence(self, fence: Fence) -> None:
+        """Zones uploaded with the mission protocol (an empty Fence clears them)."""
+        self.uploaded_fence = dataclasses.replace(fence, inclusion_rule=self._inclusion_rule)
+        self.fence = self._effective_fence()
+        self._update_fence_on()
+        self._fence_outside = False
+
+    def _effective_fence(self) -> Fence:
+        """What is enforced: the uploaded zones and the flavour's own limits (PX4 GF_MAX_*_DIST,
+        ArduPilot FENCE_TYPE's altitude and circle)."""
+        up, cfg = self.uploaded_fence, self.config
+        if self.flavour.name == "px4":
+            return dataclasses.replace(
+                up,
+                max_alt_m=cfg.fence_max_ver_dist_m if cfg.fence_max_ver_dist_m > 0 else math.inf,
+                home_radius_m=cfg.fence_max_hor_dist_m if cfg.fence_max_hor_dist_m > 0 else math.inf,
+            )
+        types = int(cfg.fence_types)
+        return dataclasses.replace(
+            up if types & 4 else Fence(inclusion_rule=up.inclusion_rule),
+            max_alt_m=cfg.fence_max_alt_m if types & 1 and cfg.fence_max_alt_m > 0 else math.inf,
+            home_radius_m=cfg.fence_radius_m if types & 2 and cfg.fence_radius_m > 0 else math.inf,
+        )
+
+    @property
+    def fence_breached(self) -> bool:
+        """Whether the vehicle is (predicted) outside the enforced fence now."""
+        return self._fence_outside
+
+    def fence_active(self) -> bool:
+        """Whether a fence is enforced now (cached: checked every physics step)."""
+        return self._fence_on
+
+    def _update_fence_on(self) -> None:
+        self._fence_on = (
+            self.config.fence_enabled
+            and self.config.fence_action is not FenceAction.NONE
+            and not self.fence.empty
+        )
+
+    def fence_violation(self, pos_ned_m: Vec3) -> str:
+        """Why a position breaches the enforced fence ('' inside, or with the fence off)."""
+        if not self.fence_active():
+            return ""
+        home = self.home_ned_m
+        return self.fence.violation((pos_ned_m[0], pos_ned_m[1]), home[2] - pos_ned_m[2], (home[0], home[1]))
+
+    def enable_fence(self, enable: bool) -> CommandResult:
+        """MAV_CMD_DO_FENCE_ENABLE (and ArduPilot's FENCE_ENABLE parameter)."""
+        self.reconfigure(dataclasses.replace(self.config, fence_enabled=enable))
+        self._fence_outside = False
+        self._say(SEV_INFO, f"Fence {'enabled' if enable else 'disabled'}")
+        return CommandResult(ACCEPTED)
+
+    def _check_fence(self, now_s: float, vehicle: VehicleState) -> None:
+        if not self._fence_on or not self.armed or self._landed:
+            self._fence_outside = False
+            return
+        if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
+            return
+        if now_s < self._fence_next_check_s:
+            return
+        self._fence_next_check_s = now_s + FENCE_CHECK_S
+        p, v = vehicle.pos_ned_m, vehicle.vel_ned_m_s
+        n, e = stop_point((p[0], p[1]), (v[0], v[1]), FENCE_PREDICT_S)
+        reason = self.fence_violation((n, e, p[2] + v[2] * FENCE_PREDICT_S))
+        if not reason:
+            self._fence_outside = False
+            n, e = stop_point((p[0], p[1]), (v[0], v[1]), HOLD_LOOKAHEAD_S)
+            self._fence_last_inside = (n, e, min(p[2] + v[2] * HOLD_LOOKAHEAD_S, 0.0))
+            return
+        if self._fence_outside:  # already handled this breach
+            return
+        self._fence_outside = True
+        self.fence_breaches += 1
+        self.last_fence_breach = (now_s, reason)
+        action = self.config.fence_action
+        self._say(SEV_CRITICAL, f"Geofence breach: {reason}, {action.value}")
+        if action is FenceAction.WARN:
+            return
+        target = {
+            FenceAction.HOLD: self.flavour.hold_mode,
+            FenceAction.LAND: self.flavour.land_mode,
+            FenceAction.RETURN: self.flavour.return_mode,
+        }[action]
+        self._enter(self.flavour.mode(target), now_s, vehicle)
+        self.failsafe = Failsafe.GEOFENCE
+        inside = self._fence_last_inside
+        if inside is None:
+            return
+        # come to rest at the last stop point that was inside, not where the breach was seen
+        if action is FenceAction.HOLD:
+            self.tasks.hold_at(inside, vehicle.yaw_rad)
+        elif action is FenceAction.LAND:
+            self.tasks.start_land(vehicle, (inside[0], inside[1]))
+        else:
+            self.tasks.start_return(vehicle, self.home_ned_m, (inside[0], inside[1]))
 
     # ----------------------------------------------------------------- queries
     @property
@@ -147,7 +350,7 @@ class Autopilot:
             return CommandResult(ACCEPTED)
         if (
             self._battery_handled.value >= BatteryLevel.CRITICAL.value
-            and mode.behaviour in (Behaviour.OFFBOARD, Behaviour.TAKEOFF, Behaviour.HOLD)
+            and mode.behaviour in (Behaviour.OFFBOARD, Behaviour.TAKEOFF, Behaviour.HOLD, Behaviour.MISSION)
             and self.armed
         ):
             return CommandResult(DENIED, f"battery {self._battery_handled.name.lower()}: only land or return")
@@ -159,6 +362,10 @@ class Autopilot:
             return CommandResult(TEMPORARILY_REJECTED, "no offboard setpoint stream")
         if mode.behaviour is Behaviour.TAKEOFF and not self.armed:
             return CommandResult(DENIED, "takeoff needs the vehicle armed")
+        if mode.behaviour is Behaviour.MISSION and not any(
+            st.kind is not StepKind.SKIP for st in self.mission_steps
+        ):
+            return CommandResult(DENIED, "no mission to fly (upload one first)")
         self.failsafe = Failsafe.NONE
         self._enter(mode, now_s, vehicle)
         return CommandResult(ACCEPTED)
@@ -192,6 +399,9 @@ class Autopilot:
             return "no GPS fix yet"
         if not self.mode.armable:
             return f"mode {self.mode.name} is not armable"
+        fence = self.fence_violation(self.home_ned_m)
+        if fence:
+            return f"home is outside the geofence ({fence})"
         if (
             self.mode.behaviour is Behaviour.OFFBOARD
             and self.flavour.name == "px4"
@@ -233,6 +443,38 @@ class Autopilot:
         self._enter(self.flavour.mode(self.flavour.return_mode), now_s, vehicle)
         return CommandResult(ACCEPTED)
 
+    def reposition(
+        self, target_ned_m: Vec3, yaw_rad: float, speed_m_s: float, change_mode: bool, vehicle: VehicleState
+    ) -> CommandResult:
+        """MAV_CMD_DO_REPOSITION: fly to a point and hold there (PX4: in AUTO.LOITER; ArduPilot: GUIDED).
+
+        yaw_rad NaN keeps the heading; speed_m_s <= 0 or NaN flies at the cruise speed.
+        """
+        if not self.armed or self._landed:
+            return CommandResult(DENIED, "reposition needs the vehicle flying")
+        if self._battery_handled.value >= BatteryLevel.CRITICAL.value:
+            return CommandResult(DENIED, "battery critical: only land or return")
+        fence = self.fence_violation(target_ned_m)
+        if fence:
+            return CommandResult(DENIED, f"param5/6: target is outside the geofence ({fence})")
+        px4 = self.flavour.name == "px4"
+        target_mode = self.flavour.mode(self.flavour.hold_mode if px4 else self.flavour.offboard_mode)
+        if self.mode != target_mode and not change_mode:
+            return CommandResult(
+                DENIED, f"param2: not in {target_mode.name} and MAV_DO_REPOSITION_FLAGS_CHANGE_MODE not set"
+            )
+        if self.mode != target_mode:
+            self._enter(target_mode, 0.0, vehicle)
+        self.failsafe = Failsafe.NONE
+        yaw = vehicle.yaw_rad if math.isnan(yaw_rad) else yaw_rad
+        speed = speed_m_s if math.isfinite(speed_m_s) and speed_m_s > 0 else self.config.return_speed_m_s
+        if px4:
+            self.tasks.hold_at(target_ned_m, yaw, speed)
+        else:
+            self.tasks.clear()
+            self._offboard_sp = Setpoint(pos_ned_m=target_ned_m, yaw_rad=yaw, max_speed_h_m_s=speed)
+        return CommandResult(ACCEPTED)
+
     def set_home(self, home_ned_m: Vec3) -> CommandResult:
         if not all(math.isfinite(v) for v in home_ned_m):
             return CommandResult(DENIED, "home position must be finite")
@@ -247,6 +489,7 @@ class Autopilot:
         if self.armed and not self._landed:
             self._took_off = True
         self._check_battery(now_s, vehicle, battery)
+        self._check_fence(now_s, vehicle)
         self._check_offboard_loss(now_s, vehicle)
         self._check_auto_disarm(now_s)
         if self.armed and battery.depleted:  # the pack is empty: the motors stop, wherever it is
@@ -276,6 +519,11 @@ class Autopilot:
             self._disarm("landed")
             if self.flavour.name == "px4":
                 self._enter(self.flavour.mode(self.flavour.hold_mode), now_s, None)
+            elif self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND):
+                # RTL and LAND are not armable, and MAVSDK's arm() switches them to its "hold",
+                # BRAKE, which is not armable either: leave the vehicle in an armable mode, as PX4
+                # does after an autonomous landing (ArduPilot itself would stay in RTL / LAND).
+                self._enter(self.flavour.mode(self.flavour.landed_mode), now_s, None)
         elif (
             not self._took_off
             and self.config.disarm_preflight_s > 0
@@ -341,6 +589,8 @@ class Autopilot:
             self._say(SEV_INFO, f"Mode {mode.name}")
         self.tasks.clear()
         self._stream_started = False
+        self._runner = None
+        self._mission_done = False
         if vehicle is None:
             return
         if mode.behaviour is Behaviour.HOLD:
@@ -367,6 +617,8 @@ class Autopilot:
             return sp
         if behaviour is Behaviour.OFFBOARD and self._offboard_sp is not None:
             return self._offboard_sp
+        if behaviour is Behaviour.MISSION and not self.tasks.returning and not self.tasks.landing:
+            return self._mission_setpoint(now_s, vehicle)
         if self._landed and behaviour is not Behaviour.OFFBOARD:
             return self.tasks.ground_idle()
         if behaviour is Behaviour.RETURN or self.tasks.returning:

@@ -42,13 +42,25 @@ _SENSORS = (
 _GPS = mavlink2.MAV_SYS_STATUS_SENSOR_GPS
 _BATTERY = mavlink2.MAV_SYS_STATUS_SENSOR_BATTERY
 _PREARM = mavlink2.MAV_SYS_STATUS_PREARM_CHECK
+_GEOFENCE = mavlink2.MAV_SYS_STATUS_GEOFENCE
 CAPABILITIES = (
     mavlink2.MAV_PROTOCOL_CAPABILITY_MAVLINK2
     | mavlink2.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
     | mavlink2.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
     | mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink2.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
 )
+# flight_sw_version = major << 24 | minor << 16 | patch << 8 | FIRMWARE_VERSION_TYPE (255 = official)
+FLIGHT_SW_VERSION = {
+    "px4": (1 << 24) | (14 << 16) | (0 << 8) | 0xFF,  # PX4 v1.14.0
+    "ardupilot": (4 << 24) | (5 << 16) | (7 << 8) | 0xFF,  # ArduCopter V4.5.7
+}
+# the first 8 hex digits of each release's git hash, as flight_custom_version bytes
+FLIGHT_CUSTOM_VERSION = {"px4": b"b2ed6cc8", "ardupilot": b"2a3dc4b7"}
 
 
 @dataclass(frozen=True)
@@ -121,7 +133,13 @@ def _ms(t_s: float) -> int:
 def heartbeat(snap: Snapshot) -> Any:
     ap = snap.autopilot
     base = mavlink2.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED | mavlink2.MAV_MODE_FLAG_STABILIZE_ENABLED
-    if ap.mode.behaviour in (Behaviour.TAKEOFF, Behaviour.HOLD, Behaviour.LAND, Behaviour.RETURN):
+    if ap.mode.behaviour in (
+        Behaviour.TAKEOFF,
+        Behaviour.HOLD,
+        Behaviour.LAND,
+        Behaviour.RETURN,
+        Behaviour.MISSION,
+    ):
         base |= mavlink2.MAV_MODE_FLAG_AUTO_ENABLED | mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
     elif ap.mode.behaviour is Behaviour.OFFBOARD:
         base |= mavlink2.MAV_MODE_FLAG_GUIDED_ENABLED
@@ -139,6 +157,8 @@ def heartbeat(snap: Snapshot) -> Any:
 
 
 def sys_status(snap: Snapshot) -> Any:
+    """SYS_STATUS; the geofence bit is present with a fence to enforce, enabled while it is
+    enforced and healthy unless breached (as ArduPilot; MAVProxy reads it)."""
     ap, b = snap.autopilot, snap.battery
     present = _SENSORS | _GPS | _BATTERY | _PREARM
     health = _SENSORS
@@ -148,9 +168,16 @@ def sys_status(snap: Snapshot) -> Any:
         health |= _BATTERY
     if ap.armed or not ap.arming_check(snap.t_s, b):
         health |= _PREARM
+    enabled = present
+    if not ap.fence.empty:
+        present |= _GEOFENCE
+    if ap.fence_active():
+        enabled |= _GEOFENCE
+    if not ap.fence_breached:
+        health |= _GEOFENCE
     return mavlink2.MAVLink_sys_status_message(
         present,
-        present,
+        enabled,
         health,
         250,
         _clamp_int(b.voltage_v * 1000, 0, 65534),
@@ -295,22 +322,41 @@ def home_position(snap: Snapshot) -> Any:
     )
 
 
+def fence_status(snap: Snapshot) -> Any:
+    """FENCE_STATUS (ArduPilot sends it while a fence is enabled): breach flag, count, type, time."""
+    ap = snap.autopilot
+    last = ap.last_fence_breach
+    kind = mavlink2.FENCE_BREACH_NONE
+    if last is not None:
+        kind = (
+            mavlink2.FENCE_BREACH_MAXALT if last[1].startswith("altitude") else mavlink2.FENCE_BREACH_BOUNDARY
+        )
+    return mavlink2.MAVLink_fence_status_message(
+        int(ap.fence_breached),
+        min(ap.fence_breaches, 0xFFFF),
+        kind,
+        _ms(last[0]) if last is not None else 0,
+        mavlink2.FENCE_MITIGATE_UNKNOWN,
+    )
+
+
 def system_time(snap: Snapshot) -> Any:
     return mavlink2.MAVLink_system_time_message(int((snap.wall_start_unix_s + snap.t_s) * 1e6), _ms(snap.t_s))
 
 
 def autopilot_version(snap: Snapshot) -> Any:
-    # flight_sw_version: major.minor.patch.type (0xFF = release), like PX4 v1.14.0
-    sw = (1 << 24) | (14 << 16) | (0 << 8) | 0xFF
-    px4 = snap.autopilot.flavour.name == "px4"
+    name = snap.autopilot.flavour.name
+    sw = FLIGHT_SW_VERSION[name]
+    px4 = name == "px4"
     caps = CAPABILITIES | (
         mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE
         if px4
         else mavlink2.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
     )
     uid = 0x5157 + snap.autopilot.flavour.mav_autopilot  # a fixed hardware uid per flavour
+    custom = list(FLIGHT_CUSTOM_VERSION[name])
     return mavlink2.MAVLink_autopilot_version_message(
-        caps, sw, sw, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
+        caps, sw, sw, 0, 0, custom, [0] * 8, [0] * 8, 0, 0, uid, [0] * 18
     )
 
 
@@ -326,6 +372,7 @@ BUILDERS = {
     "VFR_HUD": vfr_hud,
     "HOME_POSITION": home_position,
     "SYSTEM_TIME": system_time,
+    "FENCE_STATUS": fence_status,
     "AUTOPILOT_VERSION": autopilot_version,
 }
 
