@@ -5,7 +5,13 @@ plus ``version``, ``lattice_identity`` (the primitive library it was flown with)
 (energy spent so far), ``vertex`` / ``node_ne_m`` (the lattice node), ``found_cells`` (K, 2) /
 ``found_t_s`` (K,), ``decisions``, ``t_vehicle_s``, and ``battery_baseline_j`` / ``carried_j``
 (the battery's consumed-energy reading at arming and the spend carried into it, so that a
-resumed mission also counts what the battery drew after the checkpoint).
+resumed mission also counts what the battery drew after the checkpoint), and where its belief
+stands in the detection record: ``record_start_bytes`` (where the mission's first fused frame
+begins in ``detections.rec``), ``record_end_bytes`` (the byte offset just after the last frame
+fused into this belief; -1: unknown, a checkpoint of an older version) and ``record_count`` (the
+mission's fused frames in this belief). ``--resume`` replays every record after
+``record_end_bytes`` (:mod:`companion.mission.resume`), so a crash between two checkpoints loses
+no fused frame.
 
 It is written to a temporary file in the same folder, flushed to disk and renamed over the old
 one (``os.replace``), so a crash at any moment leaves either the previous or the new
@@ -53,6 +59,9 @@ class Checkpoint:
     t_vehicle_s: float
     battery_baseline_j: float = math.nan
     carried_j: float = 0.0
+    record_start_bytes: int = 0
+    record_end_bytes: int = -1
+    record_count: int = 0
 
     def to_arrays(self) -> dict[str, Any]:
         arrays: dict[str, Any] = {f"belief_{k}": v for k, v in self.belief.to_arrays().items()}
@@ -68,6 +77,9 @@ class Checkpoint:
             t_vehicle_s=np.array(self.t_vehicle_s),
             battery_baseline_j=np.array(self.battery_baseline_j, dtype=np.float64),
             carried_j=np.array(self.carried_j, dtype=np.float64),
+            record_start_bytes=np.array(self.record_start_bytes, dtype=np.int64),
+            record_end_bytes=np.array(self.record_end_bytes, dtype=np.int64),
+            record_count=np.array(self.record_count, dtype=np.int64),
         )
         return arrays
 
@@ -141,7 +153,21 @@ def load_checkpoint(path: Path) -> Checkpoint:
         float(_field(arrays, "t_vehicle_s", path)),
         float(arrays.get("battery_baseline_j", math.nan)),
         float(arrays.get("carried_j", 0.0)),
+        *_record_fields(arrays, path),
     )
+
+
+def _record_fields(arrays: dict[str, Any], path: Path) -> tuple[int, int, int]:
+    """(record_start_bytes, record_end_bytes, record_count); (0, -1, 0) in checkpoints without them."""
+    start = int(arrays.get("record_start_bytes", 0))
+    end = int(arrays.get("record_end_bytes", -1))
+    count = int(arrays.get("record_count", 0))
+    if start < 0 or count < 0 or (end >= 0 and end < start):
+        raise CheckpointError(
+            f"checkpoint {path}: fields 'record_start_bytes' = {start}, 'record_end_bytes' = {end}, "
+            f"'record_count' = {count} are inconsistent"
+        )
+    return start, end, count
 
 
 def check_fits(ckpt: Checkpoint, grid: GridSpec, lattice_identity: str, n_vertices: int, path: Path) -> None:

@@ -36,6 +36,14 @@ from companion.mission.daemon_core import DaemonCore
 from companion.mission.link import MavlinkLink
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
+from companion.mission.resume import (
+    RecordScan,
+    cut_torn_tail,
+    decisions_after,
+    read_events,
+    replay_frames,
+    scan_record_file,
+)
 from companion.mission.state_machine import MissionOutcome
 from companion.mission.zenoh_bridge import ZenohBridge
 
@@ -105,10 +113,11 @@ class MissionDaemon(DaemonCore):
 
     async def _startup(self) -> None:
         self.log_dir.mkdir(parents=True, exist_ok=True)
+        logged, log_problem = read_events(self.log_dir / "mission.jsonl") if self.resume else ([], None)
         self.mlog = MissionLog(self.log_dir / "mission.jsonl")
-        self._record_fh = open(self.log_dir / "detections.rec", "ab")  # noqa: SIM115
+        scan = self._open_record()
         if self.resume:
-            self._restore()
+            self._restore(scan, logged, log_problem)
         self._install_signals()
         c = self.config
         self.event(
@@ -119,6 +128,8 @@ class MissionDaemon(DaemonCore):
             planner=c.planner.name,
             lattice=self.assets.lattice.name,
         )
+        if self.resume_summary:
+            self.event("resumed", **self.resume_summary)
         if self.planner is None:
             self.planner = PlannerWorker(c)
             self.planner_worker = self.planner
@@ -143,7 +154,21 @@ class MissionDaemon(DaemonCore):
         self.spawn(self._detections(), "detections")
         self.spawn(self._monitor(), "monitor")
 
-    def _restore(self) -> None:
+    def _open_record(self) -> RecordScan:
+        """Open detections.rec for appending, unbuffered, after cutting off a torn last record (a
+        crash mid-write) with a one-line warning; its intact records (for a resume's replay)."""
+        path = self.log_dir / "detections.rec"
+        scan = scan_record_file(path)
+        if scan.problem is not None:
+            log.warning("%s: %s", path, scan.problem)
+            self.event("record_repaired", problem=scan.problem, intact_bytes=scan.intact_bytes)
+            cut_torn_tail(path, scan)
+        self._record_fh = open(path, "ab", buffering=0)  # noqa: SIM115
+        self.record_start_bytes = self.record_bytes = scan.intact_bytes
+        return scan
+
+    def _restore(self, scan: RecordScan, events: list[dict[str, Any]], log_problem: str | None) -> None:
+        """The checkpoint, plus every frame fused and every decision taken after it (see resume.py)."""
         path = self.log_dir / "checkpoint.npz"
         ckpt = load_checkpoint(path)
         check_fits(ckpt, self.assets.grid, self.assets.lattice.identity, self.assets.lattice.n_vertices, path)
@@ -151,14 +176,40 @@ class MissionDaemon(DaemonCore):
         self.intake.belief = ckpt.belief
         self.session.belief = ckpt.belief
         self.intake.restore_found(ckpt.found_cells, ckpt.found_t_s)
-        self.session.decisions = ckpt.decisions
+        if ckpt.record_end_bytes < 0:
+            after: tuple[bytes, ...] = ()
+            problem: str | None = "the checkpoint does not say where its belief ends in detections.rec: " \
+                "nothing replayed"
+        else:
+            after, problem = scan.after(ckpt.record_end_bytes)
+        replay = replay_frames(self.belief, after, self.intake.found_at_s)
+        later = decisions_after(events, ckpt.decisions)
+        self.session.decisions = ckpt.decisions + later.count
+        self.record_start_bytes = ckpt.record_start_bytes
+        self.record_count = ckpt.record_count + replay.fused
         self.resumed_from = ckpt
+        problems = [p for p in (problem, log_problem, *replay.problems) if p is not None]
+        for p in problems:
+            log.warning("resume: %s", p)
+        self.resume_summary = {
+            "checkpoint_decisions": ckpt.decisions,
+            "decisions_after_checkpoint": later.count,
+            "checkpoint_frames": ckpt.record_count,
+            "frames_replayed": replay.fused,
+            "frames_skipped": replay.skipped,
+            "targets_found_in_replay": len(replay.newly_found),
+            "record_repaired": scan.problem,
+            "problems": problems,
+        }
         log.info(
-            "resumed from %s: %d decisions, %.0f J spent, %d targets found",
+            "resumed from %s: %d decisions (+%d after it), %.0f J spent, %d targets found; "
+            "%d fused frames after the checkpoint replayed from detections.rec",
             path,
             ckpt.decisions,
+            later.count,
             ckpt.spent_j,
-            ckpt.found_cells.shape[0],
+            len(self.intake.found_at_s),
+            replay.fused,
         )
 
     def _install_signals(self) -> None:

@@ -14,6 +14,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import logging
+import os
 import time
 from collections.abc import AsyncIterator, Coroutine
 from concurrent.futures import ThreadPoolExecutor
@@ -99,6 +100,10 @@ class DaemonCore:
         self.realtime = False
         self._tasks: dict[str, asyncio.Task[Any]] = {}
         self._record_fh: BinaryIO | None = None
+        self.record_start_bytes = 0  # where this mission's first fused frame begins in detections.rec
+        self.record_bytes = 0  # the record's end: just after the last frame fused into the belief
+        self.record_count = 0  # this mission's fused frames in the belief (replayed ones included)
+        self.resume_summary: dict[str, Any] = {}  # what --resume recovered beyond the checkpoint
         self._rejects_logged: dict[str, int] = {}
         self._wall_start = time.monotonic()
         self._signals = 0
@@ -187,8 +192,19 @@ class DaemonCore:
             self.mlog.event("transition", tr.t_vehicle_s, **fields)
 
     def _record(self, payload: bytes) -> None:
+        """Append a fused frame to detections.rec (unbuffered: one write per frame, so a killed daemon
+        leaves every frame it fused) and move the record's end, which the next checkpoint stores."""
         if self._record_fh is not None:
             write_record(self._record_fh, payload)
+            self.record_bytes += 4 + len(payload)
+            self.record_count += 1
+
+    def _sync_record(self) -> None:
+        """fsync the detection record (before a checkpoint that names its end is written)."""
+        fh = self._record_fh
+        if fh is not None:
+            with contextlib.suppress(OSError, ValueError):
+                os.fsync(fh.fileno())
 
     # ------------------------------------------------------------------ background tasks
     async def _link_events(self, events: AsyncIterator[LinkEvent]) -> None:
@@ -304,6 +320,9 @@ class DaemonCore:
             self.t,
             self.monitor.baseline_j,
             self.monitor.carried_j,
+            self.record_start_bytes,
+            self.record_bytes,
+            self.record_count,
         )
 
     def _saved(self, ckpt: Checkpoint, why: str, error: BaseException | None) -> None:
@@ -311,7 +330,15 @@ class DaemonCore:
             log.error("checkpoint failed: %s", error)
             self.event("checkpoint", ok=False, why=why, error=str(error))
         else:
-            self.event("checkpoint", ok=True, why=why, decisions=ckpt.decisions, spent_j=ckpt.spent_j)
+            self.event(
+                "checkpoint",
+                ok=True,
+                why=why,
+                decisions=ckpt.decisions,
+                spent_j=ckpt.spent_j,
+                record_end_bytes=ckpt.record_end_bytes,
+                frames=ckpt.record_count,
+            )
 
     def write_checkpoint(self, why: str) -> None:
         """Atomic checkpoint of belief, budget, node and found targets (after the search began)."""
@@ -319,6 +346,7 @@ class DaemonCore:
             return
         ckpt = self._snapshot()
         try:
+            self._sync_record()
             save_checkpoint(self.log_dir / "checkpoint.npz", ckpt)
         except OSError as exc:
             self._saved(ckpt, why, exc)
@@ -329,6 +357,7 @@ class DaemonCore:
         """write_checkpoint with the file write (and its fsync) in a worker thread, off the loop."""
         ckpt = self._snapshot()
         try:
+            await asyncio.get_running_loop().run_in_executor(self.io_executor, self._sync_record)
             await asyncio.get_running_loop().run_in_executor(
                 self.io_executor, save_checkpoint, self.log_dir / "checkpoint.npz", ckpt
             )

@@ -193,9 +193,16 @@ class EnergyMonitor:
 
 def resumed_spend_j(spent_j: float, battery_baseline_j: float, carried_j: float,
                     consumed_now_j: float) -> float:
-    """Spend to carry into a resumed mission (J): the checkpoint's, or more when the battery (same count,
-    not restarted) says more was drawn since the checkpointed mission armed -- e.g. after the checkpoint."""
+    """Spend to carry into a resumed mission (J).
+
+    The battery's consumed-energy counter is the source of truth across a crash: it kept counting
+    while no daemon ran (the primitives flown after the checkpoint, the hover while the daemon
+    restarted), so the carry is what the checkpointed run carried in plus what the battery drew
+    since that run armed -- counted once, whatever the checkpoint's own estimate was. The
+    checkpoint's spend_j (which also counts the predicted energy of primitives committed and never
+    flown) is used only when the counter cannot be trusted: unknown, or below its value at arming
+    (the autopilot restarted its count)."""
     since = consumed_now_j - battery_baseline_j
     if math.isfinite(since) and since >= 0:
-        return max(spent_j, carried_j + since)
+        return carried_j + since
     return spent_j

@@ -6,7 +6,9 @@ armed, mode at the end), ``transitions``, ``search`` (coverage, entropy, found t
 errors, planning wall times), ``energy`` (budget, reserve, predicted / measured / used spend,
 smallest margin, energy left back over home, whether the reserve held), ``setpoints`` (count
 and vehicle-time period statistics, geofence clamps, starved time), ``detections`` (intake
-counters by reason, bridge drops), ``link`` (MAVLink counters), ``times`` and ``files``.
+counters by reason, bridge drops), ``resume`` (a resumed mission: what was recovered beyond the
+checkpoint: decisions and fused frames after it, replayed from the logs; None otherwise),
+``link`` (MAVLink counters), ``times`` and ``files``.
 """
 
 from __future__ import annotations
@@ -70,6 +72,7 @@ def build_report(d: DaemonCore) -> dict[str, Any]:
             "world_seed": a.world_seed,
             "resumed": d.resume,
         },
+        "resume": dict(d.resume_summary) if d.resume else None,
         "outcome": d.sm.outcome.value if d.sm.outcome else None,
         "reason": d.sm.outcome_reason,
         "vehicle": {
@@ -94,6 +97,7 @@ def build_report(d: DaemonCore) -> dict[str, Any]:
             **d.intake.counters.as_dict(),
             "bridge_received": d.bridge.received if d.bridge else 0,
             "bridge_dropped": d.bridge.dropped if d.bridge else 0,
+            "fused_mission": d.record_count,  # this mission's fused frames in the belief, all runs
         },
         "link": d.link.counters.as_dict() if d.link is not None else {},
         "times": {
