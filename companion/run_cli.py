@@ -79,6 +79,10 @@ def validate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _joules(value: Any) -> str:
+    return "n/a" if value is None else f"{value:.0f} J"
+
+
 def summary_lines(report: dict[str, Any]) -> list[str]:
     """The human summary of a mission report."""
     s, e, sp, det = report["search"], report["energy"], report["setpoints"], report["detections"]
@@ -90,7 +94,8 @@ def summary_lines(report: dict[str, Any]) -> list[str]:
         f"coverage: {s['coverage_pct']:.1f} % (cells seen {s['cells_seen_pct']:.1f} %), entropy reduction "
         f"{s['entropy_reduction_pct']:.1f} %",
         f"energy used: {e['spent_j']:.0f} J of {e['budget_j']:.0f} J (predicted {e['predicted_j']:.0f} J, "
-        f"measured {e['measured_j']:.0f} J), reserve {e['reserve_j']:.0f} J held: {e['reserve_held']}",
+        f"measured {e['measured_j']:.0f} J), reserve {e['reserve_j']:.0f} J held on the ground: "
+        f"{e['reserve_held']} ({_joules(e.get('left_on_ground_j'))} left after the landing)",
         f"decisions: {report['decisions']}; setpoints {sp['sent']}, largest gap "
         f"{'n/a' if gap is None else f'{gap * 1000:.0f} ms'} (vehicle time)",
         f"detections: {det['fused']} fused, {det['gated']} gated, {det['rejected_total']} rejected "

@@ -26,10 +26,15 @@ sensor:                          # the camera model (companion/configs/sensor.ya
   error_per_m_from_centre: 0.03  # (0.01 / 0.11 / 0.21); the SITL camera must use the same model
 energy:
   budget_j: 120000.0             # energy the mission may use from arming, J
-  reserve_j: 15000.0             # must remain when back over home (covers the landing), J
+  reserve_j: 15000.0             # must remain on the ground, after the landing, J
   return_speed_m_s: 4.0          # straight return (and transit) cruise speed, m/s
   return_accel_m_s2: 2.0         # ... and acceleration, m/s^2
-  return_margin: 1.2             # factor on the predicted return energy
+  return_margin: 1.2             # factor on the predicted return energy (flight home + landing)
+  land_fast_speed_m_s: 1.5       # the autopilot's landing descent above land_slow_alt_m, m/s
+  land_speed_m_s: 0.7            # ... and below it, m/s (PX4 MPC_LAND_SPEED, ArduPilot LAND_SPEED)
+  land_slow_alt_m: 5.0           # ... where it slows down, m (PX4 MPC_LAND_ALT2, ArduPilot LAND_ALT_LOW)
+  land_hover_s: 5.0              # hover priced into the landing (settling over home, motors on the ground), s
+  wind_margin_m_s: 2.0           # headwind priced into the return and landing (drag at this more airspeed), m/s
   battery_critical_pct: 10.0     # at or below: abort, land where the vehicle is
   power: {hover_w: 200.0, accel_w_per_m_s2: 20.0, drag_w_per_m3_s3: 0.5}   # companion.energy.PowerModel
 zenoh:

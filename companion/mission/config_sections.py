@@ -101,10 +101,17 @@ class EnergyConfig:
 
     Attributes:
         budget_j: energy the mission may use from arming, J.
-        reserve_j: energy that must remain when the vehicle is back over home, J (covers the landing).
+        reserve_j: energy that must remain on the ground, after the landing, J.
         return_speed_m_s / return_accel_m_s2: the straight return flight's cruise speed and
             acceleration (also the transit to the first node), m/s and m/s^2.
-        return_margin: factor (>= 1) on the predicted return energy.
+        return_margin: factor (>= 1) on the predicted return energy (flight home and landing).
+        land_fast_speed_m_s / land_speed_m_s / land_slow_alt_m: the autopilot's landing descent:
+            its speed above land_slow_alt_m and below it (PX4 MPC_Z_V_AUTO_DN, MPC_LAND_SPEED,
+            MPC_LAND_ALT2; ArduPilot LAND_SPEED_HIGH, LAND_SPEED, LAND_ALT_LOW), m/s, m/s and m.
+        land_hover_s: hover priced into the landing: settling over home before the descent and the
+            motors running on the ground until the disarm, s.
+        wind_margin_m_s: headwind priced into the return: the drag power of the flight home, the
+            settling and the descent at this much more airspeed, m/s.
         battery_critical_pct: battery charge at or below which the mission aborts to land, %.
         power: the power model.
     """
@@ -114,11 +121,21 @@ class EnergyConfig:
     return_speed_m_s: float = 4.0
     return_accel_m_s2: float = 2.0
     return_margin: float = 1.2
+    land_fast_speed_m_s: float = 1.5
+    land_speed_m_s: float = 0.7
+    land_slow_alt_m: float = 5.0
+    land_hover_s: float = 5.0
+    wind_margin_m_s: float = 2.0
     battery_critical_pct: float = 10.0
     power: PowerConfig = PowerConfig()
 
     def __post_init__(self) -> None:
-        _positive(self, "budget_j", "return_speed_m_s", "return_accel_m_s2")
+        _positive(self, "budget_j", "return_speed_m_s", "return_accel_m_s2", "land_fast_speed_m_s",
+                  "land_speed_m_s")
+        for name in ("land_slow_alt_m", "land_hover_s", "wind_margin_m_s"):
+            value = getattr(self, name)
+            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
         if not (math.isfinite(self.reserve_j) and 0 <= self.reserve_j < self.budget_j):
             raise ValueError(f"reserve_j must be in [0, budget_j), got {self.reserve_j!r}")
         if not (math.isfinite(self.return_margin) and self.return_margin >= 1):

@@ -115,7 +115,9 @@ class DaemonCore:
         self.belief = BeliefMap(
             assets.grid, assets.prior, self.config.search.found_threshold, assets.obstacles
         )
-        self.monitor = EnergyMonitor(self.config.energy, assets.table, assets.grid)
+        self.monitor = EnergyMonitor(
+            self.config.energy, assets.table, assets.grid, altitude_m=self.config.altitude_m
+        )
         self.session = SearchSession(assets, self.belief, self.monitor)
         self.streamer = SetpointStreamer(
             Geofence.around(assets.grid, self.config.stream.geofence_margin_m),

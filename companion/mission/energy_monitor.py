@@ -9,8 +9,12 @@ always uses the larger of the predicted spend and the measured spend plus the pr
 energy of what is committed and not finished (``spent_j``), so a vehicle that draws more than
 the model says is brought home earlier, never later.
 
-The return home is a brake primitive to hover (unless the node already is the hover vertex 0)
-and a straight line to home at ``return_speed_m_s``, times ``return_margin``.
+The return home is a brake primitive to hover (unless the node already is the hover vertex 0),
+a straight line to home at ``return_speed_m_s`` and the landing there (:func:`landing_energy_j`:
+settling over home, the autopilot's descent at its two speeds from the mission altitude, the
+motors on the ground until the disarm), all priced with ``wind_margin_m_s`` more airspeed in the
+drag term and times ``return_margin``. The reserve is what must be left *on the ground*, after
+the landing: what a pilot reads as "reserve".
 :meth:`EnergyMonitor.extra_energy_j` gives, for every action at a node, the energy that must
 remain after flying it -- the return from its end node plus the reserve -- which is what
 ``companion.search.valid_actions`` takes as ``extra_energy_j``: a primitive is only chosen
@@ -47,13 +51,21 @@ class EnergyMonitor:
         table: the primitive library's edge table (energies from the same power model).
         grid: the search area (brake primitives that leave it are not used for the return).
         home_ne_m: (north, east) of home, m.
+        altitude_m: the flight altitude above home the landing descends from, m.
     """
 
     def __init__(
-        self, config: EnergyConfig, table: EdgeTable, grid: GridSpec, home_ne_m: npt.ArrayLike = (0.0, 0.0)
+        self,
+        config: EnergyConfig,
+        table: EdgeTable,
+        grid: GridSpec,
+        home_ne_m: npt.ArrayLike = (0.0, 0.0),
+        altitude_m: float = 0.0,
     ) -> None:
         self.config = config
         self.power = power_model(config)
+        self.altitude_m = float(altitude_m)
+        self.landing_j = config.return_margin * landing_energy_j(self.altitude_m, config, self.power)
         self.table = table
         self.grid = grid
         self.home_ne_m = np.asarray(home_ne_m, dtype=np.float64).reshape(2)
@@ -126,14 +138,18 @@ class EnergyMonitor:
 
     # ------------------------------------------------------------------ return home
     def line_home_j(self, ne_m: npt.ArrayLike) -> FloatArray:
-        """Energy (...) of the straight return from positions (..., 2) to home, with the margin."""
+        """Energy (...) of the straight return from positions (..., 2) to home with the wind allowance and
+        the margin (the landing not included)."""
         d = np.linalg.norm(np.asarray(ne_m, dtype=np.float64) - self.home_ne_m, axis=-1)
         c = self.config
-        return c.return_margin * line_energy_j(d, c.return_speed_m_s, c.return_accel_m_s2, self.power)
+        v, w = c.return_speed_m_s, c.wind_margin_m_s
+        duration_s = np.where(d > 0, d / v + v / c.return_accel_m_s2, 0.0)
+        wind_j = self.power.drag_w_per_m3_s3 * ((v + w) ** 3 - v**3) * duration_s
+        return c.return_margin * (line_energy_j(d, v, c.return_accel_m_s2, self.power) + wind_j)
 
     def return_from(self, vertices: npt.ArrayLike, ne_m: npt.ArrayLike) -> tuple[FloatArray, IntArray]:
-        """Cheapest return from nodes (vertices (N,), positions (N, 2)): energy (N,) J and the
-        brake edge (N,) it starts with (-1: the node is the hover vertex, no brake needed)."""
+        """Cheapest return from nodes (vertices (N,), positions (N, 2)), landing included: energy (N,) J
+        and the brake edge (N,) it starts with (-1: the node is the hover vertex, no brake needed)."""
         v = np.asarray(vertices, dtype=np.int64).reshape(-1)
         pos = np.asarray(ne_m, dtype=np.float64).reshape(-1, 2)
         t = self.table
@@ -150,7 +166,7 @@ class EnergyMonitor:
         energy = cost[np.arange(v.size), best]
         edge = brakes[np.arange(v.size), best]
         hover = v == 0
-        energy = np.where(hover, self.line_home_j(pos), energy)
+        energy = np.where(hover, self.line_home_j(pos), energy) + self.landing_j
         edge = np.where(hover, -1, edge)
         return np.asarray(energy, dtype=np.float64), np.asarray(edge, dtype=np.int64)
 
@@ -171,7 +187,11 @@ class EnergyMonitor:
         return margin
 
     def reserve_ok_at_home(self) -> bool:
-        """Whether the budget left now covers the reserve (checked when the vehicle is back home)."""
+        """Whether the budget left now covers the landing and the reserve (back over home)."""
+        return self.left_j >= self.config.reserve_j + self.landing_j
+
+    def reserve_ok_on_ground(self) -> bool:
+        """Whether the budget left now covers the reserve (checked after the landing)."""
         return self.left_j >= self.config.reserve_j
 
     def battery_critical(self, remaining_pct: float | None) -> bool:
@@ -187,8 +207,27 @@ class EnergyMonitor:
             "predicted_j": self.carried_j + self.predicted_j,
             "measured_j": self.carried_j + self.measured_j,
             "left_j": self.left_j,
+            "landing_j": self.landing_j,
             "min_margin_j": self.min_margin_j if math.isfinite(self.min_margin_j) else math.nan,
         }
+
+
+def landing_energy_j(altitude_m: float, config: EnergyConfig, power: PowerModel) -> float:
+    """Energy of landing from altitude_m above home (J, before the margin): ``land_hover_s`` of hover
+    (settling over home, motors on the ground until the disarm), then the descent at
+    ``land_fast_speed_m_s`` down to ``land_slow_alt_m`` and ``land_speed_m_s`` below it; the drag at
+    the airspeed of the descent speed and ``wind_margin_m_s`` combined."""
+    h = max(float(altitude_m), 0.0)
+    slow_m = min(h, config.land_slow_alt_m)
+    legs = (
+        (0.0, config.land_hover_s),
+        (config.land_fast_speed_m_s, (h - slow_m) / config.land_fast_speed_m_s),
+        (config.land_speed_m_s, slow_m / config.land_speed_m_s),
+    )
+    w2 = config.wind_margin_m_s**2
+    return float(sum(
+        (power.hover_w + power.drag_w_per_m3_s3 * (v * v + w2) ** 1.5) * t_s for v, t_s in legs
+    ))
 
 
 def resumed_spend_j(spent_j: float, battery_baseline_j: float, carried_j: float,

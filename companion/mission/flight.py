@@ -45,6 +45,7 @@ TELEMETRY_HZ = {
 STREAM_WARMUP_S = 0.3  # setpoints streamed (vehicle s) before asking for offboard
 ALTITUDE_TOLERANCE_M = 1.0
 MAX_RETAKES = 3  # offboard-loss failsafes the daemon recovers from before it stands back
+TOUCHDOWN_READING_S = 1.0  # vehicle s after the disarm: BATTERY_STATUS (2 Hz) has counted the landing
 
 
 class FlightController(SearchPhases):
@@ -233,6 +234,10 @@ class FlightController(SearchPhases):
             await self.link.wait_until(lambda s: not s.armed, d.wall_for(5.0), "auto-disarm")
         if self.link.state.armed:
             await self.link.disarm()
+        await self.link.sleep_vehicle(TOUCHDOWN_READING_S)  # a battery reading that covers the landing
+        d.refresh_energy()
+        self.left_on_ground_j = d.monitor.left_j
+        d.event("touchdown", reserve_held=d.monitor.reserve_ok_on_ground(), **self._energy_fields())
 
     # ------------------------------------------------------------------ link loss
     async def _after_link_loss(self) -> str | None:

@@ -51,7 +51,8 @@ class SearchPhases:
         self.planner_late_run = 0
         self.planner_errors = 0
         self.planner_wall_s: list[float] = []
-        self.left_at_home_j: float | None = None
+        self.left_at_home_j: float | None = None  # budget left over home, before the landing (J)
+        self.left_on_ground_j: float | None = None  # budget left after the touchdown and disarm (J)
         self.retakes = 0  # times control was taken back after an offboard-loss failsafe
 
     @property

@@ -4,7 +4,8 @@ Top-level keys: ``mission`` (what was flown), ``outcome`` / ``reason``, ``vehicl
 armed, mode at the end), ``transitions``, ``search`` (coverage, entropy, found targets:
 ``companion.mission.report.search_metrics``), ``decisions``, ``planner`` (late answers,
 errors, planning wall times), ``energy`` (budget, reserve, predicted / measured / used spend,
-smallest margin, energy left back over home, whether the reserve held), ``setpoints`` (count
+smallest margin, predicted landing energy, energy left back over home and on the ground after
+the landing, whether the reserve held on the ground), ``setpoints`` (count
 and vehicle-time period statistics, geofence clamps, starved time), ``detections`` (intake
 counters by reason, bridge drops), ``resume`` (a resumed mission: what was recovered beyond the
 checkpoint: decisions and fused frames after it, replayed from the logs; None otherwise),
@@ -38,11 +39,21 @@ def _planner_stats(flight: Any) -> dict[str, Any]:
 
 
 def _energy(d: DaemonCore) -> dict[str, Any]:
+    """The monitor's summary, and the reserve where a pilot reads it: on the ground after the landing.
+
+    ``left_on_ground_j``: budget left after touchdown and disarm; ``reserve_held``: whether that is at
+    least the reserve (None when the vehicle never landed under the daemon); ``left_at_home_j`` /
+    ``reserve_held_over_home``: the same over home before the descent (what ``reserve_held`` meant
+    before the landing was priced in); ``reserve_held_at_end``: at the end of the mission."""
+    reserve = d.config.energy.reserve_j
     out: dict[str, Any] = dict(d.monitor.summary())
     left_home = getattr(d.flight, "left_at_home_j", None) if d.flight is not None else None
+    on_ground = getattr(d.flight, "left_on_ground_j", None) if d.flight is not None else None
     out["left_at_home_j"] = left_home
-    out["reserve_held"] = None if left_home is None else bool(left_home >= d.config.energy.reserve_j)
-    out["reserve_held_at_end"] = bool(d.monitor.left_j >= d.config.energy.reserve_j)
+    out["left_on_ground_j"] = on_ground
+    out["reserve_held"] = None if on_ground is None else bool(on_ground >= reserve)
+    out["reserve_held_over_home"] = None if left_home is None else bool(left_home >= reserve)
+    out["reserve_held_at_end"] = bool(d.monitor.left_j >= reserve)
     return out
 
 

@@ -10,7 +10,7 @@ import pytest
 
 from companion.belief import BeliefMap
 from companion.mission.assets import MissionAssets, start_node_ne_m
-from companion.mission.energy_monitor import EnergyMonitor
+from companion.mission.energy_monitor import EnergyMonitor, landing_energy_j
 from companion.mission.search_loop import SearchSession, StaleDecisionError
 from companion.mission.trajectory import line_energy_j
 from tests.mission.mission_helpers import FirstValid, small_assets
@@ -59,8 +59,32 @@ def test_return_energy_from_hover_is_the_straight_line(assets: MissionAssets) ->
     m = _monitor(assets)
     e = assets.config.energy
     energy, edge = m.return_from([0], [[12.0, 16.0]])
-    expected = e.return_margin * float(line_energy_j(20.0, e.return_speed_m_s, e.return_accel_m_s2, m.power))
+    line = float(line_energy_j(20.0, e.return_speed_m_s, e.return_accel_m_s2, m.power))
+    v, w = e.return_speed_m_s, e.wind_margin_m_s
+    headwind = m.power.drag_w_per_m3_s3 * ((v + w) ** 3 - v**3) * (20.0 / v + v / e.return_accel_m_s2)
+    expected = e.return_margin * (line + headwind) + m.landing_j
     assert edge[0] == -1 and energy[0] == pytest.approx(expected)
+
+
+def test_the_return_prices_the_landing_from_the_flight_altitude(assets: MissionAssets) -> None:
+    e = assets.config.energy
+    power = EnergyMonitor(e, assets.table, assets.grid).power
+    # 30 m: 25 m at the fast descent speed, 5 m at the slow one, and the hover, drag with the headwind
+    legs = ((0.0, e.land_hover_s), (e.land_fast_speed_m_s, 25.0 / e.land_fast_speed_m_s),
+            (e.land_speed_m_s, 5.0 / e.land_speed_m_s))
+    drag = power.drag_w_per_m3_s3
+    want = sum((power.hover_w + drag * (v * v + e.wind_margin_m_s**2) ** 1.5) * t for v, t in legs)
+    assert e.land_slow_alt_m == 5.0 and landing_energy_j(30.0, e, power) == pytest.approx(want)
+    high = EnergyMonitor(e, assets.table, assets.grid, altitude_m=30.0)
+    low = EnergyMonitor(e, assets.table, assets.grid, altitude_m=10.0)
+    assert high.landing_j == pytest.approx(e.return_margin * want) and low.landing_j < high.landing_j
+    ret_high, _ = high.return_from([0], [[10.0, 10.0]])
+    ret_low, _ = low.return_from([0], [[10.0, 10.0]])
+    assert ret_high[0] - ret_low[0] == pytest.approx(high.landing_j - low.landing_j)
+    # the reserve is what must be left on the ground: over home the landing must still be covered
+    high.start(consumed_j=0.0)
+    high.observe_battery(e.budget_j - e.reserve_j - high.landing_j / 2, 1.0)
+    assert not high.reserve_ok_at_home() and high.reserve_ok_on_ground()
 
 
 def test_return_from_a_moving_vertex_brakes_first(assets: MissionAssets) -> None:
