@@ -47,13 +47,14 @@ from typing import Any
 import numpy as np
 
 from companion.belief import BeliefMap
+from companion.energy import PowerModel
 from companion.frames import GridSpec
 from companion.mission.assets import MissionAssets, load_assets, make_planner, start_node_ne_m
 from companion.mission.config import mission_from_mapping
 from companion.mission.energy_monitor import EnergyMonitor
 from companion.mission.search_loop import SearchSession, StaleDecisionError
 from companion.mission.streamer import Geofence, SetpointStreamer
-from companion.mission.trajectory import EdgeSegment, HoldSegment, LineSegment, line_energy_j
+from companion.mission.trajectory import EdgeSegment, HoldSegment, LineSegment, State3, line_energy_j
 from sitl_stub import battery as battery_mod
 from sitl_stub import dynamics
 from sitl_stub.autopilot_types import AutopilotConfig
@@ -62,12 +63,13 @@ from sitl_stub.dynamics import DynamicsConfig, Setpoint, VehicleState, WindConfi
 from sitl_stub.pilot_tasks import TaskTargets
 
 CHEAP_PLANNERS = ("greedy", "coverage", "prioritised_coverage", "lawnmower", "random")
-DT_S = 0.02  # lockstep: one physics step per setpoint (50 Hz, the daemon's stream rate)
+DT_S = 0.1  # lockstep step: one physics step per setpoint (the stub steps 0.004 s; --dt compares finer ones)
 BATTERY_HZ = 2.0  # BATTERY_STATUS rate the daemon asks for
 HOME_TOLERANCE_M, SETTLED_SPEED_M_S, SETTLE_LIMIT_S = 2.0, 0.5, 30.0  # the flight's _settle_home
 TOUCHDOWN_READING_S = 1.0  # the flight reads the battery this long after the disarm
 NOMINAL_PACK_WH = 40.0  # the pack the budgets are drawn against (its real capacity is off by +/-10 %)
 MAX_FLIGHT_S = 3600.0
+ALTITUDES_M = (15.0, 20.0, 25.0, 30.0, 35.0, 40.0)  # a few: the planners cache their patterns per footprint
 
 
 @dataclass(frozen=True)
@@ -121,14 +123,15 @@ def draw_missions(n: int, seed: int, planners: Sequence[str], cell_m: float,
         # home anywhere from inside the area to 40 m outside it: the start point
         home = rng.uniform(-40.0, size + 40.0)
         origin = (float(-home[0]), float(-home[1]))
-        altitude = float(rng.uniform(15.0, 40.0))
+        altitude = float(rng.choice(ALTITUDES_M))
         budget = float(rng.uniform(0.15, 0.6) * NOMINAL_PACK_WH * 3600.0)
         reserve = float(rng.uniform(0.05, 0.25) * budget)
         speed, heading = rng.uniform(0.0, max_wind_m_s), rng.uniform(-math.pi, math.pi)
         wind = (float(speed * math.cos(heading)), float(speed * math.sin(heading)), 0.0)
         out.append(MissionSpec(
             k, str(planners[k % len(planners)]), rows, cols, origin, altitude, budget, reserve, wind,
-            float(rng.uniform(0.0, 1.5)), float(NOMINAL_PACK_WH * rng.uniform(0.9, 1.1)), int(rng.integers(2**31)),
+            float(rng.uniform(0.0, 1.5)), float(NOMINAL_PACK_WH * rng.uniform(0.9, 1.1)),
+            int(rng.integers(2**31)),
         ))
     return out
 
@@ -149,7 +152,9 @@ class AssetCache:
     def assets_for(self, spec: MissionSpec) -> MissionAssets:
         b = self.base
         energy = dataclasses.replace(b.config.energy, budget_j=spec.budget_j, reserve_j=spec.reserve_j)
-        area = dataclasses.replace(b.config.area, origin_ne_m=spec.origin_ne_m, size_cells=(spec.rows, spec.cols))
+        area = dataclasses.replace(
+            b.config.area, origin_ne_m=spec.origin_ne_m, size_cells=(spec.rows, spec.cols)
+        )
         config = dataclasses.replace(b.config, area=area, altitude_m=spec.altitude_m, energy=energy)
         grid = GridSpec((spec.rows, spec.cols), self.cell_m, spec.origin_ne_m)
         prior = np.full(grid.shape, 0.3)
@@ -157,19 +162,64 @@ class AssetCache:
         return dataclasses.replace(b, config=config, grid=grid, prior=prior, obstacles=obstacles)
 
     def planner(self, name: str, assets: MissionAssets, seed: int) -> Any:
-        if name not in self._planners:
-            cfg = dataclasses.replace(assets.config, planner=dataclasses.replace(assets.config.planner, name=name))
-            self._planners[name] = make_planner(cfg, assets)
-        planner = self._planners[name]
+        """The planner, one instance per altitude (the lookahead keeps the patterns of one footprint)."""
+        key = f"{name}@{assets.config.altitude_m:g}"
+        if key not in self._planners:
+            chosen = dataclasses.replace(assets.config.planner, name=name)
+            cfg = dataclasses.replace(assets.config, planner=chosen)
+            self._planners[key] = make_planner(cfg, assets)
+        planner = self._planners[key]
         planner.reset(seed)
         return planner
+
+
+@dataclass(frozen=True)
+class ScalarPower(PowerModel):
+    """The shared power model evaluated on one (north, east, down) tuple in plain floats (numpy's norm
+    on three numbers costs more than the vehicle's whole physics step); the same formula."""
+
+    def power_w(self, vel_m_s: Any, acc_m_s2: Any) -> Any:
+        v, a = vel_m_s, acc_m_s2
+        speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+        return (self.hover_w + self.accel_w_per_m_s2 * math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+                + self.drag_w_per_m3_s3 * speed**3)
+
+
+class SampledEdge(EdgeSegment):
+    """An EdgeSegment whose states at the lockstep's times are evaluated in one vectorised call when it
+    is scheduled (the same lattice evaluation the streamer would make one sample at a time)."""
+
+    def __init__(self, lattice: Any, edge_id: int, start_ne_m: Any, down_m: float, dt_s: float) -> None:
+        super().__init__(lattice, edge_id, start_ne_m, down_m)
+        self._cache: dict[int, State3] = {}
+        self._dt_s = dt_s
+
+    def schedule(self, start_s: float) -> None:
+        dt = self._dt_s
+        first = math.ceil(start_s / dt - 1e-6)
+        steps = np.arange(first, math.floor((start_s + self.duration_s) / dt + 1e-6) + 2)
+        tau = np.clip(steps * dt - start_s, 0.0, self.duration_s)
+        p, v, a, _ = self.lattice.evaluate(self.edge_id, tau, clip=True)
+        n, e = self.start_ne_m
+        for k, step in enumerate(steps.tolist()):
+            self._cache[step] = State3(
+                np.array([n + p[0, k, 0], e + p[0, k, 1], self.down_m]),
+                np.array([v[0, k, 0], v[0, k, 1], 0.0]),
+                np.array([a[0, k, 0], a[0, k, 1], 0.0]),
+            )
+        self._start_s = start_s
+
+    def state_at(self, t_s: float) -> State3:
+        hit = self._cache.get(round((self._start_s + t_s) / self._dt_s)) if self._cache else None
+        return hit if hit is not None else super().state_at(t_s)
 
 
 class LockstepFlight:
     """One mission flown in lockstep (see the module docstring)."""
 
-    def __init__(self, spec: MissionSpec, assets: MissionAssets, planner: Any) -> None:
+    def __init__(self, spec: MissionSpec, assets: MissionAssets, planner: Any, dt_s: float = DT_S) -> None:
         self.spec = spec
+        self.dt_s = float(dt_s)
         self.assets = assets
         self.cfg = assets.config
         self.planner = planner
@@ -178,16 +228,23 @@ class LockstepFlight:
         self.autopilot = AutopilotConfig()
         self.wind = WindConfig(spec.wind_ned_m_s, spec.gust_sigma_m_s, 4.0)
         self.pack = BatteryConfig(capacity_wh=spec.capacity_wh)
+        pm = self.pack.power
+        self.power = ScalarPower(pm.hover_w, pm.accel_w_per_m_s2, pm.drag_w_per_m3_s3)
         self.tasks = TaskTargets(self.autopilot)
         self.vehicle: VehicleState = dynamics.at_rest()
         self.battery = battery_mod.initial_state(self.pack)
         self.gust = (0.0, 0.0, 0.0)
         self.t_s = 0.0
+        self._steps = 0
+        self._normals: list[list[float]] = []
+        self._normals_left = 0
         self.motors = False
         self.reading_j = 0.0  # the last BATTERY_STATUS energy, J (hJ resolution)
         self._next_reading_s = 0.0
         self.belief = BeliefMap(assets.grid, assets.prior, self.cfg.search.found_threshold, assets.obstacles)
-        self.monitor = EnergyMonitor(self.cfg.energy, assets.table, assets.grid, altitude_m=self.cfg.altitude_m)
+        self.monitor = EnergyMonitor(
+            self.cfg.energy, assets.table, assets.grid, altitude_m=self.cfg.altitude_m
+        )
         self.session = SearchSession(assets, self.belief, self.monitor)
         self.streamer = SetpointStreamer(Geofence.around(assets.grid, self.cfg.stream.geofence_margin_m))
         self.down = -self.cfg.altitude_m
@@ -195,16 +252,25 @@ class LockstepFlight:
 
     # ------------------------------------------------------------------ the vehicle
     def _step(self, sp: Setpoint | None) -> None:
+        """One physics step of the stub's dynamics, wind + gusts and battery; the battery read at 2 Hz."""
+        dt = self.dt_s
         if self.wind.gust_sigma_m_s > 0:
-            n = self.rng.standard_normal(3)
-            self.gust = dynamics.gust_step(self.gust, self.wind, DT_S, (float(n[0]), float(n[1]), float(n[2])))
+            if self._normals_left == 0:
+                self._normals = self.rng.standard_normal((256, 3)).tolist()
+                self._normals_left = 256
+            self._normals_left -= 1
+            n = self._normals[self._normals_left]
+            self.gust = dynamics.gust_step(self.gust, self.wind, dt, (n[0], n[1], n[2]))
         m = self.wind.mean_ned_m_s
         air = (m[0] + self.gust[0], m[1] + self.gust[1], m[2] + self.gust[2])
-        self.vehicle = dynamics.step(self.vehicle, sp, DT_S, self.dyn, air)
-        power = battery_mod.power_of(self.vehicle.vel_ned_m_s, self.vehicle.acc_ned_m_s2, self.pack.power,
-                                     self.motors, self.vehicle.on_ground)
-        self.battery = battery_mod.step(self.battery, power, DT_S, self.pack)
-        self.t_s = self.vehicle.t_s
+        self.vehicle = dynamics.step(self.vehicle, sp, dt, self.dyn, air)
+        self._steps += 1
+        self.t_s = self._steps * dt
+        power = battery_mod.power_of(
+            self.vehicle.vel_ned_m_s, self.vehicle.acc_ned_m_s2, self.power, self.motors,
+            self.vehicle.on_ground,
+        )
+        self.battery = battery_mod.step(self.battery, power, dt, self.pack)
         if self.t_s >= self._next_reading_s:
             self.reading_j = math.floor(self.battery.energy_used_j / 100.0) * 100.0
             self._next_reading_s += 1.0 / BATTERY_HZ
@@ -214,9 +280,11 @@ class LockstepFlight:
 
     def _offboard_until(self, t_end_s: float) -> None:
         while self.t_s < t_end_s:
-            sp = self.streamer.setpoint_at(self.t_s + DT_S)
-            self._step(Setpoint(tuple(sp.pos_ned_m), tuple(sp.vel_ned_m_s), tuple(sp.acc_ned_m_s2),
-                                yaw_rad=sp.yaw_rad))
+            sp = self.streamer.setpoint_at(self.t_s + self.dt_s)
+            p, v, a = sp.pos_ned_m.tolist(), sp.vel_ned_m_s.tolist(), sp.acc_ned_m_s2.tolist()
+            self._step(
+                Setpoint((p[0], p[1], p[2]), (v[0], v[1], v[2]), (a[0], a[1], a[2]), yaw_rad=sp.yaw_rad)
+            )
 
     # ------------------------------------------------------------------ the flight
     def fly(self) -> MissionResult:
@@ -265,8 +333,9 @@ class LockstepFlight:
                 if edge < 0:
                     break
                 d = self.session.commit_edge(edge, self.streamer.end_s)
-            seg = EdgeSegment(self.assets.lattice, d.edge_id, d.start_ne_m, self.down)
-            self.streamer.push(seg)
+            seg = SampledEdge(self.assets.lattice, d.edge_id, d.start_ne_m, self.down, self.dt_s)
+            _, t0 = self.streamer.push(seg)
+            seg.schedule(t0)
             tail_vertex = seg.end_vertex
             self._sense(seg.end_ne_m)
         self._tail_vertex = tail_vertex
@@ -293,7 +362,7 @@ class LockstepFlight:
             p, v = self.vehicle.pos_ned_m, self.vehicle.vel_ned_m_s
             if math.hypot(p[0], p[1]) < HOME_TOLERANCE_M and math.hypot(v[0], v[1]) < SETTLED_SPEED_M_S:
                 break
-            self._offboard_until(self.t_s + DT_S)
+            self._offboard_until(self.t_s + self.dt_s)
 
     def _land(self) -> MissionResult:
         ap = self.autopilot
@@ -301,7 +370,7 @@ class LockstepFlight:
         ground_s = 0.0
         while ground_s < ap.land_detect_s + ap.disarm_after_land_s:  # land detector, then the auto-disarm
             self._step(self.tasks.land_setpoint(self.vehicle))
-            ground_s = ground_s + DT_S if self.vehicle.on_ground else 0.0
+            ground_s = ground_s + self.dt_s if self.vehicle.on_ground else 0.0
         self.motors = False
         stop = self.t_s + TOUCHDOWN_READING_S
         while self.t_s < stop:
@@ -315,10 +384,10 @@ class LockstepFlight:
         )
 
 
-def fly_mission(spec: MissionSpec, cache: AssetCache) -> MissionResult:
+def fly_mission(spec: MissionSpec, cache: AssetCache, dt_s: float = DT_S) -> MissionResult:
     """Fly one mission; a mission the simulation cannot finish is a result with its error as outcome."""
     assets = cache.assets_for(spec)
-    flight = LockstepFlight(spec, assets, cache.planner(spec.planner, assets, spec.seed))
+    flight = LockstepFlight(spec, assets, cache.planner(spec.planner, assets, spec.seed), dt_s)
     try:
         return flight.fly()
     except Exception as exc:  # counted as a violation, named in the summary
@@ -348,19 +417,22 @@ def summarise(results: Sequence[MissionResult]) -> dict[str, Any]:
         "left_at_touchdown_j": dist(left),
         "left_over_reserve_j": dist(over),
         "left_over_reserve_ratio": dist(ratio),
-        "monitor_minus_battery_j": dist(np.array([r.monitor_left_j - r.left_at_touchdown_j for r in results])),
+        "monitor_minus_battery_j": dist(
+            np.array([r.monitor_left_j - r.left_at_touchdown_j for r in results])
+        ),
         "pack_left_j": dist(np.array([r.pack_left_j for r in results])),
         "decisions": dist(np.array([float(r.decisions) for r in results])),
         "planners": dict(Counter(r.spec.planner for r in results)),
     }
 
 
-def run(n: int, seed: int, planners: Sequence[str], max_wind_m_s: float = 8.0) -> tuple[list[MissionResult], float]:
+def run(n: int, seed: int, planners: Sequence[str], max_wind_m_s: float = 8.0,
+        dt_s: float = DT_S) -> tuple[list[MissionResult], float]:
     """Fly n missions; the results and the wall time (s)."""
     cache = AssetCache()
     specs = draw_missions(n, seed, planners, cache.cell_m, max_wind_m_s)
     t0 = time.perf_counter()
-    results = [fly_mission(s, cache) for s in specs]
+    results = [fly_mission(s, cache, dt_s) for s in specs]
     return results, time.perf_counter() - t0
 
 
@@ -381,7 +453,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     s["wall_s"] = wall_s
     s["seed"] = args.seed
     lt, ratio = s["left_at_touchdown_j"], s["left_over_reserve_ratio"]
-    print(f"{s['missions']} randomised missions in {wall_s:.0f} s ({wall_s / s['missions'] * 1000:.0f} ms each), "
+    each_ms = wall_s / s["missions"] * 1000
+    print(f"{s['missions']} randomised missions in {wall_s:.0f} s ({each_ms:.0f} ms each), "
           f"planners {s['planners']}")
     print("energy left at touchdown, J (budget - battery drawn since arming): "
           + ", ".join(f"{k} {v:.0f}" for k, v in lt.items()))
