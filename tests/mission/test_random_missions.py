@@ -1,0 +1,67 @@
+"""The randomised-mission benchmark in small: 20 lockstep missions (stub dynamics and battery, the daemon's
+energy monitor and return logic) keep the reserve on the ground -- and a return that does not price the
+landing does not, so the check can fail."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+
+from benchmarks.missions import (
+    CHEAP_PLANNERS,
+    AssetCache,
+    LockstepFlight,
+    ScalarPower,
+    draw_missions,
+    fly_mission,
+    summarise,
+)
+from companion.energy import PowerModel
+
+
+@pytest.fixture(scope="module")
+def cache() -> AssetCache:
+    return AssetCache()
+
+
+@pytest.mark.slow
+def test_twenty_random_missions_keep_the_reserve_on_the_ground(cache: AssetCache) -> None:
+    specs = draw_missions(20, seed=21, planners=CHEAP_PLANNERS, cell_m=cache.cell_m)
+    results = [fly_mission(s, cache) for s in specs]
+    summary = summarise(results)
+    assert summary["violations"] == 0, summary["violations_detail"]
+    assert all(r.outcome == "returned" and r.decisions > 0 for r in results)
+    assert summary["left_over_reserve_j"]["min"] >= 0
+    assert set(summary["planners"]) == set(CHEAP_PLANNERS)
+    # the randomisation covers what it says: wind, gusts, capacity off by up to 10 %, homes off the area
+    assert max(float(np.hypot(*s.wind_ned_m_s[:2])) for s in specs) > 3.0
+    assert any(abs(s.capacity_wh / 40.0 - 1.0) > 0.05 for s in specs)
+    assert any(s.origin_ne_m[0] > 0 or s.origin_ne_m[1] > 0 for s in specs)
+
+
+def test_without_the_landing_priced_the_reserve_is_not_held_on_the_ground(cache: AssetCache) -> None:
+    spec = dataclasses.replace(
+        draw_missions(1, seed=3, planners=["lawnmower"], cell_m=cache.cell_m)[0],
+        altitude_m=40.0, budget_j=25_000.0, reserve_j=4_000.0, wind_ned_m_s=(0.0, 0.0, 0.0),
+        gust_sigma_m_s=0.0,
+    )
+    assets = cache.assets_for(spec)
+    # the old return: no landing, no wind allowance, no margin (the reserve only over home)
+    old = dataclasses.replace(assets.config.energy, return_margin=1.0, wind_margin_m_s=0.0)
+    old_assets = dataclasses.replace(assets, config=dataclasses.replace(assets.config, energy=old))
+    old_flight = LockstepFlight(spec, old_assets, cache.planner("lawnmower", old_assets, spec.seed))
+    old_flight.monitor.landing_j = 0.0
+    before = old_flight.fly()
+    after = fly_mission(spec, cache)
+    assert before.violation and before.left_at_touchdown_j < spec.reserve_j  # what the demo did
+    assert not after.violation and after.left_at_touchdown_j >= spec.reserve_j
+
+
+def test_scalar_power_is_the_shared_power_model() -> None:
+    model = PowerModel()
+    scalar = ScalarPower(model.hover_w, model.accel_w_per_m_s2, model.drag_w_per_m3_s3)
+    rng = np.random.default_rng(0)
+    for v, a in zip(rng.normal(0, 5, (20, 3)), rng.normal(0, 3, (20, 3)), strict=True):
+        assert scalar.power_w(tuple(v), tuple(a)) == pytest.approx(float(model.power_w(v, a)), rel=1e-12)
