@@ -72,6 +72,10 @@ MAX_FLIGHT_S = 3600.0
 ALTITUDES_M = (15.0, 20.0, 25.0, 30.0, 35.0, 40.0)  # a few: the planners cache their patterns per footprint
 
 
+class BatteryCriticalError(Exception):
+    """The pack reached the mission's battery_critical_pct in flight."""
+
+
 @dataclass(frozen=True)
 class MissionSpec:
     """One randomised mission (units in the names)."""
@@ -280,6 +284,8 @@ class LockstepFlight:
 
     def _offboard_until(self, t_end_s: float) -> None:
         while self.t_s < t_end_s:
+            if self.monitor.battery_critical(self.battery.remaining_pct):
+                raise BatteryCriticalError(f"battery at {self.battery.remaining_pct:.1f} %")
             sp = self.streamer.setpoint_at(self.t_s + self.dt_s)
             p, v, a = sp.pos_ned_m.tolist(), sp.vel_ned_m_s.tolist(), sp.acc_ned_m_s2.tolist()
             self._step(
@@ -301,9 +307,12 @@ class LockstepFlight:
         start = start_node_ne_m(self.assets, here)
         self._push_line(here, start, start_s=self.t_s)
         self.session.set_node(0, start)
-        self._search()
-        self._return_home()
-        return self._land()
+        try:
+            self._search()
+            self._return_home()
+        except BatteryCriticalError:  # the daemon's battery-critical abort: land where the vehicle is
+            return self._land("battery_critical")
+        return self._land("returned")
 
     def _push_line(self, a: Any, b: Any, start_s: float | None = None) -> None:
         e = self.cfg.energy
@@ -364,7 +373,7 @@ class LockstepFlight:
                 break
             self._offboard_until(self.t_s + self.dt_s)
 
-    def _land(self) -> MissionResult:
+    def _land(self, outcome: str) -> MissionResult:
         ap = self.autopilot
         self.tasks.start_land(self.vehicle)
         ground_s = 0.0
@@ -379,7 +388,7 @@ class LockstepFlight:
         used = self.battery.energy_used_j
         p = self.vehicle.pos_ned_m
         return MissionResult(
-            self.spec, "returned", self.session.decisions, budget - used, self.monitor.left_j,
+            self.spec, outcome, self.session.decisions, budget - used, self.monitor.left_j,
             self.pack.capacity_j * self.pack.start_pct / 100.0 - used, math.hypot(p[0], p[1]), self.t_s,
         )
 

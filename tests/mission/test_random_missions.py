@@ -65,3 +65,16 @@ def test_scalar_power_is_the_shared_power_model() -> None:
     rng = np.random.default_rng(0)
     for v, a in zip(rng.normal(0, 5, (20, 3)), rng.normal(0, 3, (20, 3)), strict=True):
         assert scalar.power_w(tuple(v), tuple(a)) == pytest.approx(float(model.power_w(v, a)), rel=1e-12)
+
+
+def test_a_pack_smaller_than_the_budget_lands_on_battery_critical_and_counts_as_a_violation(
+    cache: AssetCache,
+) -> None:
+    spec = dataclasses.replace(
+        draw_missions(1, seed=4, planners=["random"], cell_m=cache.cell_m)[0],
+        budget_j=30_000.0, reserve_j=3_000.0, capacity_wh=5.0,  # 18 kJ: the budget is not in the pack
+        rows=30, cols=30, origin_ne_m=(-5.0, -5.0), altitude_m=20.0,
+    )
+    result = fly_mission(spec, cache)
+    assert result.outcome == "battery_critical" and result.violation
+    assert result.pack_left_j <= 0.1 * 5.0 * 3600.0 + 200.0  # it landed at the critical 10 %, not later
