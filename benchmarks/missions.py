@@ -435,14 +435,20 @@ def summarise(results: Sequence[MissionResult]) -> dict[str, Any]:
     }
 
 
-def run(n: int, seed: int, planners: Sequence[str], max_wind_m_s: float = 8.0,
-        dt_s: float = DT_S) -> tuple[list[MissionResult], float]:
-    """Fly n missions; the results and the wall time (s)."""
+def run(n: int, seed: int, planners: Sequence[str], max_wind_m_s: float = 8.0, dt_s: float = DT_S,
+        progress: bool = False) -> tuple[list[MissionResult], float, float]:
+    """Fly n missions; the results, the wall time and the CPU time of this process (s)."""
     cache = AssetCache()
     specs = draw_missions(n, seed, planners, cache.cell_m, max_wind_m_s)
-    t0 = time.perf_counter()
-    results = [fly_mission(s, cache, dt_s) for s in specs]
-    return results, time.perf_counter() - t0
+    t0, c0 = time.perf_counter(), time.process_time()
+    results = []
+    for k, spec in enumerate(specs):
+        results.append(fly_mission(spec, cache, dt_s))
+        if progress and (k + 1) % 100 == 0:
+            bad = sum(r.violation for r in results)
+            cpu = time.process_time() - c0
+            print(f"  {k + 1} missions, {cpu:.0f} s CPU, {bad} violations", file=sys.stderr)
+    return results, time.perf_counter() - t0, time.process_time() - c0
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -452,19 +458,22 @@ def main(argv: Sequence[str] | None = None) -> int:
     ap.add_argument("--planners", nargs="+", default=list(CHEAP_PLANNERS),
                     help=f"planners, in turn (default the cheap baselines: {' '.join(CHEAP_PLANNERS)})")
     ap.add_argument("--max-wind", type=float, default=8.0, help="largest steady wind, m/s (default 8)")
+    ap.add_argument("--dt", type=float, default=DT_S, help=f"lockstep step, s (default {DT_S})")
     ap.add_argument("--json", type=Path, default=None, help="also write the summary here")
     args = ap.parse_args(argv)
-    if args.missions < 1:
-        print("--missions must be >= 1", file=sys.stderr)
+    if args.missions < 1 or not 0 < args.dt <= 0.2:
+        print("--missions must be >= 1 and --dt in (0, 0.2] s", file=sys.stderr)
         return 2
-    results, wall_s = run(args.missions, args.seed, args.planners, args.max_wind)
+    results, wall_s, cpu_s = run(args.missions, args.seed, args.planners, args.max_wind, args.dt, True)
     s = summarise(results)
     s["wall_s"] = wall_s
+    s["cpu_s"] = cpu_s
+    s["dt_s"] = args.dt
     s["seed"] = args.seed
     lt, ratio = s["left_at_touchdown_j"], s["left_over_reserve_ratio"]
     each_ms = wall_s / s["missions"] * 1000
     print(f"{s['missions']} randomised missions in {wall_s:.0f} s ({each_ms:.0f} ms each), "
-          f"planners {s['planners']}")
+          f"{cpu_s:.0f} s CPU, planners {s['planners']}")
     print("energy left at touchdown, J (budget - battery drawn since arming): "
           + ", ".join(f"{k} {v:.0f}" for k, v in lt.items()))
     print("  over the reserve, J: " + ", ".join(f"{k} {v:.0f}" for k, v in s["left_over_reserve_j"].items()))
