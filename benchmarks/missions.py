@@ -27,7 +27,10 @@ error rates), so the planners spread over the area as they would.
 Reported: the distribution of the energy left at touchdown (budget minus the battery's own count
 of the energy drawn since arming: min, p1, p5, p50), the same as the monitor saw it, the pack's
 energy left, and the count of reserve violations (energy left at touchdown below the reserve, or
-a mission that did not land at home). The goal is 0 violations.
+a mission that did not land at home), over the missions flown: a mission that ``companion run``
+refuses before takeoff (``feasibility_problems``: the budget cannot cover the takeoff, the transit
+there and back, one primitive, the landing and the reserve) is counted as refused, not flown.
+The goal is 0 violations.
 """
 
 from __future__ import annotations
@@ -49,7 +52,13 @@ import numpy as np
 from companion.belief import BeliefMap
 from companion.energy import PowerModel
 from companion.frames import GridSpec
-from companion.mission.assets import MissionAssets, load_assets, make_planner, start_node_ne_m
+from companion.mission.assets import (
+    MissionAssets,
+    feasibility_problems,
+    load_assets,
+    make_planner,
+    start_node_ne_m,
+)
 from companion.mission.config import mission_from_mapping
 from companion.mission.energy_monitor import EnergyMonitor
 from companion.mission.search_loop import SearchSession, StaleDecisionError
@@ -108,8 +117,12 @@ class MissionResult:
     flight_s: float
 
     @property
+    def flown(self) -> bool:
+        return self.outcome != "refused"
+
+    @property
     def violation(self) -> bool:
-        return (
+        return self.flown and (
             self.outcome != "returned"
             or self.left_at_touchdown_j < self.spec.reserve_j
             or self.landed_home_m > HOME_TOLERANCE_M
@@ -394,8 +407,12 @@ class LockstepFlight:
 
 
 def fly_mission(spec: MissionSpec, cache: AssetCache, dt_s: float = DT_S) -> MissionResult:
-    """Fly one mission; a mission the simulation cannot finish is a result with its error as outcome."""
+    """Fly one mission; a mission the simulation cannot finish is a result with its error as outcome, one
+    that ``companion run`` refuses before takeoff (``feasibility_problems``) is not flown: "refused"."""
     assets = cache.assets_for(spec)
+    if feasibility_problems(assets):
+        b = spec.budget_j
+        return MissionResult(spec, "refused", 0, b, b, spec.capacity_wh * 3600.0, 0.0, 0.0)
     flight = LockstepFlight(spec, assets, cache.planner(spec.planner, assets, spec.seed), dt_s)
     try:
         return flight.fly()
@@ -405,8 +422,12 @@ def fly_mission(spec: MissionSpec, cache: AssetCache, dt_s: float = DT_S) -> Mis
                              spec.budget_j - used, flight.monitor.left_j, math.nan, math.nan, flight.t_s)
 
 
-def summarise(results: Sequence[MissionResult]) -> dict[str, Any]:
-    """Distribution of energy left at touchdown (J and as a multiple of the reserve) and violations."""
+def summarise(all_results: Sequence[MissionResult]) -> dict[str, Any]:
+    """Distribution of energy left at touchdown (J and as a multiple of the reserve) and violations, over
+    the missions flown (the refused ones counted apart)."""
+    results = [r for r in all_results if r.flown]
+    if not results:
+        raise ValueError(f"none of the {len(all_results)} missions was flown (all refused before takeoff)")
     left = np.array([r.left_at_touchdown_j for r in results])
     over = np.array([r.left_at_touchdown_j - r.spec.reserve_j for r in results])
     ratio = np.array([r.left_at_touchdown_j / r.spec.reserve_j for r in results])
@@ -417,7 +438,9 @@ def summarise(results: Sequence[MissionResult]) -> dict[str, Any]:
 
     violations = [r for r in results if r.violation]
     return {
-        "missions": len(results),
+        "missions": len(all_results),
+        "flown": len(results),
+        "refused": len(all_results) - len(results),
         "violations": len(violations),
         "violations_detail": [
             {"index": r.spec.index, "planner": r.spec.planner, "outcome": r.outcome,
@@ -478,7 +501,8 @@ def main(argv: Sequence[str] | None = None) -> int:
           + ", ".join(f"{k} {v:.0f}" for k, v in lt.items()))
     print("  over the reserve, J: " + ", ".join(f"{k} {v:.0f}" for k, v in s["left_over_reserve_j"].items()))
     print("  as a multiple of the reserve: " + ", ".join(f"{k} {v:.2f}" for k, v in ratio.items()))
-    print(f"reserve violations: {s['violations']} of {s['missions']}")
+    print(f"reserve violations: {s['violations']} of {s['flown']} flown "
+          f"({s['refused']} refused before takeoff by the daemon's feasibility check)")
     for v in s["violations_detail"]:
         print(f"  mission {v['index']} ({v['planner']}): {v['outcome']}, left {v['left_j']:.0f} J, "
               f"reserve {v['reserve_j']:.0f} J")

@@ -18,7 +18,7 @@ import numpy.typing as npt
 
 from companion.frames import GridSpec
 from companion.mission.config import MissionConfig, MissionConfigError
-from companion.mission.energy_monitor import power_model
+from companion.mission.energy_monitor import climb_energy_j, landing_energy_j, power_model
 from companion.mission.trajectory import line_energy_j
 from companion.search import EdgeTable, build_edge_table
 from companion.sensor import SensorModel
@@ -168,13 +168,15 @@ def feasibility_problems(assets: MissionAssets) -> list[str]:
         line_energy_j(d, e.return_speed_m_s, e.return_accel_m_s2, pm)
     )
     cheapest = float(assets.table.energy_j.min())
-    need = there_and_back + cheapest + e.reserve_j
+    alt = assets.config.altitude_m
+    up_and_down = climb_energy_j(alt, e, pm) + e.return_margin * landing_energy_j(alt, e, pm)
+    need = up_and_down + there_and_back + cheapest + e.reserve_j
     problems = []
     if need > e.budget_j:
         problems.append(
-            f"energy.budget_j {e.budget_j:.0f} J cannot cover the transit to the first node and back "
-            f"({there_and_back:.0f} J), one primitive ({cheapest:.0f} J) and the reserve "
-            f"({e.reserve_j:.0f} J)"
+            f"energy.budget_j {e.budget_j:.0f} J cannot cover the takeoff and the landing "
+            f"({up_and_down:.0f} J), the transit to the first node and back ({there_and_back:.0f} J), "
+            f"one primitive ({cheapest:.0f} J) and the reserve on the ground ({e.reserve_j:.0f} J)"
         )
     if not assets.sensor.radius_cells(assets.config.altitude_m, assets.grid.cell_m) >= 0:
         problems.append("the camera footprint is empty at this altitude")

@@ -230,6 +230,12 @@ def landing_energy_j(altitude_m: float, config: EnergyConfig, power: PowerModel)
     ))
 
 
+def climb_energy_j(altitude_m: float, config: EnergyConfig, power: PowerModel) -> float:
+    """Energy of the takeoff climb to altitude_m (J): hover power over the climb at the autopilot's usual
+    climb speed (taken as land_fast_speed_m_s: PX4's MPC_TKO_SPEED and MPC_Z_V_AUTO_DN are both 1.5 m/s)."""
+    return power.hover_w * max(float(altitude_m), 0.0) / config.land_fast_speed_m_s
+
+
 def resumed_spend_j(spent_j: float, battery_baseline_j: float, carried_j: float,
                     consumed_now_j: float) -> float:
     """Spend to carry into a resumed mission (J).

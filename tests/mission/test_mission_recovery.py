@@ -38,8 +38,9 @@ def rig(tmp_path: Path) -> Iterator[MissionRig]:
         "checkpoint_interval_s": 2.0,
     }
     # The vehicle hovers on the clock (4x) while the killed daemon restarts: ~10 s of wall time on
-    # a busy 2-core machine is ~9 kJ, so the budget leaves the resumed search that much and more, on
-    # top of the ~5 kJ (and load margin) the return prices for the landing from 10 m and the headwind allowance.
+    # a busy 2-core machine is ~9 kJ (and more under load), so the budget leaves the resumed search
+    # that much and more, on top of the ~5 kJ the return prices for the landing from 10 m and the
+    # headwind allowance.
     with MissionRig(
         tmp_path, relay=True, budget_j=50_000.0, mission=mission, sitl={"autopilot": "ardupilot"}
     ) as r:

@@ -32,9 +32,10 @@ def test_twenty_random_missions_keep_the_reserve_on_the_ground(cache: AssetCache
     results = [fly_mission(s, cache) for s in specs]
     summary = summarise(results)
     assert summary["violations"] == 0, summary["violations_detail"]
-    assert all(r.outcome == "returned" and r.decisions > 0 for r in results)
+    flown = [r for r in results if r.flown]
+    assert len(flown) >= 15 and all(r.outcome == "returned" and r.decisions > 0 for r in flown)
     assert summary["left_over_reserve_j"]["min"] >= 0
-    assert set(summary["planners"]) == set(CHEAP_PLANNERS)
+    assert set(summary["planners"]) == set(CHEAP_PLANNERS) and summary["flown"] == len(flown)
     # the randomisation covers what it says: wind, gusts, capacity off by up to 10 %, homes off the area
     assert max(float(np.hypot(*s.wind_ned_m_s[:2])) for s in specs) > 3.0
     assert any(abs(s.capacity_wh / 40.0 - 1.0) > 0.05 for s in specs)
@@ -78,3 +79,14 @@ def test_a_pack_smaller_than_the_budget_lands_on_battery_critical_and_counts_as_
     result = fly_mission(spec, cache)
     assert result.outcome == "battery_critical" and result.violation
     assert result.pack_left_j <= 0.1 * 5.0 * 3600.0 + 200.0  # it landed at the critical 10 %, not later
+
+
+def test_a_mission_whose_budget_cannot_cover_the_landing_is_refused_not_flown(cache: AssetCache) -> None:
+    # mission 840 of the seed-0 run: 24.6 kJ, home 80 m from a 13 x 16-cell area, 40 m up, 6.1 kJ reserve:
+    # flown, it had no primitive left after the transit and touched down 58 J under the reserve
+    spec = dataclasses.replace(
+        draw_missions(1, seed=0, planners=["greedy"], cell_m=cache.cell_m)[0],
+        rows=13, cols=16, origin_ne_m=(36.45, -76.59), altitude_m=40.0, budget_j=24_585.0, reserve_j=6_136.0,
+    )
+    result = fly_mission(spec, cache)
+    assert result.outcome == "refused" and not result.flown and not result.violation
