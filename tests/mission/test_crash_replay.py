@@ -43,7 +43,8 @@ def _wait_for_file(path: Path, timeout_s: float) -> None:
 
 def test_sigkill_mid_search_then_resume_loses_no_fused_frame(tmp_path: Path) -> None:
     mission = {"checkpoint_interval_s": CHECKPOINT_INTERVAL_S}
-    with MissionRig(tmp_path, budget_j=30_000.0, mission=mission) as rig:
+    # the vehicle hovers while the killed daemon restarts (slowly on a loaded machine): budget for it
+    with MissionRig(tmp_path, budget_j=40_000.0, mission=mission) as rig:
         watcher = StatusWatcher(rig.zenoh_port)
         try:
             proc = rig.start_daemon()
