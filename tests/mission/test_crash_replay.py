@@ -26,7 +26,7 @@ from companion.mission.checkpoint import load_checkpoint
 from companion.mission.mission_log import read_log
 from companion.mission.resume import scan_record_file
 from companion.sensor import log_odds_delta
-from tests.mission.sitl_fixtures import MissionRig, StatusWatcher
+from tests.mission.sitl_fixtures import DAEMON_WALL_TIMEOUT_S, MissionRig, StatusWatcher
 
 pytestmark = [pytest.mark.integration, pytest.mark.slow]
 CHECKPOINT_INTERVAL_S = 16.0  # vehicle s: the kill lands well after one checkpoint and before the next
@@ -43,8 +43,10 @@ def _wait_for_file(path: Path, timeout_s: float) -> None:
 
 def test_sigkill_mid_search_then_resume_loses_no_fused_frame(tmp_path: Path) -> None:
     mission = {"checkpoint_interval_s": CHECKPOINT_INTERVAL_S}
-    # the vehicle hovers while the killed daemon restarts (slowly on a loaded machine): budget for it
-    with MissionRig(tmp_path, budget_j=40_000.0, mission=mission) as rig:
+    # The vehicle hovers while the killed daemon restarts: on a loaded 2-core machine that took up to
+    # 40 s of wall time (160 s of vehicle time, ~32 kJ). The budget covers it; the operator then ends the
+    # resumed search after two more decisions, so the test does not fly the whole budget.
+    with MissionRig(tmp_path, budget_j=80_000.0, mission=mission) as rig:
         watcher = StatusWatcher(rig.zenoh_port)
         try:
             proc = rig.start_daemon()
@@ -73,8 +75,16 @@ def test_sigkill_mid_search_then_resume_loses_no_fused_frame(tmp_path: Path) -> 
         with open(record, "ab") as fh:  # the kill landed mid-write of one more frame
             fh.write((1000).to_bytes(4, "little") + b"\x00" * 37)
 
-        out = rig.run_daemon("--resume")
-        assert out.returncode == 0, out.stdout[-3000:]
+        watcher = StatusWatcher(rig.zenoh_port)
+        try:
+            proc = rig.start_daemon("--resume")
+            after = ckpt.decisions + len(after_ckpt)
+            watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= after + 2, 180, "resumed")
+            proc.send_signal(signal.SIGTERM)  # the operator ends the search: home and land
+            stdout, _ = proc.communicate(timeout=DAEMON_WALL_TIMEOUT_S)
+        finally:
+            watcher.close()
+        assert proc.returncode == 0, stdout[-3000:]
         battery_used_j = rig.server.sim.battery.energy_used_j
     report = json.loads((rig.log_dir / "report.json").read_text())
 
@@ -82,8 +92,8 @@ def test_sigkill_mid_search_then_resume_loses_no_fused_frame(tmp_path: Path) -> 
     resume = report["resume"]
     assert resume["frames_replayed"] == lost_without_replay and resume["frames_skipped"] == 0
     assert "torn record" in resume["record_repaired"] and resume["checkpoint_frames"] == ckpt.record_count
-    warnings = [line for line in out.stdout.splitlines() if "torn record" in line]
-    assert len(warnings) == 1, out.stdout[-3000:]
+    warnings = [line for line in stdout.splitlines() if "torn record" in line]
+    assert len(warnings) == 1, stdout[-3000:]
     final_record = scan_record_file(record)
     assert final_record.problem is None
     assert final_record.payloads[: len(at_kill.payloads)] == at_kill.payloads
