@@ -164,7 +164,9 @@ def _assert_flight(rig: MissionRig, report: dict[str, Any], stall_s: float, lost
     assert report["vehicle"]["landed"] is True and report["vehicle"]["armed"] is False
     assert report["search"]["targets_found"] > 0
     energy = report["energy"]
-    assert energy["reserve_held"] is True and energy["left_at_home_j"] >= energy["reserve_j"]
+    # the reserve is what is left on the ground, after the landing (it used to hold only over home)
+    assert energy["reserve_held"] is True and energy["left_on_ground_j"] >= energy["reserve_j"]
+    assert energy["reserve_held_at_end"] is True and energy["left_at_home_j"] > energy["left_on_ground_j"]
     assert energy["min_margin_j"] >= 0  # no primitive was ever committed into the reserve
     # no setpoint gap over 100 ms of vehicle time (+ the machine's own freezes), as the daemon sent them
     bound = min(GAP_BOUND_S + stall_s * E2E_SPEEDUP, GAP_CAP_S)
