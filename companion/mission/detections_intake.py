@@ -171,12 +171,23 @@ class DetectionIntake:
         if centre in seen:
             self.counters.gated += 1
             return Verdict(False, None, f"centre cell {centre} already sensed in this segment", _NONE, msg)
-        self.belief.update_log_odds(msg.cells, log_odds_delta(msg.z, msg.error_rate))
+        newly_found = self.fuse(msg, now_s)
         seen.add((centre[0], centre[1]))
         self.counters.fused += 1
         if self._on_fused is not None:
             self._on_fused(bytes(payload))
-        return Verdict(True, None, "", self._latch(msg, now_s), msg)
+        return Verdict(True, None, "", newly_found, msg)
+
+    def fuse(self, msg: DetectionMessage, found_at_s: float) -> IntArray:
+        """The one fusion rule (live frames and the resume replay alike): the frame's sensor log-odds
+        into the belief, then latch the cells it lifted to the found threshold at found_at_s.
+        Returns the newly found cells (K, 2)."""
+        self.belief.update_log_odds(msg.cells, log_odds_delta(msg.z, msg.error_rate))
+        return self._latch(msg, found_at_s)
+
+    def sensor_range_problem(self, msg: DetectionMessage) -> str | None:
+        """Why msg is outside the sensor model's ranges (None: within them)."""
+        return self._check_sensor_ranges(msg)
 
     def _check(self, msg: DetectionMessage, now_s: float) -> tuple[Reject, str] | None:
         grid = self.belief.grid
