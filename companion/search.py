@@ -212,6 +212,16 @@ def valid_actions(table: EdgeTable, grid: GridSpec, vertices: npt.ArrayLike, pos
         extra_energy_j: optional (N, A) energy that must remain after each action (J).
     """
     v = np.atleast_1d(np.asarray(vertices, dtype=np.int64))
+    clear = clear_actions(table, grid, v, positions_ne_m, blocked)
+    return clear & affordable_actions(table, v, budget_left_j, extra_energy_j)
+
+
+def clear_actions(table: EdgeTable, grid: GridSpec, vertices: npt.ArrayLike, positions_ne_m: npt.ArrayLike,
+                  blocked: npt.ArrayLike) -> BoolArray:
+    """The geometric part of ``valid_actions`` (N, A): the edge exists, its samples stay inside and
+    clear, and the vehicle can brake to a hover inside and clear from its end. A pure function of
+    (vertex, position, blocked cells): the batched environment memoises it."""
+    v = np.atleast_1d(np.asarray(vertices, dtype=np.int64))
     pos = np.asarray(positions_ne_m, dtype=np.float64).reshape(-1, 2)
     edges = table.edges_at(v)
     blk = np.asarray(blocked, dtype=bool)
@@ -223,8 +233,16 @@ def valid_actions(table: EdgeTable, grid: GridSpec, vertices: npt.ArrayLike, pos
     end_vertex = np.asarray(table.lattice.edge_to, dtype=np.int64)[safe]
     brakes = table.brake_table[end_vertex]
     can_brake = np.any(_clear(table, grid, brakes, end_pos[:, :, None, :], blk_flat) & (brakes >= 0), axis=-1)
+    return np.asarray((edges >= 0) & clear & can_brake)
+
+
+def affordable_actions(table: EdgeTable, vertices: npt.ArrayLike, budget_left_j: npt.ArrayLike,
+                       extra_energy_j: npt.ArrayLike | None = None) -> BoolArray:
+    """The energy part of ``valid_actions`` (N, A): the edge exists and its energy (plus
+    ``extra_energy_j``, (N, A) J) fits the budget left (N,) J."""
+    edges = table.edges_at(np.atleast_1d(np.asarray(vertices, dtype=np.int64)))
     need = np.where(edges >= 0, table.energy_j[np.maximum(edges, 0)], np.inf)
     if extra_energy_j is not None:
         need = need + np.asarray(extra_energy_j, dtype=np.float64)
     budget = np.asarray(budget_left_j, dtype=np.float64).reshape(-1, 1)
-    return (edges >= 0) & clear & can_brake & (need <= budget)
+    return np.asarray((edges >= 0) & (need <= budget))

@@ -300,6 +300,44 @@ def generate_suite(n: int, seed: int = 0, config: WorldConfig | None = None) -> 
     return [generate_world(seed + k, config) for k in range(n)]
 
 
+@dataclass(frozen=True, eq=False)
+class WorldPool:
+    """Worlds generated once, for training loops that would otherwise spend a fifth of their time
+    generating a world per episode: ``size`` worlds of seeds ``seed, seed + 1, ...`` under
+    ``config``. An episode whose world seed is s plays ``worlds[s % size]``, so episodes stay
+    reproducible from their seeds; the cost is that training sees ``size`` distinct worlds.
+
+    Attributes:
+        config: the generation settings of every world of the pool.
+        seed: the seed of ``worlds[0]``.
+        worlds: the worlds, ``worlds[k].seed == seed + k``.
+    """
+
+    config: WorldConfig
+    seed: int
+    worlds: tuple[World, ...]
+
+    @classmethod
+    def generate(cls, size: int, seed: int = 0, config: WorldConfig | None = None) -> WorldPool:
+        """Generate ``size`` (>= 1) worlds of seeds ``seed .. seed + size - 1`` (~5 ms each on the paper's
+        30 x 30 area)."""
+        if isinstance(size, bool) or not isinstance(size, int | np.integer) or size < 1:
+            raise ValueError(f"world pool size must be an integer >= 1, got {size!r}")
+        if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+            raise ValueError(f"world pool seed must be a non-negative integer, got {seed!r}")
+        cfg = WorldConfig() if config is None else config
+        return cls(cfg, int(seed), tuple(generate_world(int(seed) + k, cfg) for k in range(int(size))))
+
+    def __len__(self) -> int:
+        return len(self.worlds)
+
+    def pick(self, world_seed: int) -> World:
+        """The world an episode of world seed ``world_seed`` (>= 0) plays."""
+        if world_seed < 0:
+            raise ValueError(f"world seed must be non-negative, got {world_seed}")
+        return self.worlds[int(world_seed) % len(self.worlds)]
+
+
 def _randint(rng: np.random.Generator, lo: int, hi: int) -> int:
     return int(rng.integers(lo, hi + 1))
 
@@ -392,7 +430,7 @@ def load_world(path: Path | str) -> World:
 
 
 __all__ = [
-    "KL_BIN_EDGES", "KL_TRUTH_MAPS", "KLHistogram", "World", "WorldConfig", "generate_suite",
+    "KL_BIN_EDGES", "KL_TRUTH_MAPS", "KLHistogram", "World", "WorldConfig", "WorldPool", "generate_suite",
     "generate_world", "gmm_density", "kl_histogram", "load_world", "prior_truth_kl", "save_world",
     "symmetric_kl",
 ]

@@ -36,10 +36,10 @@ from gymnasium.vector.utils import batch_space
 
 from companion.observation import observation_layout
 from companion.search import EdgeTable
-from companion.worlds import World
+from companion.worlds import World, WorldPool
 from policies.env import WorldRef, _forced_world, check_int, observation_space, world_source
 from policies.env_config import EnvConfig
-from policies.env_core import SearchRows
+from policies.env_core import ClearMemo, SearchRows
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
@@ -55,17 +55,19 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
             generate worlds). All worlds of a batch must share one grid.
         table: a prebuilt edge table of the config's lattice.
         world_stride: list positions a row moves per episode (default: N).
+        world_pool: generated worlds are taken from this pool by their seed (see
+            ``policies.env.SearchEnv``).
     """
 
     metadata: dict[str, Any] = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}  # noqa: RUF012
 
     def __init__(self, num_envs: int, config: EnvConfig | None = None, *,
                  worlds: Sequence[WorldRef] | None = None, table: EdgeTable | None = None,
-                 world_stride: int | None = None) -> None:
+                 world_stride: int | None = None, world_pool: WorldPool | None = None) -> None:
         self.num_envs = check_int("num_envs", num_envs, 1)
         self.config = config or EnvConfig()
         self.table = table if table is not None else self.config.edge_table()
-        self.source = world_source(self.config, worlds)
+        self.source = world_source(self.config, worlds, world_pool)
         grids = {w.grid for w in self.source.worlds} or {self.config.world.grid}
         if len(grids) != 1:
             raise ValueError(f"the worlds of one batch must share a grid, got {sorted(map(str, grids))}")
@@ -80,6 +82,7 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
         self._rngs: list[np.random.Generator] = []
         self._cursors = np.zeros(self.num_envs, dtype=np.int64)
         self._rows: SearchRows | None = None
+        self._memo: ClearMemo | None = None
 
     @property
     def rows(self) -> SearchRows:
@@ -105,7 +108,8 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
         worlds, rngs = zip(*(self.source.draw(self._rngs[i], int(self._cursors[i]))
                              for i in range(self.num_envs)), strict=True)
         first: list[World] = [forced or w for w in worlds]
-        self._rows = SearchRows(self.config, self.table, self.source, first, list(rngs))
+        self._rows = SearchRows(self.config, self.table, self.source, first, list(rngs), self._memo)
+        self._memo = self._rows.batch.memo
         prob = self._rows.batch.prob
         return self._rows.observe(prob=prob), _vector_info(self._rows.info(prob))
 

@@ -50,9 +50,9 @@ from gymnasium import spaces
 
 from companion.observation import ObservationLayout, observation_layout
 from companion.search import EdgeTable
-from companion.worlds import World, load_world
+from companion.worlds import World, WorldPool, load_world
 from policies.env_config import EnvConfig
-from policies.env_core import SearchRows, WorldSource, row_info
+from policies.env_core import ClearMemo, SearchRows, WorldSource, row_info
 
 ObsDict = dict[str, npt.NDArray[np.float32]]
 WorldRef = World | str | Path
@@ -74,12 +74,17 @@ def resolve_world(ref: Any, where: str) -> World:
     raise ValueError(f"{where} must be a World or a world-file path, got {type(ref).__name__}")
 
 
-def world_source(config: EnvConfig, worlds: Sequence[WorldRef] | None = None) -> WorldSource:
-    """Worlds given (or config.world_files) to cycle through, else worlds generated under config.world."""
+def world_source(config: EnvConfig, worlds: Sequence[WorldRef] | None = None,
+                 pool: WorldPool | None = None) -> WorldSource:
+    """Worlds given (or config.world_files) to cycle through, else worlds generated under config.world
+    (taken from ``pool`` by their seed if given)."""
     refs: Sequence[Any] = config.world_files if worlds is None else worlds
     if isinstance(refs, str | Path | World):
         raise ValueError("worlds must be a list of Worlds or world-file paths, not a single one")
-    return WorldSource(config.world, tuple(resolve_world(r, f"worlds[{k}]") for k, r in enumerate(refs)))
+    if pool is not None and not isinstance(pool, WorldPool):
+        raise ValueError(f"world_pool must be a companion.worlds.WorldPool, got {type(pool).__name__}")
+    listed = tuple(resolve_world(r, f"worlds[{k}]") for k, r in enumerate(refs))
+    return WorldSource(config.world, listed, pool)
 
 
 def check_int(name: str, value: Any, low: int) -> int:
@@ -98,15 +103,19 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
         table: a prebuilt edge table of the config's lattice (default: built and cached).
         world_offset: list position of the first episode when the first reset is unseeded.
         world_stride: how far the list position moves per episode (a batch of N uses N).
+        world_pool: generated worlds are taken from this pool by their seed
+            (``companion.worlds.WorldPool``, generated under ``config.world``) instead of
+            generated per episode.
     """
 
     metadata: dict[str, Any] = {"render_modes": []}  # noqa: RUF012 (gymnasium's class attribute)
 
     def __init__(self, config: EnvConfig | None = None, *, worlds: Sequence[WorldRef] | None = None,
-                 table: EdgeTable | None = None, world_offset: int = 0, world_stride: int = 1) -> None:
+                 table: EdgeTable | None = None, world_offset: int = 0, world_stride: int = 1,
+                 world_pool: WorldPool | None = None) -> None:
         self.config = config or EnvConfig()
         self.table = table if table is not None else self.config.edge_table()
-        self.source = world_source(self.config, worlds)
+        self.source = world_source(self.config, worlds, world_pool)
         self.world_offset = check_int("world_offset", world_offset, 0)
         self.world_stride = check_int("world_stride", world_stride, 1)
         lat = self.table.lattice
@@ -115,6 +124,7 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
         self.action_space = spaces.Discrete(self.table.n_actions)
         self._rows: SearchRows | None = None
         self._cursor: int | None = None
+        self._memo: ClearMemo | None = None  # shared by every episode (same table and grid)
 
     @property
     def rows(self) -> SearchRows:
@@ -135,7 +145,8 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
         else:
             self._cursor += self.world_stride
         world, rng = self.source.draw(self.np_random, self._cursor)
-        self._rows = SearchRows(self.config, self.table, self.source, [forced or world], [rng])
+        self._rows = SearchRows(self.config, self.table, self.source, [forced or world], [rng], self._memo)
+        self._memo = self._rows.batch.memo
         return self._observe()
 
     def step(self, action: Any) -> tuple[ObsDict, SupportsFloat, bool, bool, dict[str, Any]]:

@@ -11,13 +11,24 @@ the generator that draws the camera's readings. A world list is cycled with a cu
 reset puts it at ``seed``, the first unseeded one at the row's offset, every later episode moves
 it on by the stride (modulo the list's length).
 
-Valid-action masks: the mask is a pure function of the vehicles' nodes and budgets, and
-``SearchBatch.step`` computes it before and after every step; ``_CachedMaskBatch`` keeps the
-last one keyed by that state so that one step computes it once instead of three times.
+Speed (``FastSearchBatch``, the SearchBatch both environments step; its transitions are
+exactly SearchBatch's, bit for bit, tests/policies/test_fast_batch.py):
+
+* valid-action masks: the mask is a pure function of the vehicles' nodes, budgets and blocked
+  cells, and ``SearchBatch.step`` asks for it before and after every step: the last one is kept,
+  keyed by that state, so a step computes it once; its geometric part
+  (``companion.search.clear_actions``) is memoised per (vertex, position) in a ``ClearMemo``
+  shared by every episode of an environment, for the worlds without blocked cells, so only the
+  energy test is computed per step;
+* entropy and belief: per-cell entropies and beliefs are kept and updated only in the cells the
+  step's readings touched, instead of over every map twice per step;
+* readings: drawn from each row's own generator (one call per row, as SearchBatch does) and
+  fused with one vectorized pass over all rows.
 """
 
 from __future__ import annotations
 
+import typing
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -26,12 +37,13 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.belief import entropy_bits_from_log_odds
+from companion.frames import GridSpec
 from companion.metrics import coverage_pct
 from companion.observation import build_observation
-from companion.search import EdgeTable, valid_actions
+from companion.search import EdgeTable, affordable_actions, clear_actions, valid_actions
 from companion.sensor import SensorModel
-from companion.simulate import SearchBatch, StepResult
-from companion.worlds import World, WorldConfig, generate_world
+from companion.simulate import SearchBatch, SearchConfig, StepResult, _Footprints
+from companion.worlds import World, WorldConfig, WorldPool, generate_world
 from policies.env_config import EnvConfig
 from policies.reward import RewardTerms, compute_reward
 
@@ -46,12 +58,80 @@ _WORLD_SEED_HIGH = 2**31 - 1
 _RNG_SEED_HIGH = 2**63 - 1
 
 
-class _CachedMaskBatch(SearchBatch):
-    """SearchBatch whose plain ``valid_mask()`` is cached against (vertex, position, budget)."""
+class ClearMemo:
+    """Memo of ``companion.search.clear_actions`` over one edge table and grid, for worlds without
+    blocked cells: (vertex, position) -> (A,) bool. At most ``max_entries`` entries (then it
+    starts again): a search visits few distinct nodes, the paper's lattice ~20 vertices per cell."""
 
-    _mask_key: bytes | None = None
-    _mask: BoolArray | None = None
+    def __init__(self, table: EdgeTable, grid: GridSpec, max_entries: int = 200_000) -> None:
+        self.table, self.grid, self.max_entries = table, grid, max_entries
+        self._memo: dict[bytes, BoolArray] = {}
+        self._free = np.zeros(grid.shape, dtype=bool)
 
+    def __len__(self) -> int:
+        return len(self._memo)
+
+    def clear_rows(self, vertex: IntArray, position_ne_m: FloatArray) -> BoolArray:
+        """(k, A) clear_actions of k nodes in worlds without blocked cells."""
+        key = np.empty((vertex.shape[0], 3), dtype=np.float64)
+        key[:, 0], key[:, 1:] = vertex, position_ne_m
+        keys = typing.cast(list[bytes], key.view(np.dtype((np.void, 24))).ravel().tolist())
+        memo = self._memo
+        found: list[BoolArray | None] = [memo.get(k) for k in keys]
+        missing = [i for i, f in enumerate(found) if f is None]
+        if missing:
+            if len(memo) + len(missing) > self.max_entries:
+                memo.clear()
+            fresh = clear_actions(self.table, self.grid, vertex[missing], position_ne_m[missing], self._free)
+            for row, i in enumerate(missing):
+                found[i] = memo[keys[i]] = fresh[row]
+        if not found:
+            return np.zeros((0, self.table.n_actions), dtype=bool)
+        return np.stack(found)  # type: ignore[arg-type]
+
+
+class FastSearchBatch(SearchBatch):
+    """SearchBatch with cached masks, incremental entropy and belief, vectorized readings (module
+    docstring); transitions identical to SearchBatch's.
+
+    The caches rely on SearchBatch.step's order: ``_draw_readings`` is called once per step, just
+    before that step's readings are fused into ``log_odds`` at exactly the cells it was given;
+    every other write of per-world state goes through ``replace_worlds`` (which calls
+    ``rows_replaced``)."""
+
+    def __init__(self, worlds: Sequence[World], table: EdgeTable, sensor: SensorModel,
+                 rngs: Sequence[np.random.Generator], config: SearchConfig | None = None,
+                 true_sensor: SensorModel | None = None, memo: ClearMemo | None = None) -> None:
+        super().__init__(worlds, table, sensor, rngs, config, true_sensor)
+        self.memo = memo if memo is not None and memo.table is table and memo.grid == self.grid \
+            else ClearMemo(table, self.grid)
+        self._mask_key: bytes | None = None
+        self._mask: BoolArray | None = None
+        self._pending: IntArray | None = None
+        self._has_blocked: BoolArray = np.asarray(self.blocked.reshape(self.n, -1).any(axis=1))
+        self._h_cell = entropy_bits_from_log_odds(self.log_odds)
+        self._prob = 1.0 / (1.0 + np.exp(-self.log_odds))
+        self._fp_cells = self._footprint_cells()
+        self._fp_rates: dict[int, tuple[FloatArray, FloatArray]] = {}
+
+    # --- footprints ------------------------------------------------------------------------
+    def _footprint_cells(self) -> IntArray:
+        """(H*W + 1, K) flat cells of the footprint centred on each flat cell (-1 off the grid); the
+        last row (index -1) is all -1, for "no frame"."""
+        centres = np.append(np.arange(self.grid.n_cells, dtype=np.int64), -1)[None, :]
+        flat = super().footprints(centres).flat
+        return np.ascontiguousarray(flat.reshape(centres.shape[1], -1))
+
+    def footprints(self, centres_flat: IntArray) -> _Footprints:
+        """SearchBatch.footprints, looked up in a per-cell table instead of computed."""
+        n, s = centres_flat.shape
+        if s not in self._fp_rates:
+            fp = super().footprints(np.full((1, s), -1, dtype=np.int64))
+            self._fp_rates[s] = (fp.mag, fp.u_true)
+        mag, u_true = self._fp_rates[s]
+        return _Footprints(self._fp_cells[centres_flat].reshape(n, -1), mag, u_true)
+
+    # --- masks -----------------------------------------------------------------------------
     def _state_key(self) -> bytes:
         return self.vertex.tobytes() + self.position_ne_m.tobytes() + self.budget_left_j.tobytes()
 
@@ -60,14 +140,73 @@ class _CachedMaskBatch(SearchBatch):
             return super().valid_mask(extra_energy_j)
         key = self._state_key()
         if self._mask is None or key != self._mask_key:
-            self._mask = super().valid_mask()
+            self._mask = self._compute_mask()
             self._mask.flags.writeable = False
             self._mask_key = key
         return self._mask
 
-    def set_rows_mask(self, rows: IntArray, row_mask: BoolArray) -> None:
-        """Store the masks (k, A) of ``rows`` just restarted (computed by ``start_masks``), so that
-        only the new worlds' masks are computed after a partial reset."""
+    def _compute_mask(self) -> BoolArray:
+        clear = np.empty((self.n, self.table.n_actions), dtype=bool)
+        free = np.flatnonzero(~self._has_blocked)
+        blocked = np.flatnonzero(self._has_blocked)
+        if free.size:
+            clear[free] = self.memo.clear_rows(self.vertex[free], self.position_ne_m[free])
+        if blocked.size:
+            clear[blocked] = clear_actions(self.table, self.grid, self.vertex[blocked],
+                                           self.position_ne_m[blocked], self.blocked[blocked])
+        return clear & affordable_actions(self.table, self.vertex, self.budget_left_j)
+
+    # --- belief and entropy ----------------------------------------------------------------
+    def _refresh(self) -> None:
+        """Bring the per-cell entropy and belief up to date in the cells the last readings touched."""
+        if self._pending is None:
+            return
+        flat = self._pending
+        self._pending = None
+        valid = flat >= 0
+        rows = np.broadcast_to(np.arange(self.n)[:, None], flat.shape)[valid]
+        g = rows * self.grid.n_cells + flat[valid]
+        lo = self.log_odds.reshape(-1)[g]
+        self._h_cell.reshape(-1)[g] = entropy_bits_from_log_odds(lo)
+        self._prob.reshape(-1)[g] = 1.0 / (1.0 + np.exp(-lo))
+
+    @property
+    def prob(self) -> FloatArray:
+        """Current beliefs (N, H, W), a read-only view of the cache."""
+        self._refresh()
+        view = self._prob.view()
+        view.flags.writeable = False
+        return view
+
+    def entropy_bits(self) -> FloatArray:
+        self._refresh()
+        return np.asarray(self._h_cell.sum(axis=(1, 2)))
+
+    def _draw_readings(self, fp: _Footprints) -> FloatArray:
+        """SearchBatch._draw_readings (the same draws from the same generators), fused in one pass;
+        records the cells about to change."""
+        self._refresh()
+        valid = fp.flat >= 0
+        counts = valid.sum(axis=1).tolist()
+        delta = np.zeros(fp.flat.shape, dtype=np.float64)
+        if any(counts):
+            draws = np.concatenate([self.rngs[n].random(c) for n, c in enumerate(counts) if c])
+            rows = np.broadcast_to(np.arange(self.n)[:, None], fp.flat.shape)[valid]
+            cols = np.broadcast_to(np.arange(fp.flat.shape[1]), fp.flat.shape)[valid]
+            truth = self.target_flat[rows, fp.flat[valid]]
+            z = truth ^ (draws < fp.u_true[cols])
+            mag = fp.mag[cols]
+            delta[valid] = np.where(z, mag, -mag)
+        self._pending = fp.flat
+        return delta
+
+    def rows_replaced(self, rows: IntArray, row_mask: BoolArray) -> None:
+        """Per-world state of ``rows`` was replaced (new episodes, ``replace_worlds``): rebuild their
+        caches; ``row_mask`` (k, A) is their valid-action mask, already computed."""
+        self._refresh()
+        self._has_blocked[rows] = np.asarray(self.blocked[rows]).reshape(len(rows), -1).any(axis=1)
+        self._h_cell[rows] = entropy_bits_from_log_odds(self.log_odds[rows])
+        self._prob[rows] = 1.0 / (1.0 + np.exp(-self.log_odds[rows]))
         if self._mask is None:
             return
         mask = self._mask.copy()
@@ -83,7 +222,7 @@ def replace_worlds(batch: SearchBatch, rows: IntArray, worlds: Sequence[World],
     if fresh.grid != batch.grid:
         raise ValueError(f"world grid {fresh.grid} differs from the batch's {batch.grid}: one grid per batch")
     unknown = [k for k, v in vars(fresh).items() if isinstance(v, np.ndarray) and k not in PER_WORLD_STATE
-               and v.shape[:1] == (len(rows),) and k != "_mask"]
+               and v.shape[:1] == (len(rows),)]
     if unknown:
         raise RuntimeError(f"SearchBatch has per-world state {unknown} not in PER_WORLD_STATE: update it")
     for name in PER_WORLD_STATE:
@@ -95,14 +234,27 @@ def replace_worlds(batch: SearchBatch, rows: IntArray, worlds: Sequence[World],
     batch.worlds = tuple(all_worlds)
 
 
-def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig) -> BoolArray:
+def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig,
+                memo: ClearMemo | None = None) -> BoolArray:
     """(k, A) valid first actions of searches in k worlds of one grid (hovering at the start cell
-    with the full budget); ValueError naming the world if one has none."""
+    with the full budget); ValueError naming the world if one has none. ``memo`` (of this table
+    and grid) answers for the worlds without blocked cells."""
     grid = worlds[0].grid
     starts = grid.center_of(np.array([w.start_cell for w in worlds], dtype=np.int64))
     budget = np.full(len(worlds), config.search.budget_j)
-    mask = valid_actions(table, grid, np.zeros(len(worlds), dtype=np.int64), starts, budget,
-                         np.stack([w.no_fly for w in worlds]))
+    vertex = np.zeros(len(worlds), dtype=np.int64)
+    blocked = np.stack([w.no_fly for w in worlds])
+    if memo is None or memo.table is not table or memo.grid != grid:
+        mask = valid_actions(table, grid, vertex, starts, budget, blocked)
+    else:
+        clear = np.empty((len(worlds), table.n_actions), dtype=bool)
+        has = blocked.reshape(len(worlds), -1).any(axis=1)
+        free, blk = np.flatnonzero(~has), np.flatnonzero(has)
+        if free.size:
+            clear[free] = memo.clear_rows(vertex[free], starts[free])
+        if blk.size:
+            clear[blk] = clear_actions(table, grid, vertex[blk], starts[blk], blocked[blk])
+        mask = clear & affordable_actions(table, vertex, budget)
     for k in np.flatnonzero(~mask.any(axis=1)):
         w = worlds[int(k)]
         raise ValueError(f"world (seed {w.seed}) offers no valid primitive at its start cell "
@@ -113,17 +265,25 @@ def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig) ->
 
 @dataclass(frozen=True)
 class WorldSource:
-    """Where episodes' worlds come from: generated under ``config``, or cycled through ``worlds``."""
+    """Where episodes' worlds come from: generated under ``config`` (taken from ``pool`` by their
+    seed when one is given: ``WorldPool.pick``), or cycled through ``worlds``."""
 
     config: WorldConfig
     worlds: tuple[World, ...] = ()
+    pool: WorldPool | None = None
+
+    def __post_init__(self) -> None:
+        if self.pool is not None and self.pool.config != self.config:
+            raise ValueError("the world pool was generated under another world config than the "
+                             "environment's: generate it with the environment's config.world")
 
     def draw(self, rng: np.random.Generator, cursor: int) -> tuple[World, np.random.Generator]:
         """The world of the next episode and the generator of its camera readings."""
         if self.worlds:
             world = self.worlds[cursor % len(self.worlds)]
         else:
-            world = generate_world(int(rng.integers(0, _WORLD_SEED_HIGH)), self.config)
+            seed = int(rng.integers(0, _WORLD_SEED_HIGH))
+            world = self.pool.pick(seed) if self.pool is not None else generate_world(seed, self.config)
         return world, np.random.default_rng(int(rng.integers(0, _RNG_SEED_HIGH)))
 
 
@@ -131,15 +291,15 @@ class SearchRows:
     """N episodes of one environment config on one SearchBatch (module docstring)."""
 
     def __init__(self, config: EnvConfig, table: EdgeTable, source: WorldSource, first: Sequence[World],
-                 rngs: Sequence[np.random.Generator]) -> None:
+                 rngs: Sequence[np.random.Generator], memo: ClearMemo | None = None) -> None:
         self.config = config
         self.table = table
         self.source = source
         self.sensor = SensorModel(config.sensor)
         self.true_sensor = None if config.true_sensor is None else SensorModel(config.true_sensor)
         self.n_vertices = table.lattice.n_vertices
-        start_masks(table, first, config)
-        self.batch = _CachedMaskBatch(first, table, self.sensor, rngs, config.search, self.true_sensor)
+        start_masks(table, first, config, memo)
+        self.batch = FastSearchBatch(first, table, self.sensor, rngs, config.search, self.true_sensor, memo)
         n = self.batch.n
         self.previous_action = np.full(n, -1, dtype=np.int64)
         self.env_steps = np.zeros(n, dtype=np.int64)
@@ -156,9 +316,9 @@ class SearchRows:
 
     def restart(self, rows: IntArray, worlds: Sequence[World], rngs: Sequence[np.random.Generator]) -> None:
         """New episodes in ``rows``; ValueError (nothing changed) if a world offers no valid first action."""
-        first_mask = start_masks(self.table, worlds, self.config)
+        first_mask = start_masks(self.table, worlds, self.config, self.batch.memo)
         replace_worlds(self.batch, rows, worlds, rngs)
-        self.batch.set_rows_mask(rows, first_mask)
+        self.batch.rows_replaced(rows, first_mask)
         self.previous_action[rows] = -1
         self.env_steps[rows] = 0
         self.prior[rows] = np.stack([w.prior for w in worlds])
