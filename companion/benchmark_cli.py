@@ -7,8 +7,9 @@
 
 ``--planners`` takes a comma-separated list of planner names (``all`` = every built-in
 baseline), the shipped policies ``ours-lstm`` / ``ours-nolstm``, ``learned`` (the exported
-policy folder given by ``--policy DIR``, e.g. a fresh ``companion export``) or external factories
-``package.module:callable``. DIR receives table.md, table.csv,
+policy folder given by ``--policy DIR``, e.g. a fresh ``companion export``), ``oracle`` (an
+upper reference that cheats: it plans on the ground truth; never part of ``all``, labelled so in
+the table) or external factories ``package.module:callable``. DIR receives table.md, table.csv,
 results.json (every per-map result), kl_boxplot.png (Fig. 4) and trajectory.png (Fig. 3).
 """
 
@@ -28,7 +29,8 @@ OUTPUT_FILES = ("table.md", "table.csv", "results.json", "kl_boxplot.png", "traj
 
 def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--planners", default="all",
-                        help="comma-separated planner names, 'all' = every built-in baseline (default all)")
+                        help="comma-separated planner names, 'all' = every built-in baseline (default all); "
+                             "'oracle' adds the upper reference that plans on the ground truth")
     parser.add_argument("--maps", type=int, default=100, help="number of worlds (default 100)")
     parser.add_argument("--seed", type=int, default=0, help="seed of the first world (default 0)")
     parser.add_argument("--out", type=Path, required=True, help="output folder")

@@ -31,6 +31,7 @@ from companion.metrics import episode_metrics
 from companion.planners.base import Planner
 from companion.planners.config import PlannersConfig
 from companion.planners.context import batch_context
+from companion.planners.oracle import GroundTruthPlanner
 from companion.planners.registry import make_planner
 from companion.search import EdgeTable, build_edge_table
 from companion.sensor import SensorConfig, SensorModel
@@ -45,7 +46,7 @@ SNAPSHOT_FRACTIONS: tuple[float, ...] = (0.7, 0.3, 0.0)
 READINGS_STREAM = 0x5EED  # spawn key of the readings generator (same for every planner)
 EDGE_BAND_CELLS = 2  # the boundary band MissedTargets reports on: the footprint radius at the defaults
 # planners whose decisions take longest go first, so the pool's tail is short
-_COST_ORDER = ("cmaes", "dp", "coverage", "prioritised_coverage", "greedy", "lawnmower", "random")
+_COST_ORDER = ("cmaes", "oracle", "dp", "coverage", "prioritised_coverage", "greedy", "lawnmower", "random")
 
 
 @dataclass(frozen=True)
@@ -205,6 +206,8 @@ class _Worker:
             planner = self.planners[name] = make_planner(name, _planner_params(self.spec, name))
         planner.reset(seed)
         world = generate_world(seed, self.spec.world_config)
+        if isinstance(planner, GroundTruthPlanner):  # the oracle: an upper reference that cheats
+            planner.set_truth(world.target_mask)
         keep = seed == self.spec.snapshot_seed
         result = run_episode(planner, world, self.table, self.sensor, self.spec.search, keep)
         result.planner = name  # the name it was asked for (plug-ins may name themselves otherwise)

@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from companion.planners.registry import LEARNED_PLANNERS, display_name
+from companion.planners.registry import LEARNED_PLANNERS, display_name, is_reference
 from policies.benchmark import EDGE_BAND_CELLS, BenchmarkSpec, EpisodeResult
 
 # The paper's Table 1 (coverage, entropy reduction, search efficiency; mean, std over its maps).
@@ -125,6 +125,7 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
             f"| {_pm(r.entropy_reduction_mean, r.entropy_reduction_std)} "
             f"| {_pm(r.search_efficiency_mean, r.search_efficiency_std)} | {r.plan_p50_ms:.2f} "
             f"| {r.plan_p99_ms:.1f} | {r.decisions_mean:.1f} | {r.energy_used_mean_kj:.1f} |")
+    lines += _reference_note(rows)
     paper = [r for r in rows if paper_row(r.planner) is not None]
     if paper:
         lines += ["", "## Beside the paper's Table 1 (ours / paper, difference in points)", "",
@@ -148,6 +149,25 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
     if wall_s is not None:
         lines += ["", f"Wall time {wall_s:.0f} s."]
     return "\n".join(lines) + "\n"
+
+
+def _reference_note(rows: Sequence[PlannerRow]) -> list[str]:
+    """Below the table: what the reference rows are, and the headroom above the best real planner."""
+    refs = [r for r in rows if is_reference(r.planner)]
+    if not refs:
+        return []
+    out = ["", f"{', '.join(display_name(r.planner) for r in refs)}: plans on the ground truth (it is told "
+           "where the targets are). An upper reference of what this budget and sensor allow, not a "
+           "competitor."]
+    real = [r for r in rows if not is_reference(r.planner)]
+    if real:
+        best = max(real, key=lambda r: r.search_efficiency_mean)
+        for ref in refs:
+            out.append(f"Headroom: {display_name(ref.planner)} {ref.search_efficiency_mean:.1f} % search "
+                       f"efficiency against the best planner, {display_name(best.planner)}, "
+                       f"{best.search_efficiency_mean:.1f} % "
+                       f"({ref.search_efficiency_mean - best.search_efficiency_mean:+.1f} points).")
+    return out
 
 
 def write_csv(rows: Sequence[PlannerRow], path: Path) -> None:

@@ -5,7 +5,8 @@
 * ``trajectory_figure``: for one world, one row per planner: the ground truth with its
   targets, the prior, and the belief with the path flown at 70 %, 30 % and 0 % budget left
   (start: green dot, current position: red dot). The path is drawn through every sensing sample
-  of every primitive, so it shows the curves actually flown.
+  of every primitive, so it shows the curves actually flown. No-fly cells are drawn grey on
+  every panel (``NO_FLY_GID`` on their image).
 
 Maps are drawn north up, east right, in metres (``companion.frames`` conventions).
 """
@@ -31,6 +32,9 @@ from companion.worlds import World
 from policies.benchmark import SNAPSHOT_FRACTIONS, EpisodeResult
 
 FloatArray = npt.NDArray[np.float64]
+
+NO_FLY_GID = "no-fly"  # the gid of the no-fly overlay image on a trajectory panel
+NO_FLY_RGBA = (0.55, 0.55, 0.55, 1.0)
 
 
 def kl_bin_labels(edges: Sequence[float] = KL_BIN_EDGES) -> list[str]:
@@ -91,7 +95,12 @@ def flown_path(result: EpisodeResult, table: EdgeTable, steps: int) -> FloatArra
 
 def _show(ax: plt.Axes, world: World, img: FloatArray, title: str, vmax: float | None = None) -> None:
     (n0, e0), (sn, se) = world.grid.origin_ne_m, world.grid.size_m
-    ax.imshow(img, origin="lower", extent=(e0, e0 + se, n0, n0 + sn), cmap="viridis", vmin=0.0, vmax=vmax)
+    extent = (e0, e0 + se, n0, n0 + sn)
+    ax.imshow(img, origin="lower", extent=extent, cmap="viridis", vmin=0.0, vmax=vmax)
+    if world.no_fly.any():
+        overlay = np.zeros((*world.no_fly.shape, 4))
+        overlay[world.no_fly] = NO_FLY_RGBA
+        ax.imshow(overlay, origin="lower", extent=extent, interpolation="nearest", gid=NO_FLY_GID)
     ax.set_title(title, fontsize=8)
     ax.set_xticks([])
     ax.set_yticks([])
@@ -131,7 +140,8 @@ def draw_trajectories(results: Sequence[EpisodeResult], world: World, table: Edg
             ax[2 + j].plot(pts[-1, 1], pts[-1, 0], "o", color="red", ms=4)
         ax[-1].set_xlabel(f"found {r.found}/{r.n_targets}", fontsize=8)
     left = ", ".join(f"{frac:.0%}" for frac in SNAPSHOT_FRACTIONS)
-    fig.suptitle(f"world {world.seed}: belief and path at {left} budget left", fontsize=10)
+    no_fly = "; grey: no-fly zones" if world.no_fly.any() else ""
+    fig.suptitle(f"world {world.seed}: belief and path at {left} budget left{no_fly}", fontsize=10)
     # Keep 0.4 inch above the panels for the title (tight_layout alone lets the two overlap).
     fig.tight_layout(rect=(0.0, 0.0, 1.0, 1.0 - 0.4 / fig.get_figheight()))
     return fig

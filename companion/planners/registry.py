@@ -1,7 +1,9 @@
 """Every planner by name: ``make_planner(name, params) -> Planner``.
 
 Built-in names are ``PLANNER_NAMES`` (the paper's five baselines, then the lawnmower and random
-references). A planner that lives elsewhere (the learned policy, a team's own heuristic) plugs
+references; ``all`` in the benchmark), plus ``REFERENCE_PLANNERS``: ``oracle``, which cheats (it
+plans on the ground truth, ``companion.planners.oracle``) and is named only on purpose. A
+planner that lives elsewhere (the learned policy, a team's own heuristic) plugs
 into the benchmark by naming its factory as ``package.module:callable``; the callable takes the
 parameter mapping (or None) and returns a ``Planner``.
 """
@@ -22,7 +24,11 @@ DISPLAY_NAMES: dict[str, str] = {
     "greedy": "Greedy", "dp": "DP (receding horizon)", "cmaes": "CMA-ES", "coverage": "Coverage",
     "prioritised_coverage": "Prioritised coverage", "lawnmower": "Lawnmower", "random": "Random",
     "ours-nolstm": "Ours-noLSTM", "ours-lstm": "Ours-LSTM", "learned": "Learned",
+    "oracle": "Oracle (cheats: knows the targets)",
 }
+
+# Upper references, not competitors: never in "all"; the benchmark hands them the ground truth.
+REFERENCE_PLANNERS: dict[str, str] = {"oracle": "companion.planners.oracle:oracle_planner"}
 
 # Exported policies (companion.planners.learned): the shipped ones by name, any folder as
 # ``learned`` with params {policy: DIR}. Plug-ins under a short name; they take their own params.
@@ -52,13 +58,13 @@ def is_plugin(name: str) -> bool:
 
 def check_planner_name(name: str) -> None:
     """Raise ValueError naming the known planners if ``name`` is neither built in nor a plug-in."""
-    name = LEARNED_PLANNERS.get(name, name)
+    name = LEARNED_PLANNERS.get(name, REFERENCE_PLANNERS.get(name, name))
     if name in PLANNER_NAMES:
         return
     if is_plugin(name):
         _plugin_factory(name)
         return
-    known = ", ".join((*PLANNER_NAMES, *LEARNED_PLANNERS))
+    known = ", ".join((*PLANNER_NAMES, *LEARNED_PLANNERS, *REFERENCE_PLANNERS))
     raise ValueError(f"unknown planner {name!r}; known planners: {known} "
                      "(or package.module:factory for an external one)")
 
@@ -88,6 +94,8 @@ def make_planner(name: str, params: Any = None) -> Planner:
     check_planner_name(name)
     if name in LEARNED_PLANNERS:
         name, params = LEARNED_PLANNERS[name], None if isinstance(params, PlannersConfig) else params
+    elif name in REFERENCE_PLANNERS:
+        name, params = REFERENCE_PLANNERS[name], None if isinstance(params, PlannersConfig) else params
     planner = _plugin_factory(name)(params) if is_plugin(name) else _build(name, _params_for(name, params))
     if not isinstance(planner, Planner):
         raise ValueError(f"planner {name!r}: factory returned {type(planner).__name__}, not a Planner")
@@ -106,6 +114,11 @@ def _params_for(name: str, params: Any) -> Any:
         return PlannersConfig.from_dict({name: params}).for_planner(name)
     raise ValueError(f"planner {name!r} takes {cls.__name__}, a mapping or a PlannersConfig, "
                      f"got {type(params).__name__}")
+
+
+def is_reference(name: str) -> bool:
+    """Whether ``name`` is an upper reference that cheats (``REFERENCE_PLANNERS``), not a competitor."""
+    return name in REFERENCE_PLANNERS
 
 
 def display_name(name: str) -> str:

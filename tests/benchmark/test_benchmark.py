@@ -17,7 +17,14 @@ from companion.simulate import SearchConfig
 from companion.worlds import WorldConfig, generate_world
 from policies.benchmark import BenchmarkSpec, MissedTargets, run_benchmark, run_episode, tasks
 from policies.benchmark_report import PlannerRow, markdown_table, paper_row, summarise, write_csv
-from policies.figures import draw_trajectories, kl_bin_index, kl_boxplot, trajectory_figure
+from policies.figures import (
+    NO_FLY_GID,
+    NO_FLY_RGBA,
+    draw_trajectories,
+    kl_bin_index,
+    kl_boxplot,
+    trajectory_figure,
+)
 from primitives.lattice import Lattice
 
 PAPER = Path(__file__).resolve().parents[2] / "primitives" / "data" / "paper.json"
@@ -160,6 +167,45 @@ def test_trajectory_title_clears_the_panels(table: EdgeTable) -> None:
         top = max(b.y1 for b in boxes if b is not None)
         assert title.y0 > top, f"title bottom {title.y0:.0f} px overlaps the panels' top {top:.0f} px"
         assert "70%, 30%, 0% budget left" in suptitle.get_text()
+    finally:
+        plt.close(fig)
+
+
+def _no_fly_images(fig: plt.Figure) -> list[list[object]]:
+    return [[im for im in ax.get_images() if im.get_gid() == NO_FLY_GID] for ax in fig.axes]
+
+
+def test_trajectory_figure_draws_no_fly_zones(table: EdgeTable, tmp_path: Path) -> None:
+    cfg = WorldConfig(rows=16, cols=16, targets_min=3, targets_max=6, random_no_fly=2,
+                      targets_avoid_no_fly=True)
+    world = generate_world(5, cfg)
+    assert world.no_fly.any()
+    planner = make_planner("greedy")
+    planner.reset(5)
+    result = run_episode(planner, world, table, SensorModel(), SEARCH, keep_snapshots=True)
+    fig = draw_trajectories([result], world, table)
+    try:
+        assert all(len(ims) == 1 for ims in _no_fly_images(fig))  # every panel has the overlay
+        assert "grey: no-fly zones" in fig.texts[0].get_text()
+        fig.canvas.draw()
+        rgba = np.asarray(fig.canvas.buffer_rgba())  # type: ignore[attr-defined]
+        height = rgba.shape[0]
+        blocked, free = np.argwhere(world.no_fly)[0], np.argwhere(~world.no_fly)[0]
+        grey = np.round(np.asarray(NO_FLY_RGBA[:3]) * 255)
+        for ax in fig.axes:
+            for (i, j), want in ((blocked, True), (free, False)):
+                x, y = ax.transData.transform((j + 0.5, i + 0.5))  # east, north of the cell's centre
+                pixel = rgba[height - round(y), round(x), :3].astype(float)
+                assert np.allclose(pixel, grey, atol=3) == want, (ax.get_title(), (i, j), pixel)
+    finally:
+        plt.close(fig)
+    trajectory_figure([result], world, table, tmp_path / "traj.png")
+    assert (tmp_path / "traj.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    plain = generate_world(2, SMALL)
+    planner.reset(2)
+    fig = draw_trajectories([run_episode(planner, plain, table, SensorModel(), SEARCH, True)], plain, table)
+    try:
+        assert not any(_no_fly_images(fig)) and "no-fly" not in fig.texts[0].get_text()
     finally:
         plt.close(fig)
 
