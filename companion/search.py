@@ -192,12 +192,24 @@ def sample_cells(table: EdgeTable, grid: GridSpec, edge_ids: npt.ArrayLike,
         inside: (...,) True where every sample of the edge lies inside the grid.
     """
     flat, inside = _samples(table, grid, np.asarray(edge_ids, dtype=np.int64), start_ne_m)
-    # Drop repeats: the sample path is continuous, so a cell re-entered later is rare; compare
-    # each sample with every earlier one of the same edge.
-    same = flat[..., :, None] == flat[..., None, :]
-    earlier = np.tril(np.ones((flat.shape[-1], flat.shape[-1]), dtype=bool), k=-1)
-    repeat = np.any(same & earlier, axis=-1)
-    return np.where(repeat, -1, flat).astype(np.int64), inside
+    return drop_repeats(flat), inside
+
+
+def drop_repeats(flat: IntArray) -> IntArray:
+    """``flat`` (..., S) with every entry equal to an earlier one of its row replaced by -1.
+
+    A stable sort of each row puts equal cells next to each other in visiting order, so every
+    entry but the first of each run is a repeat (O(S log S) per row instead of comparing all
+    S^2 pairs: the paper's lattice has up to 97 samples per edge)."""
+    if flat.shape[-1] < 2:
+        return flat.astype(np.int64)
+    order = np.argsort(flat, axis=-1, kind="stable")
+    ranked = np.take_along_axis(flat, order, axis=-1)
+    repeat_ranked = np.zeros(flat.shape, dtype=bool)
+    repeat_ranked[..., 1:] = ranked[..., 1:] == ranked[..., :-1]
+    repeat = np.empty(flat.shape, dtype=bool)
+    np.put_along_axis(repeat, order, repeat_ranked, axis=-1)
+    return np.where(repeat, -1, flat).astype(np.int64)
 
 
 def valid_actions(table: EdgeTable, grid: GridSpec, vertices: npt.ArrayLike, positions_ne_m: npt.ArrayLike,

@@ -145,11 +145,11 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
             rngs.append(r)
         rows.restart(idx, worlds, rngs)
         prob = rows.batch.prob
-        fresh_obs, fresh_info = rows.observe(idx, prob), rows.info(prob)
+        fresh_obs, fresh_info = rows.observe(idx, prob), rows.info(prob, idx)
         for k, v in fresh_obs.items():
             obs[k][idx] = v
         for k, v in fresh_info.items():
-            info[k][idx] = v[idx]
+            info[k][idx] = v
         infos = _vector_info(info)
         infos.update({"final_obs": final_obs, "_final_obs": done.copy(), "final_info": final_info,
                       "_final_info": done.copy()})

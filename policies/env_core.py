@@ -384,30 +384,33 @@ class SearchRows:
                                  self.previous_action[sel], self.mask()[sel], self.n_vertices,
                                  search_left_j=b.budget_left_j[sel])
 
-    def info(self, prob: FloatArray | None = None) -> dict[str, np.ndarray]:
-        """Per-row info arrays (N, ...): see policies.env for the keys; ``prob`` = ``batch.prob``."""
+    def info(self, prob: FloatArray | None = None, rows: IntArray | None = None) -> dict[str, np.ndarray]:
+        """Per-row info arrays (N, ...) of all rows (or (k, ...) of ``rows``): see policies.env for
+        the keys; ``prob`` = ``batch.prob`` (all rows) if known."""
         b = self.batch
         prob = b.prob if prob is None else prob
-        found = b.n_found()
+        sel: Any = slice(None) if rows is None else rows
+        found = np.asarray(b.found[sel].sum(axis=(1, 2)), dtype=np.int64)
         terms = self.last_terms
-        zero = np.zeros(self.n)
+        zero = np.zeros(found.shape[0])
+        worlds = b.worlds if rows is None else [b.worlds[int(r)] for r in rows]
         return {
-            "action_mask": self.mask().copy(),
+            "action_mask": self.mask()[sel].copy(),
             "found": found,
-            "n_targets": b.n_targets.copy(),
-            "search_efficiency_pct": 100.0 * found / b.n_targets,
-            "coverage_pct": np.asarray(coverage_pct(self.prior, prob)),
-            "entropy_reduction_pct": 100.0 * (1.0 - self.h_now / self.h_init),
-            "budget_left_j": b.budget_left_j.copy(),
-            "energy_used_j": b.energy_used_j.copy(),
-            "step_energy_j": self.last_energy_j.copy(),
-            "steps": self.env_steps.copy(),
-            "world_seed": np.array([w.seed for w in b.worlds], dtype=np.int64),
-            "invalid_action": self.last_invalid.copy(),
-            "reward_entropy": zero if terms is None else terms.entropy.copy(),
-            "reward_coverage": zero if terms is None else terms.coverage.copy(),
-            "reward_cost": zero if terms is None else terms.cost.copy(),
-            "reward_target": zero if terms is None else terms.target.copy(),
+            "n_targets": b.n_targets[sel].copy(),
+            "search_efficiency_pct": 100.0 * found / b.n_targets[sel],
+            "coverage_pct": np.asarray(coverage_pct(self.prior[sel], prob[sel])),
+            "entropy_reduction_pct": 100.0 * (1.0 - self.h_now[sel] / self.h_init[sel]),
+            "budget_left_j": b.budget_left_j[sel].copy(),
+            "energy_used_j": b.energy_used_j[sel].copy(),
+            "step_energy_j": self.last_energy_j[sel].copy(),
+            "steps": self.env_steps[sel].copy(),
+            "world_seed": np.array([w.seed for w in worlds], dtype=np.int64),
+            "invalid_action": self.last_invalid[sel].copy(),
+            "reward_entropy": zero if terms is None else terms.entropy[sel].copy(),
+            "reward_coverage": zero if terms is None else terms.coverage[sel].copy(),
+            "reward_cost": zero if terms is None else terms.cost[sel].copy(),
+            "reward_target": zero if terms is None else terms.target[sel].copy(),
         }
 
 

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.search import EdgeTable, clear_actions, valid_actions
+from companion.search import EdgeTable, _samples, clear_actions, drop_repeats, sample_cells, valid_actions
 from companion.sensor import SensorConfig, SensorModel
 from companion.simulate import SearchBatch, SearchConfig
 from companion.worlds import WorldConfig, WorldPool, generate_world
@@ -149,3 +149,24 @@ def test_search_rows_share_one_memo_across_episodes(table: EdgeTable, short_conf
     rows = SearchRows(short_config, table, WorldSource(short_config.world), [generate_world(1)],
                       [np.random.default_rng(0)], memo)
     assert rows.batch.memo is memo
+
+
+def _drop_repeats_by_pairs(flat: np.ndarray) -> np.ndarray:
+    """The all-pairs rule drop_repeats replaced: an entry equal to any earlier one is a repeat."""
+    same = flat[..., :, None] == flat[..., None, :]
+    earlier = np.tril(np.ones((flat.shape[-1], flat.shape[-1]), dtype=bool), k=-1)
+    return np.where(np.any(same & earlier, axis=-1), -1, flat).astype(np.int64)
+
+
+def test_drop_repeats_equals_the_all_pairs_rule(table: EdgeTable) -> None:
+    rng = np.random.default_rng(5)
+    for shape in [(64, 97), (3, 5, 40), (7, 2), (4, 1), (0, 9), (12,)]:
+        flat = rng.integers(-1, 12, size=shape)
+        np.testing.assert_array_equal(drop_repeats(flat), _drop_repeats_by_pairs(flat), err_msg=str(shape))
+    world = generate_world(0)
+    edges = rng.integers(0, table.lattice.n_edges, size=200)
+    starts = world.grid.center_of(rng.integers(5, 25, size=(200, 2)))
+    flat, _ = _samples(table, world.grid, edges, starts)
+    centres, _ = sample_cells(table, world.grid, edges, starts)
+    assert (flat >= 0).sum() > (centres >= 0).sum() > 0  # real edges do repeat cells
+    np.testing.assert_array_equal(centres, _drop_repeats_by_pairs(flat))
