@@ -123,7 +123,15 @@ class FastSearchBatch(SearchBatch):
         return np.ascontiguousarray(flat.reshape(centres.shape[1], -1))
 
     def footprints(self, centres_flat: IntArray) -> _Footprints:
-        """SearchBatch.footprints, looked up in a per-cell table instead of computed."""
+        """SearchBatch.footprints, looked up in a per-cell table instead of computed, of the frame
+        centres packed to the left of each row first: an edge has up to S = 97 sensing samples
+        but only a few distinct centre cells, and every array of the step is S * K wide. The
+        readings keep their order (and their error rates, by footprint cell), so the step's
+        draws, sums and results are SearchBatch's."""
+        valid = centres_flat >= 0
+        width = max(int(valid.sum(axis=1).max(initial=0)), 1)
+        order = np.argsort(~valid, axis=1, kind="stable")[:, :width]
+        centres_flat = np.take_along_axis(centres_flat, order, axis=1)
         n, s = centres_flat.shape
         if s not in self._fp_rates:
             fp = super().footprints(np.full((1, s), -1, dtype=np.int64))
