@@ -1,19 +1,23 @@
 """Environment speed: env-steps per second, single and batched, observations included.
 
-    .venv/bin/python -m benchmarks.env [--sizes 1 16 64 128] [--pool 1024] [--json out/bench/env.json]
+    .venv/bin/python -m benchmarks.env [--sizes 1 16 64 128 256] [--pool 1024] [--warmup 2]
+                                       [--json out/bench/env.json]
 
 Baseline (same run): ``policies.env.SearchEnv``, one world, one ``step`` per call (a primitive
 flown with sensing, belief update, reward, valid-action mask, observation and info) and a
 ``reset`` whenever its episode ends, as a training loop does. Candidates:
-``policies.batched_env.BatchedSearchEnv`` with N = 1, 16, 64, 128 worlds, one batched ``step``
-per call (auto-resets included); its rate is counted per env-step (N per call). Both run the
-paper's setting (30 x 30 worlds, the shipped paper lattice, the default budget) with uniformly
-random valid actions chosen by one vectorized argmax (negligible next to a step), and both take
-their worlds from one ``companion.worlds.WorldPool`` of ``--pool`` worlds, generated once before
-the timings (its time is printed; ``--pool 0`` generates a world per episode instead, as
-without a pool). Also printed: the time of one observation build at each N, and of a reset.
-For scale: the reference implementation's training loop (mask + step + observation) ran ~26
-steps/s on this kind of machine.
+``policies.batched_env.BatchedSearchEnv`` with N = 1, 16, 64, 128, 256 worlds, one batched
+``step`` per call (auto-resets included); its rate is counted per env-step (N per call). Both
+run the paper's setting (30 x 30 worlds, the shipped paper lattice, the default budget) with
+uniformly random valid actions chosen by one vectorized argmax (negligible next to a step), and
+both take their worlds from one ``companion.worlds.WorldPool`` of ``--pool`` worlds, generated
+once before the timings (its time is printed; ``--pool 0`` generates a world per episode
+instead, as without a pool). Every case runs ``--warmup`` seconds untimed first, so that the
+memo of valid primitives per lattice node (``policies.env_core.ClearMemo``) is filled as it is
+after the first seconds of a training run, for the baseline and the candidates alike. Also
+printed: the time of one observation build at each N, and of a reset. For scale: the reference
+implementation's training loop (mask + step + observation) ran ~26 steps/s on this kind of
+machine.
 """
 
 from __future__ import annotations
@@ -65,13 +69,18 @@ class BatchedLoop:
         *_, self.info = self.env.step(actions)
 
 
-def interleaved(cases: dict[str, Callable[[], None]], rounds: int, round_s: float) -> dict[str, Timing]:
+def interleaved(cases: dict[str, Callable[[], None]], rounds: int, round_s: float,
+                warmup_s: float = 0.0) -> dict[str, Timing]:
     """Time every case in turn, ``rounds`` times ~``round_s`` each, and keep each case's median
     seconds per call: on a shared machine load bursts then hit the baseline and the candidates
-    alike instead of whichever ran during the burst."""
+    alike instead of whichever ran during the burst. Each case first runs ``warmup_s`` seconds
+    (at least one call), untimed."""
     per_call: dict[str, list[float]] = {name: [] for name in cases}
     for fn in cases.values():
-        fn()  # warm-up
+        t0 = time.perf_counter()
+        fn()
+        while time.perf_counter() - t0 < warmup_s:
+            fn()
     for _ in range(rounds):
         for name, fn in cases.items():
             calls, t0 = 0, time.perf_counter()
@@ -115,7 +124,10 @@ def _extras(config: EnvConfig, sizes: list[int], min_time_s: float, pool: WorldP
 
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 128], help="batch sizes N")
+    parser.add_argument("--sizes", type=int, nargs="+", default=[1, 16, 64, 128, 256], help="batch sizes N")
+    parser.add_argument("--warmup", type=float, default=2.0,
+                        help="untimed seconds per case first (default 2): the environments' memo of "
+                             "valid primitives per lattice node fills as in a training run")
     parser.add_argument("--pool", type=int, default=1024,
                         help="worlds in the shared world pool (default 1024; 0 = generate per episode)")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds (default 7)")
@@ -129,7 +141,7 @@ def main() -> int:
     pool_s = time.perf_counter() - t0
     cases: dict[str, Callable[[], None]] = {"single": SingleLoop(config, pool)}
     cases.update({f"N={n}": BatchedLoop(config, n, pool) for n in args.sizes})
-    timings = interleaved(cases, args.rounds, args.round_time)
+    timings = interleaved(cases, args.rounds, args.round_time, args.warmup)
     base = timings["single"]
     rows = [(f"batched N={n}: env-steps incl. obs", timings[f"N={n}"], base, float(n)) for n in args.sizes]
     worlds = (f"a pool of {args.pool} worlds ({pool_s:.1f} s to generate)" if pool

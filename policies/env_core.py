@@ -330,7 +330,7 @@ class SearchRows:
         self.previous_action[rows] = -1
         self.env_steps[rows] = 0
         self.prior[rows] = np.stack([w.prior for w in worlds])
-        self.h_init[rows] = entropy_bits_from_log_odds(self.batch.log_odds[rows]).sum(axis=(1, 2))
+        self.h_init[rows] = self.batch.entropy_bits()[rows]
         self.h_now[rows] = self.h_init[rows]
         self.last_invalid[rows] = False
         self.last_energy_j[rows] = 0.0
