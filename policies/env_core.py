@@ -22,8 +22,15 @@ exactly SearchBatch's, bit for bit, tests/policies/test_fast_batch.py):
   energy test is computed per step;
 * entropy and belief: per-cell entropies and beliefs are kept and updated only in the cells the
   step's readings touched, instead of over every map twice per step;
+* footprints: looked up per centre cell, of the frame centres packed to the left of each row
+  (an edge has up to 97 sensing samples but a few distinct centres), so every per-reading array
+  of a step is a few frames wide instead of 97;
 * readings: drawn from each row's own generator (one call per row, as SearchBatch does) and
   fused with one vectorized pass over all rows.
+
+Worlds: a ``WorldSource`` generates one per episode from the seed it draws, or takes it from a
+``companion.worlds.WorldPool`` by that seed (a fifth of a batched step went into generating
+worlds), or cycles through a list.
 """
 
 from __future__ import annotations
