@@ -30,15 +30,11 @@ Every entry is float32 so a policy takes the dictionary as tensors without conve
 layout (names, shapes, order, config) is ``observation_layout(...)``, which a policy manifest
 pins so that a policy is never fed an observation it was not trained on.
 
-Window extraction: the windows are pooled from the maps directly, scale by scale, without
-building the (mostly outside, at the 4x scale) raw windows: a world's blocks at scale s start
-on rows and columns of one phase ``cell mod s``, so the worlds of each phase have their maps
-padded to whole blocks (with the outside values) and pooled at once (one reshape-max or -mean
-over all of them), and each world's w x w blocks are then gathered from its pooled map, where
-blocks beyond the map read the outside value. Each block pools exactly the values (in the same
-order) that it pools in a raw window, so the result is the same, bit for bit
-(tests/policies/test_observation.py keeps the raw-window builder as a reference); measured ~2x
-faster than building raw windows on the paper's 30 x 30 maps at N = 64.
+Window extraction: each world's window is copied from its map with one slice assignment per
+channel into a buffer pre-filled with the outside values (equivalent to padding the maps and
+slicing, without copying whole padded maps: measured ~2x faster than pad-and-slice on the
+paper's 30 x 30 maps at N = 64, ~10x faster than a fancy-index gather, and independent of the
+map size), then pooled with one reshape-max per scale over all N worlds at once.
 """
 
 from __future__ import annotations
@@ -223,46 +219,23 @@ def _vehicle_cells(grid: GridSpec, position_ne_m: FloatArray) -> npt.NDArray[np.
     return np.clip(cells, 0, np.asarray(grid.shape) - 1)
 
 
-def _pooled_maps(config: ObservationConfig, sources: list[np.ndarray],
-                 cells: npt.NDArray[np.int64]) -> Float32Array:
-    """(N, len(scales) * C, w, w) pooled windows of the C source maps (each (N, H, W)) around cells
-    (module docstring: pooled per phase, then gathered)."""
-    n, c = cells.shape[0], len(sources)
+def _windows(config: ObservationConfig, sources: list[np.ndarray],
+             cells: npt.NDArray[np.int64]) -> Float32Array:
+    """(N, C, E, E) raw windows (E = extent_cells) of the C source maps (each (N, H, W)) around cells."""
+    n = cells.shape[0]
+    ext, half = config.extent_cells, (config.window_cells // 2) * max(config.scales)
+    out = np.empty((n, len(sources), ext, ext), dtype=np.float32)
+    out[:] = np.asarray([_OUTSIDE[c] for c in config.channels], dtype=np.float32)[None, :, None, None]
     rows, cols = sources[0].shape[1:]
-    w = config.window_cells
-    outside = [np.float32(_OUTSIDE[ch]) for ch in config.channels]
-    fill = np.asarray(outside, dtype=np.float32)[None, :, None]
-    stack = np.empty((n, c, rows, cols), dtype=np.float32)
-    for ch, m in enumerate(sources):
-        stack[:, ch] = m
-    out = np.empty((n, len(config.scales), c, w * w), dtype=np.float32)
-    span = np.arange(w)
-    for k, s in enumerate(config.scales):
-        r0 = cells[:, 0] - (w // 2) * s  # first row / column of the world's first block
-        c0 = cells[:, 1] - (w // 2) * s
-        # Every world's map is placed in a buffer of whole s x s blocks so that its blocks start
-        # on buffer rows 0, s, 2s, ...: at offset top = (-r0) mod s (the map row a block starts
-        # on is r0 + j s). Pooled block p of a world then starts on map row p s - top.
-        top, left = (-r0) % s, (-c0) % s
-        if s == 1:
-            pooled = stack
-        else:
-            hb, wb = -(-(rows + s - 1) // s), -(-(cols + s - 1) // s)
-            buf = np.empty((n, c, hb * s, wb * s), dtype=np.float32)
-            for ch in range(c):
-                buf[:, ch] = outside[ch]
-            for i, (a, b) in enumerate(zip(top.tolist(), left.tolist(), strict=True)):
-                buf[i, :, a:a + rows, b:b + cols] = stack[i]
-            pooled = _reduce_blocks(_reduce_blocks(buf, s, 3, config.pool), s, 2, config.pool)
-        height, width = pooled.shape[2:]
-        pr = ((r0 + top) // s)[:, None] + span[None, :]  # (N, w) pooled rows / columns of its blocks
-        pc = ((c0 + left) // s)[:, None] + span[None, :]
-        ok = ((pr >= 0) & (pr < height))[:, :, None] & ((pc >= 0) & (pc < width))[:, None, :]
-        lin = np.clip(pr, 0, height - 1)[:, :, None] * width + np.clip(pc, 0, width - 1)[:, None, :]
-        base = (np.arange(n)[:, None] * c + np.arange(c)[None, :]) * (height * width)  # (N, C)
-        vals = np.take(pooled.reshape(-1), base[:, :, None] + lin.reshape(n, 1, w * w))
-        out[:, k] = np.where(ok.reshape(n, 1, w * w), vals, fill)
-    return out.reshape(n, len(config.scales) * c, w, w)
+    r0, c0 = cells[:, 0] - half, cells[:, 1] - half
+    i0, i1 = np.maximum(r0, 0), np.minimum(r0 + ext, rows)
+    j0, j1 = np.maximum(c0, 0), np.minimum(c0 + ext, cols)
+    for k in range(n):
+        dst = (slice(i0[k] - r0[k], i1[k] - r0[k]), slice(j0[k] - c0[k], j1[k] - c0[k]))
+        src = (k, slice(i0[k], i1[k]), slice(j0[k], j1[k]))
+        for ch, m in enumerate(sources):
+            out[(k, ch, *dst)] = m[src]
+    return out
 
 
 def _reduce_blocks(x: Float32Array, s: int, axis: int, op: str) -> Float32Array:
@@ -284,6 +257,21 @@ def _reduce_blocks(x: Float32Array, s: int, axis: int, op: str) -> Float32Array:
     if op == "mean":
         acc /= np.float32(s)
     return acc
+
+
+def _pool(config: ObservationConfig, raw: Float32Array) -> Float32Array:
+    """(N, len(scales) * C, w, w) pooled maps from raw windows (N, C, E, E)."""
+    n, c = raw.shape[:2]
+    w, smax = config.window_cells, max(config.scales)
+    out = np.empty((n, len(config.scales), c, w, w), dtype=np.float32)
+    for k, s in enumerate(config.scales):
+        off = (w // 2) * (smax - s)
+        crop = raw[:, :, off:off + w * s, off:off + w * s]
+        if s == 1:
+            out[:, k] = crop
+        else:
+            out[:, k] = _reduce_blocks(_reduce_blocks(crop, s, 3, config.pool), s, 2, config.pool)
+    return out.reshape(n, len(config.scales) * c, w, w)
 
 
 def _check_batch(name: str, arr: np.ndarray, shape: tuple[int, ...]) -> None:
@@ -337,11 +325,11 @@ def build_observation(config: ObservationConfig, grid: GridSpec, belief: npt.Arr
     else:
         cov_map = np.minimum(cov, config.coverage_count_max) / np.float32(config.coverage_count_max)
     by_name = {"belief": b, "obstacle": obst, "coverage": cov_map}
-    maps = _pooled_maps(config, [by_name[c] for c in config.channels], _vehicle_cells(grid, pos))
+    raw = _windows(config, [by_name[c] for c in config.channels], _vehicle_cells(grid, pos))
     origin = np.asarray(grid.origin_ne_m, dtype=np.float64)
     size = np.asarray(grid.size_m, dtype=np.float64)
     obs = {
-        "maps": maps,
+        "maps": _pool(config, raw),
         "position": ((pos - origin) / size).astype(np.float32),
         "previous_action": _one_hot(np.asarray(previous_action, dtype=np.int64).reshape(n), mask.shape[1],
                                     "previous_action"),

@@ -187,11 +187,10 @@ class FastSearchBatch(SearchBatch):
 
     @property
     def prob(self) -> FloatArray:
-        """Current beliefs (N, H, W), a read-only view of the cache."""
+        """Current beliefs (N, H, W), a new array (as SearchBatch's: it does not change with later
+        steps), copied from the cache."""
         self._refresh()
-        view = self._prob.view()
-        view.flags.writeable = False
-        return view
+        return self._prob.copy()
 
     def entropy_bits(self) -> FloatArray:
         self._refresh()

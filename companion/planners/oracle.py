@@ -11,7 +11,8 @@ benchmark therefore shows what this budget and sensor allow a planner that knows
 the headroom left above the best real planner.
 
 Only the benchmark can fly it (it hands over the truth; ``companion.planners.registry`` keeps it
-out of ``all``); ``choose`` without a truth raises ``RuntimeError``.
+out of ``all``); ``choose`` without a truth raises ``RuntimeError``, and a mission that names it
+is refused before takeoff (``check_compatible``, which the daemon calls on its planner).
 """
 
 from __future__ import annotations
@@ -36,6 +37,11 @@ BoolArray = npt.NDArray[np.bool_]
 @runtime_checkable
 class GroundTruthPlanner(Protocol):
     """A reference planner that must be told the world's targets before each search."""
+
+    def check_compatible(self, lattice: Any, grid: Any) -> None:
+        """The flight daemon's pre-takeoff check: the oracle never flies a mission (ValueError)."""
+        raise ValueError("planner 'oracle' plans on the ground truth: it is a benchmark reference and "
+                         "cannot fly a mission")
 
     def set_truth(self, target_mask: npt.ArrayLike) -> None: ...
 
@@ -89,6 +95,11 @@ class OraclePlanner(BankHolder):
     def reset(self, seed: int | None = None) -> None:
         """Forget the last world's truth: a new search needs ``set_truth`` again."""
         self._targets = None
+
+    def check_compatible(self, lattice: Any, grid: Any) -> None:
+        """The flight daemon's pre-takeoff check: the oracle never flies a mission (ValueError)."""
+        raise ValueError("planner 'oracle' plans on the ground truth: it is a benchmark reference and "
+                         "cannot fly a mission")
 
     def set_truth(self, target_mask: npt.ArrayLike) -> None:
         """The (H, W) bool target cells of the world about to be searched."""

@@ -62,6 +62,8 @@ def test_oracle_needs_the_truth_and_forgets_it_on_reset(table: EdgeTable) -> Non
     oracle.set_truth(np.zeros((3, 3), dtype=bool))
     with pytest.raises(RuntimeError, match=r"\(3, 3\) truth for a \(16, 16\) area"):
         oracle.choose(ctx)
+    with pytest.raises(ValueError, match="cannot fly a mission"):
+        oracle.check_compatible(table.lattice, world.grid)
     with pytest.raises(ValueError, match="distance_weight"):
         OracleParams(distance_weight=-1.0)
     with pytest.raises(ValueError, match="planner 'oracle'"):
