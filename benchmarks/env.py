@@ -70,24 +70,25 @@ class BatchedLoop:
 
 
 def interleaved(cases: dict[str, Callable[[], None]], rounds: int, round_s: float,
-                warmup_s: float = 0.0) -> dict[str, Timing]:
+                warmup_s: float = 0.0, clock: Callable[[], float] = time.perf_counter) -> dict[str, Timing]:
     """Time every case in turn, ``rounds`` times ~``round_s`` each, and keep each case's median
     seconds per call: on a shared machine load bursts then hit the baseline and the candidates
     alike instead of whichever ran during the burst. Each case first runs ``warmup_s`` seconds
-    (at least one call), untimed."""
+    (at least one call), untimed. ``clock``: wall (perf_counter) or this process's CPU time
+    (process_time, which leaves out the time other processes hold the cores)."""
     per_call: dict[str, list[float]] = {name: [] for name in cases}
     for fn in cases.values():
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        while time.perf_counter() - t0 < warmup_s:
+        while clock() - t0 < warmup_s:
             fn()
     for _ in range(rounds):
         for name, fn in cases.items():
-            calls, t0 = 0, time.perf_counter()
+            calls, t0 = 0, clock()
             while True:
                 fn()
                 calls += 1
-                dt = time.perf_counter() - t0
+                dt = clock() - t0
                 if dt >= round_s:
                     break
             per_call[name].append(dt / calls)
@@ -132,6 +133,9 @@ def main() -> int:
                         help="worlds in the shared world pool (default 1024; 0 = generate per episode)")
     parser.add_argument("--rounds", type=int, default=7, help="interleaved timing rounds (default 7)")
     parser.add_argument("--round-time", type=float, default=0.3, help="seconds per case per round")
+    parser.add_argument("--clock", choices=("wall", "cpu"), default="wall",
+                        help="time by the wall clock (default) or by this process's CPU time, steadier "
+                             "on a machine shared with other work")
     parser.add_argument("--json", type=Path, default=None, help="also write the results as JSON")
     args = parser.parse_args()
     config = EnvConfig()
@@ -141,13 +145,14 @@ def main() -> int:
     pool_s = time.perf_counter() - t0
     cases: dict[str, Callable[[], None]] = {"single": SingleLoop(config, pool)}
     cases.update({f"N={n}": BatchedLoop(config, n, pool) for n in args.sizes})
-    timings = interleaved(cases, args.rounds, args.round_time, args.warmup)
+    clock = time.process_time if args.clock == "cpu" else time.perf_counter
+    timings = interleaved(cases, args.rounds, args.round_time, args.warmup, clock)
     base = timings["single"]
     rows = [(f"batched N={n}: env-steps incl. obs", timings[f"N={n}"], base, float(n)) for n in args.sizes]
     worlds = (f"a pool of {args.pool} worlds ({pool_s:.1f} s to generate)" if pool
               else "a world generated per episode")
     print(f"paper setting (30 x 30, paper lattice, {config.search.budget_j / 1e3:g} kJ), {worlds}; baseline: "
-          "SearchEnv.step (+ reset at episode end); rates in env-steps/s\n")
+          f"SearchEnv.step (+ reset at episode end); rates in env-steps per {args.clock} second\n")
     report(rows, args.json)
     print(f"\nsingle env: {base.per_s:.0f} steps/s ({_ms(base)} per step); "
           "reference implementation's training loop: ~26 steps/s")
