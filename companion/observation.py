@@ -30,11 +30,13 @@ Every entry is float32 so a policy takes the dictionary as tensors without conve
 layout (names, shapes, order, config) is ``observation_layout(...)``, which a policy manifest
 pins so that a policy is never fed an observation it was not trained on.
 
-Window extraction: each world's window is copied from its map with one slice assignment per
-channel into a buffer pre-filled with the outside values (equivalent to padding the maps and
-slicing, without copying whole padded maps: measured ~2x faster than pad-and-slice on the
-paper's 30 x 30 maps at N = 64, ~10x faster than a fancy-index gather, and independent of the
-map size), then pooled with one reshape-max per scale over all N worlds at once.
+Window extraction: each world's window is copied from its maps (stacked as float32) with one
+slice assignment into a buffer pre-filled with the outside values (equivalent to padding the
+maps and slicing, without copying whole padded maps: measured ~2x faster than pad-and-slice on
+the paper's 30 x 30 maps at N = 64, ~10x faster than a fancy-index gather, and independent of
+the map size), then pooled per scale over all N worlds at once with s - 1 elementwise passes
+per axis (max pooling: rows first, which reads whole rows; mean pooling: columns first, the
+order its rounding was fixed in).
 """
 
 from __future__ import annotations
@@ -227,14 +229,15 @@ def _windows(config: ObservationConfig, sources: list[np.ndarray],
     out = np.empty((n, len(sources), ext, ext), dtype=np.float32)
     out[:] = np.asarray([_OUTSIDE[c] for c in config.channels], dtype=np.float32)[None, :, None, None]
     rows, cols = sources[0].shape[1:]
+    stack = np.empty((n, len(sources), rows, cols), dtype=np.float32)  # one copy per world below
+    for ch, m in enumerate(sources):
+        stack[:, ch] = m
     r0, c0 = cells[:, 0] - half, cells[:, 1] - half
     i0, i1 = np.maximum(r0, 0), np.minimum(r0 + ext, rows)
     j0, j1 = np.maximum(c0, 0), np.minimum(c0 + ext, cols)
-    for k in range(n):
-        dst = (slice(i0[k] - r0[k], i1[k] - r0[k]), slice(j0[k] - c0[k], j1[k] - c0[k]))
-        src = (k, slice(i0[k], i1[k]), slice(j0[k], j1[k]))
-        for ch, m in enumerate(sources):
-            out[(k, ch, *dst)] = m[src]
+    for k, (a0, a1, b0, b1, ra, cb) in enumerate(zip(i0.tolist(), i1.tolist(), j0.tolist(), j1.tolist(),
+                                                     r0.tolist(), c0.tolist(), strict=True)):
+        out[k, :, a0 - ra:a1 - ra, b0 - cb:b1 - cb] = stack[k, :, a0:a1, b0:b1]
     return out
 
 
@@ -269,8 +272,10 @@ def _pool(config: ObservationConfig, raw: Float32Array) -> Float32Array:
         crop = raw[:, :, off:off + w * s, off:off + w * s]
         if s == 1:
             out[:, k] = crop
-        else:
-            out[:, k] = _reduce_blocks(_reduce_blocks(crop, s, 3, config.pool), s, 2, config.pool)
+        elif config.pool == "max":  # any order gives the same maxima; rows first reads rows whole
+            out[:, k] = _reduce_blocks(_reduce_blocks(crop, s, 2, "max"), s, 3, "max")
+        else:  # a mean's rounding depends on the order: columns first, as always
+            out[:, k] = _reduce_blocks(_reduce_blocks(crop, s, 3, "mean"), s, 2, "mean")
     return out.reshape(n, len(config.scales) * c, w, w)
 
 

@@ -6,10 +6,12 @@ import json
 from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 import pytest
 
 from companion.frames import GridSpec
 from companion.observation import (
+    Float32Array,
     ObservationConfig,
     build_observation,
     observation_from_context,
@@ -241,3 +243,80 @@ def test_the_budget_entry_is_the_search_energy_left_scaled_and_capped(table: Edg
     ctx = PlanningContext(GRID, one["belief"][0], one["belief"][0], one["coverage"][0], one["obstacles"][0],
                           3, one["position_ne_m"][0], 5000.0, mask, table, SensorModel(), reserve_j=3000.0)
     assert observation_from_context(ctx, cfg)["budget"].tolist() == [0.25]
+
+
+CONFIGS_FOR_RAW = [*CONFIGS, ObservationConfig(window_cells=1, scales=(1, 2, 5), pool="mean"),
+                   ObservationConfig(window_cells=7, scales=(3, 2), pool="max")]
+
+
+# The observation builder as it was before it stacked the channels and pooled max rows first (kept
+# as the reference of bit-for-bit equality): copy each world's extent x extent window, then pool it.
+def _raw_windows(config: ObservationConfig, sources: list[np.ndarray],
+             cells: npt.NDArray[np.int64]) -> Float32Array:
+    """(N, C, E, E) raw windows (E = extent_cells) of the C source maps (each (N, H, W)) around cells."""
+    n = cells.shape[0]
+    ext, half = config.extent_cells, (config.window_cells // 2) * max(config.scales)
+    out = np.empty((n, len(sources), ext, ext), dtype=np.float32)
+    out[:] = np.asarray([OUTSIDE[c] for c in config.channels], dtype=np.float32)[None, :, None, None]
+    rows, cols = sources[0].shape[1:]
+    r0, c0 = cells[:, 0] - half, cells[:, 1] - half
+    i0, i1 = np.maximum(r0, 0), np.minimum(r0 + ext, rows)
+    j0, j1 = np.maximum(c0, 0), np.minimum(c0 + ext, cols)
+    for k in range(n):
+        dst = (slice(i0[k] - r0[k], i1[k] - r0[k]), slice(j0[k] - c0[k], j1[k] - c0[k]))
+        src = (k, slice(i0[k], i1[k]), slice(j0[k], j1[k]))
+        for ch, m in enumerate(sources):
+            out[(k, ch, *dst)] = m[src]
+    return out
+
+
+def _raw_reduce_blocks(x: Float32Array, s: int, axis: int, op: str) -> Float32Array:
+    """Pool axis ``axis`` (length w*s) of x in blocks of s: (..., w*s, ...) -> (..., w, ...).
+
+    Written as s - 1 elementwise maximum / add passes over strided views: numpy's own
+    ``max(axis=...)`` over short block axes is ~15x slower."""
+    shape = x.shape
+    blocks = x.reshape(*shape[:axis], shape[axis] // s, s, *shape[axis + 1:])
+    index: list[Any] = [slice(None)] * blocks.ndim
+    index[axis + 1] = 0
+    acc = np.array(blocks[tuple(index)], dtype=np.float32)
+    for k in range(1, s):
+        index[axis + 1] = k
+        if op == "max":
+            np.maximum(acc, blocks[tuple(index)], out=acc)
+        else:
+            np.add(acc, blocks[tuple(index)], out=acc)
+    if op == "mean":
+        acc /= np.float32(s)
+    return acc
+
+
+def _raw_pool(config: ObservationConfig, raw: Float32Array) -> Float32Array:
+    """(N, len(scales) * C, w, w) pooled maps from raw windows (N, C, E, E)."""
+    n, c = raw.shape[:2]
+    w, smax = config.window_cells, max(config.scales)
+    out = np.empty((n, len(config.scales), c, w, w), dtype=np.float32)
+    for k, s in enumerate(config.scales):
+        off = (w // 2) * (smax - s)
+        crop = raw[:, :, off:off + w * s, off:off + w * s]
+        if s == 1:
+            out[:, k] = crop
+        else:
+            out[:, k] = _raw_reduce_blocks(_raw_reduce_blocks(crop, s, 3, config.pool), s, 2, config.pool)
+    return out.reshape(n, len(config.scales) * c, w, w)
+
+
+@pytest.mark.parametrize("cfg", CONFIGS_FOR_RAW, ids=["paper", "odd-mean", "count", "w1-mean", "w7-max"])
+def test_maps_equal_the_reference_builder_bit_for_bit(cfg: ObservationConfig) -> None:
+    rng = np.random.default_rng(9)
+    grid = GridSpec((23, 37))  # not square, not a multiple of any scale
+    st = random_state(rng, 40, grid)
+    st["position_ne_m"] = rng.uniform(-0.5, 37.5, (40, 2)) * [23 / 37, 1.0]
+    st["position_ne_m"][:4] = [(0.0, 0.0), (22.99, 36.99), (23.0, 37.0), (11.5, 0.2)]
+    obs = build_observation(cfg, grid, n_vertices=20, **st)
+    cov = st["coverage"] > 0 if cfg.coverage_mode == "seen" else \
+        np.minimum(st["coverage"], cfg.coverage_count_max) / np.float32(cfg.coverage_count_max)
+    by_name = {"belief": st["belief"], "obstacle": st["obstacles"], "coverage": cov}
+    cells = np.clip(np.floor(st["position_ne_m"]).astype(np.int64), 0, np.asarray(grid.shape) - 1)
+    raw = _raw_windows(cfg, [by_name[c] for c in cfg.channels], cells)
+    np.testing.assert_array_equal(obs["maps"], _raw_pool(cfg, raw))
