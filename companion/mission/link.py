@@ -151,7 +151,7 @@ class MavlinkLink(LinkIO):
         """The vehicle's clock now, s since its boot: the latest stamps extrapolated at the measured
         rate (K x wall under a SITL speedup K). 0.0 before the first stamp; never decreasing
         except when the vehicle restarts."""
-        return self._clock.now_s(time.monotonic())
+        return self._vehicle_time_at(time.monotonic())  # under io_lock: the stream's thread reads it too
 
     @property
     def vehicle_clock_rate(self) -> float:

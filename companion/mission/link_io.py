@@ -21,12 +21,19 @@ link is DOWN (no heartbeat of the locked vehicle for the timeout: it restarted, 
 did, with a new source port) does a HEARTBEAT of the same system and component from a new
 address move the lock there (logged). Unsigned links are warned about once, at discovery: on
 them, whoever speaks first is the vehicle; with signing only the key holder can.
+
+Threads: one other thread may send -- the setpoint stream's own sender (``stream_task``). So
+:meth:`LinkIO.send` (codec, signing state, tlog, counters, transport), decoding (the codec's
+parser and signing streams), the tlog records of received frames, the vehicle clock and detaching
+the transport all run under one lock, ``io_lock``, held for one frame at a time; registering the
+writer of a stream transport from that thread goes through ``call_soon_threadsafe``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import logging
+import threading
 import time
 from collections.abc import Callable, Coroutine
 from typing import Any
@@ -66,6 +73,8 @@ class LinkIO:
                  monitor: LinkMonitor, tlog: TlogWriter | None, target: tuple[int, int] | None,
                  connect_timeout_s: float) -> None:
         self._loop = asyncio.get_running_loop()
+        self._loop_thread = threading.get_ident()
+        self.io_lock = threading.RLock()  # see the module docstring: sends may come from another thread
         self._url = url
         self.url = url.url
         self.counters = counters
@@ -102,19 +111,34 @@ class LinkIO:
         """Encode (and sign) any pymavlink message and send it now; False when the transport refused.
 
         Raises ValueError naming the message when a field does not fit its MAVLink type.
+        Safe to call from another thread (see the module docstring).
         """
-        frame = self._codec.encode(msg)
-        if self._tlog is not None:
-            self._tlog.write(frame)
-            self.counters.tlog_records += 1
-        t = self._transport
-        ok = t is not None and t.write(frame)
-        if not ok:
-            self.counters.send_errors += 1
-        elif t is not None and t.wants_write and not self._writing:
-            self._loop.add_writer(t.fileno(), self._on_writable)
-            self._writing = True
+        with self.io_lock:
+            frame = self._codec.encode(msg)
+            if self._tlog is not None:
+                self._tlog.write(frame)
+                self.counters.tlog_records += 1
+            t = self._transport
+            ok = t is not None and t.write(frame)
+            if not ok:
+                self.counters.send_errors += 1
+            elif t is not None and t.wants_write and not self._writing:
+                self._writing = True
+                if threading.get_ident() == self._loop_thread:
+                    self._loop.add_writer(t.fileno(), self._on_writable)
+                else:
+                    self._loop.call_soon_threadsafe(self._watch_writable, t)
         return ok
+
+    def _watch_writable(self, t: Transport) -> None:
+        """On the loop: wait for t to take its buffered bytes (a send from another thread asked)."""
+        with self.io_lock:
+            if self._transport is t and self._writing:
+                self._loop.add_writer(t.fileno(), self._on_writable)
+
+    def _vehicle_time_at(self, wall_s: float) -> float:
+        with self.io_lock:
+            return self._clock.now_s(wall_s)
 
     def add_message_listener(self, msg_type: str, callback: Callable[[Any], object]) -> None:
         """Call callback(msg) for every message of msg_type ("*": all) from the target vehicle."""
@@ -138,23 +162,25 @@ class LinkIO:
         self._loop.add_reader(transport.fileno(), self._on_readable)
 
     def _detach(self) -> None:
-        t, self._transport = self._transport, None
-        if t is None:
-            return
-        self._loop.remove_reader(t.fileno())
-        if self._writing:
-            self._loop.remove_writer(t.fileno())
-            self._writing = False
-        t.close()
+        with self.io_lock:
+            t, self._transport = self._transport, None
+            if t is None:
+                return
+            self._loop.remove_reader(t.fileno())
+            if self._writing:
+                self._loop.remove_writer(t.fileno())
+                self._writing = False
+            t.close()
 
     def _on_writable(self) -> None:
-        t = self._transport
-        if t is not None:
-            t.flush()
-            if t.wants_write:
-                return
-            self._loop.remove_writer(t.fileno())
-        self._writing = False
+        with self.io_lock:
+            t = self._transport
+            if t is not None:
+                t.flush()
+                if t.wants_write:
+                    return
+                self._loop.remove_writer(t.fileno())
+            self._writing = False
 
     def _transport_lost(self, reason: str) -> None:
         log.warning("%s: transport lost (%s); reopening every %g s", self.url, reason, REOPEN_PERIOD_S)
@@ -198,7 +224,8 @@ class LinkIO:
                     self.counters.foreign_address += 1  # not the vehicle: never answered
                     continue
             else:
-                msgs = self._codec.decode(data, t.datagram)
+                with self.io_lock:
+                    msgs = self._codec.decode(data, t.datagram)
             for msg in msgs:
                 try:
                     self._handle(msg, now, addr)
@@ -208,7 +235,8 @@ class LinkIO:
     def _relock(self, data: bytes, addr: tuple[str, int]) -> list[Any] | None:
         """While the link is down: the messages of a datagram from a new address when it holds a
         HEARTBEAT of the locked vehicle (the lock moves there), else None."""
-        msgs = self._codec.decode(data, True)
+        with self.io_lock:
+            msgs = self._codec.decode(data, True)
         if not any(m.get_type() == "HEARTBEAT" and m.get_srcSystem() == self.target_system
                    and m.get_srcComponent() == self.target_component and autopilot_of(m.autopilot) is not None
                    for m in msgs):
@@ -222,8 +250,9 @@ class LinkIO:
 
     def _handle(self, msg: Any, now: float, addr: tuple[str, int] | None) -> None:
         if self._tlog is not None:
-            self._tlog.write(bytes(msg.get_msgbuf()))
-            self.counters.tlog_records += 1
+            with self.io_lock:
+                self._tlog.write(bytes(msg.get_msgbuf()))
+                self.counters.tlog_records += 1
         mtype = msg.get_type()
         src, comp = msg.get_srcSystem(), msg.get_srcComponent()
         if mtype == "HEARTBEAT" and not self._discovered.done():
@@ -237,7 +266,9 @@ class LinkIO:
     def _dispatch(self, msg: Any, mtype: str, comp: int, now: float) -> None:
         own = comp == self.target_component
         stamp = stamp_of(msg) if own else None
-        if stamp is not None and self._clock.observe(stamp, now):
+        with self.io_lock:  # the stream's sender thread reads the clock
+            rebooted = stamp is not None and self._clock.observe(stamp, now)
+        if rebooted:
             self.counters.vehicle_reboots += 1
             log.warning("%s: vehicle clock went back to %.3f s: the vehicle restarted", self.url, stamp)
         if mtype == "HEARTBEAT":
@@ -251,7 +282,7 @@ class LinkIO:
             text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
             self._commands.on_status_text(text.rstrip("\x00"))
             log.info("%s: vehicle says [%d] %s", self.url, msg.severity, text)
-        if own and self._tracker.update(msg, now, self._clock.now_s(now), stamp):
+        if own and self._tracker.update(msg, now, self._vehicle_time_at(now), stamp):
             self._wake_state_waiters()
         for cb in (*self._listeners.get(mtype, ()), *self._listeners.get("*", ())):
             try:
@@ -327,7 +358,8 @@ class LinkIO:
                     mavlink2.MAV_STATE_ACTIVE, 3))
                 next_heartbeat = now + HEARTBEAT_PERIOD_S
             if self._tlog is not None and now >= next_flush:
-                self._tlog.flush()
+                with self.io_lock:
+                    self._tlog.flush()
                 next_flush = now + TLOG_FLUSH_PERIOD_S
             event = self._monitor.check(now)
             if event is not None:
@@ -360,5 +392,6 @@ class LinkIO:
         self._wake_state_waiters()
         self._detach()
         if self._tlog is not None:
-            self._tlog.close()
+            with self.io_lock:
+                self._tlog.close()
         self._events.close()
