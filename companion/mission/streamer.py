@@ -12,12 +12,17 @@ Each clamp is counted and reported through ``clamps`` / ``last_clamp``.
 
 Yaw: "constant" (a fixed heading) or "velocity" (along the horizontal velocity when faster
 than ``YAW_MIN_SPEED_M_S``, else the last heading).
+
+Threads: the stream's sender thread (``stream_task``) calls ``setpoint_at`` while the daemon's
+event loop pushes and clears; those three take the streamer's one lock (no I/O is done under
+it), and the properties read one immutable reference each, so every caller sees the schedule whole.
 """
 
 from __future__ import annotations
 
 import collections
 import math
+import threading
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -95,11 +100,16 @@ class SetpointStreamer:
         self.last_clamp: tuple[float, FloatArray] | None = None
         self.starved_s = 0.0
         self._starved_since: float | None = None
+        self._lock = threading.RLock()
 
     # ------------------------------------------------------------------ scheduling
     def push(self, segment: Segment, start_s: float | None = None) -> tuple[int, float]:
         """Schedule segment after the last one (or at start_s when the queue is empty or start_s is
         given); returns (segment index, start vehicle time s)."""
+        with self._lock:
+            return self._push(segment, start_s)
+
+    def _push(self, segment: Segment, start_s: float | None) -> tuple[int, float]:
         if start_s is None:
             if self._tail is None:
                 raise ValueError("the first segment needs a start time")
@@ -114,31 +124,40 @@ class SetpointStreamer:
 
     def clear(self) -> None:
         """Drop every segment not started yet; the one being flown continues until a new one starts."""
-        self._queue.clear()
-        self._tail = self._last
+        with self._lock:
+            self._queue.clear()
+            self._tail = self._last
 
     @property
     def end_s(self) -> float:
         """Vehicle time the last scheduled segment ends (-inf when none was ever pushed)."""
-        return -math.inf if self._tail is None else self._tail.end_s
+        tail = self._tail
+        return -math.inf if tail is None else tail.end_s
 
     @property
     def tail(self) -> tuple[int, float, Segment] | None:
         """(index, start s, segment) of the last scheduled segment."""
-        return None if self._tail is None else (self._tail.number, self._tail.start_s, self._tail.segment)
+        tail = self._tail
+        return None if tail is None else (tail.number, tail.start_s, tail.segment)
 
     @property
     def current(self) -> tuple[int, float, Segment] | None:
         """(index, start s, segment) being flown at the last setpoint_at call."""
-        return None if self._last is None else (self._last.number, self._last.start_s, self._last.segment)
+        last = self._last
+        return None if last is None else (last.number, last.start_s, last.segment)
 
     def pending(self) -> int:
         """Segments scheduled and not yet finished."""
-        return len(self._queue)
+        with self._lock:
+            return len(self._queue)
 
     # ------------------------------------------------------------------ output
     def setpoint_at(self, t_s: float) -> Setpoint:
         """The setpoint at vehicle time t_s (non-decreasing across calls)."""
+        with self._lock:
+            return self._setpoint_at(t_s)
+
+    def _setpoint_at(self, t_s: float) -> Setpoint:
         while len(self._queue) > 1 and t_s >= self._queue[1].start_s:
             self._queue.popleft()
         if self._queue and t_s >= self._queue[0].start_s:
