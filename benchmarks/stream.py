@@ -12,6 +12,9 @@ phase, the same way for both: the wall-clock period between consecutive sends (p
 as ``send_setpoint`` returns, by a thin wrapper around the link); jitter = |period - 1 / rate|,
 reported as p50 / p99 / max, plus the largest vehicle-time gap the stream itself recorded.
 
+A third "implementation", "bare thread (machine floor)", is a thread that only sleeps to the same
+absolute deadlines and notes the time: no stream can do better on this machine at that moment.
+
 Loads: "idle" adds nothing (the machine as it is: on a shared machine that includes everybody
 else's load, so the 1-minute load average is printed per phase); "one core busy": another process
 spins; "event loop busy": a task on this process's loop computes for 5 ms at a time between
@@ -31,6 +34,7 @@ import os
 import socket
 import subprocess
 import sys
+import threading
 import time
 from collections.abc import Callable, Coroutine
 from pathlib import Path
@@ -92,8 +96,30 @@ async def stream_on_loop(link: Any, streamer: SetpointStreamer, gaps: GapStats, 
         await link.sleep_vehicle(max(next_t - link.vehicle_time_s(), 0.0))
 
 
+async def bare_thread(link: _TimedLink, streamer: SetpointStreamer, gaps: GapStats, rate_hz: float) -> None:
+    """The floor: a thread that only sleeps to absolute wall deadlines and notes the time (no setpoint,
+    no send, no GIL work to speak of) -- what this machine allows any thread at this moment."""
+    period = 1.0 / rate_hz
+    stop = threading.Event()
+
+    def run() -> None:
+        deadline = time.monotonic()
+        while not stop.wait(max(deadline - time.monotonic(), 0.0)):
+            link.sends.append(time.perf_counter())
+            deadline += period
+
+    thread = threading.Thread(target=run, name="bench-floor", daemon=True)
+    thread.start()
+    try:
+        await asyncio.Event().wait()
+    finally:
+        stop.set()
+        thread.join()
+
+
 StreamFn = Callable[..., Coroutine[Any, Any, None]]
-IMPLEMENTATIONS: dict[str, StreamFn] = {"loop (before)": stream_on_loop, "thread (after)": stream_setpoints}
+IMPLEMENTATIONS: dict[str, StreamFn] = {"loop (before)": stream_on_loop, "thread (after)": stream_setpoints,
+                                        "bare thread (machine floor)": bare_thread}
 
 
 class _TimedLink:
@@ -143,7 +169,8 @@ async def _phase(link: MavlinkLink, stream: StreamFn, seconds: float, rate_hz: f
     jitter = np.abs(np.diff(np.asarray(timed.sends)) - 1.0 / rate_hz) * 1e3
     return {"setpoints": len(timed.sends), "jitter_p50_ms": float(np.percentile(jitter, 50)),
             "jitter_p99_ms": float(np.percentile(jitter, 99)), "jitter_max_ms": float(jitter.max()),
-            "max_gap_vehicle_ms": 1e3 * gaps.max_gap_s, "overruns": gaps.overruns,
+            "max_gap_vehicle_ms": 1e3 * gaps.max_gap_s if gaps.sent else float("nan"),
+            "overruns": gaps.overruns,
             "load_1min": max(load_1min, os.getloadavg()[0])}
 
 
