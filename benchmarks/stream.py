@@ -4,10 +4,11 @@
 
 Setup: the SITL stub in a subprocess at real time (PX4 flavour), and in this process a
 ``MavlinkLink`` streaming a chain of agile-lattice primitives at ``--rate-hz``, with
-``sys.setswitchinterval(0.001)`` as the daemon sets it. Two implementations, measured in the same
-run, phases interleaved: "thread" is the daemon's stream (``companion.mission.stream_task``: its own
-sender thread with absolute deadlines); "loop" is the stream as it was before, a task on the
-event loop sleeping with ``sleep_vehicle`` (kept here, verbatim, as the reference). Measured per
+``sys.setswitchinterval(0.001)`` as the daemon sets it (``--switch-interval-ms``). Two
+implementations, measured in the same run, phases interleaved: "thread" is the daemon's stream
+(``companion.mission.stream_task``: its own sender thread with absolute deadlines); "loop" is the
+stream as it was before, a task on the event loop sleeping with ``sleep_vehicle`` (kept here,
+verbatim, as the reference). Measured per
 phase, the same way for both: the wall-clock period between consecutive sends (perf_counter taken
 as ``send_setpoint`` returns, by a thin wrapper around the link); jitter = |period - 1 / rate|,
 reported as p50 / p99 / max, plus the largest vehicle-time gap the stream itself recorded.
@@ -251,11 +252,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--seconds", type=float, default=6.0, help="length of each phase, s (default: 6)")
     parser.add_argument("--repeat", type=int, default=3, help="runs of every phase (default: 3)")
     parser.add_argument("--rate-hz", type=float, default=50.0, help="setpoint rate (default: 50)")
+    parser.add_argument("--switch-interval-ms", type=float, default=1.0,
+                        help="sys.setswitchinterval, ms: how soon a busy thread hands the GIL over "
+                             "(default: 1, as the daemon sets it)")
     parser.add_argument("--json", type=Path, help="also write the results here")
     args = parser.parse_args(argv)
-    if args.repeat < 1 or not args.seconds > 0 or not args.rate_hz > 0:
-        parser.error("--repeat must be >= 1, --seconds and --rate-hz > 0")
-    sys.setswitchinterval(0.001)  # as the daemon does
+    if args.repeat < 1 or not args.seconds > 0 or not args.rate_hz > 0 or not args.switch_interval_ms > 0:
+        parser.error("--repeat must be >= 1; --seconds, --rate-hz and --switch-interval-ms > 0")
+    sys.setswitchinterval(args.switch_interval_ms * 1e-3)
     port = _free_udp_port()
     sitl = subprocess.Popen([sys.executable, "-m", "sitl_stub", "--mavlink", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
@@ -267,8 +271,9 @@ def main(argv: list[str] | None = None) -> int:
     _print(runs, args.rate_hz)
     if args.json is not None:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"rate_hz": args.rate_hz, "phases": _medians(runs), "runs": runs},
-                                        indent=2))
+        out = {"rate_hz": args.rate_hz, "switch_interval_ms": args.switch_interval_ms,
+               "phases": _medians(runs), "runs": runs}
+        args.json.write_text(json.dumps(out, indent=2))
     return 0
 
 
