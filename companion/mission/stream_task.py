@@ -14,7 +14,8 @@ burst: the schedule restarts from now and the overrun is counted in :class:`GapS
 The event loop side, :func:`stream_setpoints`, only starts and stops the thread: segments
 reach the thread through the streamer (``push`` / ``clear`` under its lock) and what was sent
 comes back as :class:`SentSetpoint` records, handed over through a deque and applied on the loop
-in order (``GapStats`` and the ``on_sent`` callback run there, as before). Cancelling the task
+in order (the streamer's geofence clamp count, ``GapStats`` and the ``on_sent`` callback are
+updated there, as before: on_sent sees the count of its own setpoint). Cancelling the task
 stops the thread and joins it before the task ends -- always, also on an error or a second
 cancellation -- so once ``await``-ing the cancelled task returns no setpoint is sent any more.
 Used by the flight and by ``benchmarks/stream.py`` (the same code is measured as flown).
@@ -159,7 +160,7 @@ class SetpointSender:
                     if self._wait(pause):
                         return
                     continue
-                sp = streamer.setpoint_at(now)
+                sp = streamer.setpoint_at(now, count_clamp=False)  # counted on the loop, in order
                 link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
                 self._sent.append(SentSetpoint(now, sp, schedule.sent(now)))
                 self._notify()
@@ -185,6 +186,8 @@ async def stream_setpoints(link: StreamLink, streamer: SetpointStreamer, gaps: G
 
     def apply() -> None:
         for rec in sender.take_sent():
+            if rec.setpoint.clamped:
+                streamer.count_clamp(rec.t_s, rec.setpoint.pos_ned_m)
             gaps.sent_at(rec.t_s)
             if rec.overrun:
                 gaps.overruns += 1

@@ -152,12 +152,20 @@ class SetpointStreamer:
             return len(self._queue)
 
     # ------------------------------------------------------------------ output
-    def setpoint_at(self, t_s: float) -> Setpoint:
-        """The setpoint at vehicle time t_s (non-decreasing across calls)."""
-        with self._lock:
-            return self._setpoint_at(t_s)
+    def setpoint_at(self, t_s: float, count_clamp: bool = True) -> Setpoint:
+        """The setpoint at vehicle time t_s (non-decreasing across calls).
 
-    def _setpoint_at(self, t_s: float) -> Setpoint:
+        count_clamp=False leaves ``clamps`` / ``last_clamp`` to the caller (``count_clamp``): the
+        stream's thread does so, so that they change on the loop, as each send is handed back."""
+        with self._lock:
+            return self._setpoint_at(t_s, count_clamp)
+
+    def count_clamp(self, t_s: float, pos_ned_m: FloatArray) -> None:
+        """Count one geofence clamp of the setpoint at t_s (see ``setpoint_at``)."""
+        self.clamps += 1
+        self.last_clamp = (t_s, pos_ned_m.copy())
+
+    def _setpoint_at(self, t_s: float, count_clamp: bool) -> Setpoint:
         while len(self._queue) > 1 and t_s >= self._queue[1].start_s:
             self._queue.popleft()
         if self._queue and t_s >= self._queue[0].start_s:
@@ -173,9 +181,8 @@ class SetpointStreamer:
         if starved:
             vel, acc = np.zeros(3), np.zeros(3)
         pos, vel, acc, clamped = self._clamp(pos, vel, acc)
-        if clamped:
-            self.clamps += 1
-            self.last_clamp = (t_s, pos.copy())
+        if clamped and count_clamp:
+            self.count_clamp(t_s, pos)
         return Setpoint(pos, vel, acc, self._yaw_for(vel), clamped, -1 if starved else item.number)
 
     def _account_starved(self, t_s: float, starved: bool) -> None:

@@ -217,3 +217,33 @@ def test_stream_task_raises_an_on_sent_error_and_joins() -> None:
         assert _stream_threads() == []
 
     asyncio.run(main())
+
+
+def test_on_sent_sees_the_clamp_count_of_its_own_setpoint() -> None:
+    streamer = SetpointStreamer(Geofence((-1.0, -1.0), (1.0, 1.0)))
+    streamer.push(HoldSegment((5.0, 0.0), -10.0), start_s=time.monotonic())  # outside: every setpoint clamped
+    counts: list[int] = []
+
+    def on_sent(_t: float, sp: Any) -> None:
+        assert sp.clamped and streamer.last_clamp is not None and streamer.last_clamp[1][0] == 1.0
+        counts.append(streamer.clamps)
+
+    async def main() -> None:
+        task = asyncio.ensure_future(stream_setpoints(MonotonicLink(), streamer, GapStats(), 50.0, on_sent))
+        while len(counts) < 5:
+            await asyncio.sleep(0.01)
+        task.cancel()
+        with pytest.raises(asyncio.CancelledError):
+            await task
+
+    asyncio.run(main())
+    assert counts == list(range(1, len(counts) + 1)) and streamer.clamps == len(counts)
+
+
+def test_setpoint_at_can_leave_the_clamp_count_to_the_caller() -> None:
+    s = SetpointStreamer(Geofence((-1.0, -1.0), (1.0, 1.0)))
+    s.push(HoldSegment((5.0, 0.0), -10.0), start_s=0.0)
+    sp = s.setpoint_at(0.1, count_clamp=False)
+    assert sp.clamped and s.clamps == 0 and s.last_clamp is None
+    s.count_clamp(0.1, sp.pos_ned_m)
+    assert s.clamps == 1 and s.last_clamp is not None and s.last_clamp[0] == 0.1
