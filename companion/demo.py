@@ -214,7 +214,7 @@ def run(args: argparse.Namespace) -> int:
     mav_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     mission_path, mission = _write_mission(args, zenoh_port)
     world = _write_world(out, mission, args.seed)
-    assets, planner = load(mission_path)
+    assets, planner = load(mission_path, for_flight=True)
     print(
         f"demo: world seed {args.seed} ({world.n_targets} targets) on a {assets.grid.size_m[0]:.0f} m x "
         f"{assets.grid.size_m[1]:.0f} m area; SITL at {args.speedup:g}x; planner "

@@ -54,15 +54,24 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.set_defaults(_command="run")
 
 
-def load(path: Path) -> tuple[Any, Any]:
-    """(assets, planner) of a mission file, fully checked; UsageError naming the key and path."""
-    from companion.mission.assets import feasibility_problems, load_assets, make_planner
+def load(path: Path, for_flight: bool = False) -> tuple[Any, Any]:
+    """(assets, planner) of a mission file, fully checked; UsageError naming the key and path.
+
+    ``for_flight``: the planner of a mission with ``planner.isolate`` is not made here (None): it
+    is checked without being loaded (a learned policy without importing torch) and the planner
+    process loads it, so the daemon's process never holds a policy it does not fly.
+    """
+    from companion.mission.assets import check_planner, feasibility_problems, load_assets, make_planner
     from companion.mission.config import load_mission
 
     try:
         config = load_mission(path)
         assets = load_assets(config)
-        planner = make_planner(config, assets)
+        if for_flight and config.planner.isolate:
+            check_planner(assets)
+            planner = None
+        else:
+            planner = make_planner(config, assets)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     problems = feasibility_problems(assets)
@@ -129,7 +138,7 @@ def run(args: argparse.Namespace) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",
     )
-    assets, planner = load(args.config)
+    assets, planner = load(args.config, for_flight=True)
     log_dir = args.log_dir or assets.config.log_dir
     if args.resume and not (Path(log_dir) / "checkpoint.npz").is_file():
         raise UsageError(f"--resume: no checkpoint in {log_dir}")

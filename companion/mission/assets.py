@@ -110,6 +110,18 @@ def load_assets(config: MissionConfig) -> MissionAssets:
     return MissionAssets(config, grid, lattice, table, sensor, prior, obstacles, seed)
 
 
+def _planner_params(config: MissionConfig) -> dict[str, Any]:
+    """The planner's params, a relative ``policy`` path resolved against the mission file's folder
+    (like every other path in it) when it exists there."""
+    params = dict(config.planner.params)
+    policy = params.get("policy")
+    if isinstance(policy, str) and config.source is not None and not Path(policy).is_absolute():
+        candidate = config.source.parent / policy
+        if candidate.exists():
+            params["policy"] = str(candidate)
+    return params
+
+
 def make_planner(config: MissionConfig, assets: MissionAssets | None = None) -> Any:
     """The configured planner (``companion.planners.registry``), reset with the mission's seed.
 
@@ -120,14 +132,8 @@ def make_planner(config: MissionConfig, assets: MissionAssets | None = None) -> 
     """
     from companion.planners.registry import make_planner as registry_make
 
-    params = dict(config.planner.params)
-    policy = params.get("policy")
-    if isinstance(policy, str) and config.source is not None and not Path(policy).is_absolute():
-        candidate = config.source.parent / policy
-        if candidate.exists():
-            params["policy"] = str(candidate)
     try:
-        planner = registry_make(config.planner.name, params)
+        planner = registry_make(config.planner.name, _planner_params(config))
         check = getattr(planner, "check_compatible", None)
         if assets is not None and check is not None:
             check(assets.lattice, assets.grid)
@@ -135,6 +141,20 @@ def make_planner(config: MissionConfig, assets: MissionAssets | None = None) -> 
         raise _fail(config, "planner", str(exc).strip("'\"")) from None
     planner.reset(config.search.seed)
     return planner
+
+
+def check_planner(assets: MissionAssets) -> None:
+    """Check the configured planner without loading it here, for a mission whose planner runs in its
+    own process (``planner.isolate``): a learned policy is checked without torch (its folder, manifest,
+    file hashes and fit to the lattice and map; ``companion.planners.registry.preflight``) and loaded
+    only in the planner process. MissionConfigError naming the key."""
+    from companion.planners.registry import preflight
+
+    config = assets.config
+    try:
+        preflight(config.planner.name, _planner_params(config), assets.lattice, assets.grid)
+    except (KeyError, ValueError, TypeError) as exc:
+        raise _fail(config, "planner", str(exc).strip("'\"")) from None
 
 
 def start_node_ne_m(assets: MissionAssets, from_ne_m: npt.ArrayLike) -> FloatArray:

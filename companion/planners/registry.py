@@ -4,6 +4,10 @@ Built-in names are ``PLANNER_NAMES`` (the paper's five baselines, then the lawnm
 references). A planner that lives elsewhere (the learned policy, a team's own heuristic) plugs
 into the benchmark by naming its factory as ``package.module:callable``; the callable takes the
 parameter mapping (or None) and returns a ``Planner``.
+
+The learned planners need torch (the ``learned`` extra); nothing here imports it until one is
+made, and making one without torch installed is a ValueError naming the extra. ``preflight``
+checks a planner that another process will make (``planner.isolate``) without making it.
 """
 
 from __future__ import annotations
@@ -12,8 +16,12 @@ import importlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
+from companion.frames import GridSpec
 from companion.planners.base import Planner
 from companion.planners.config import PARAM_TYPES, PlannersConfig
+from companion.planners.policy_files import preflight as policy_preflight
+from companion.planners.policy_files import require_torch
+from primitives.lattice import Lattice
 
 PLANNER_NAMES: tuple[str, ...] = ("greedy", "dp", "cmaes", "coverage", "prioritised_coverage", "lawnmower",
                                   "random")
@@ -29,6 +37,8 @@ DISPLAY_NAMES: dict[str, str] = {
 LEARNED_PLANNERS: dict[str, str] = {"ours-nolstm": "companion.planners.learned:ours_nolstm",
                                     "ours-lstm": "companion.planners.learned:ours_lstm",
                                     "learned": "companion.planners.learned:learned_planner"}
+_DEFAULT_POLICY: dict[str, str | None] = {"ours-nolstm": "ours-nolstm", "ours-lstm": "ours-lstm",
+                                          "learned": None}
 
 
 def _build(name: str, params: Any) -> Planner:
@@ -51,9 +61,9 @@ def is_plugin(name: str) -> bool:
 
 
 def check_planner_name(name: str) -> None:
-    """Raise ValueError naming the known planners if ``name`` is neither built in nor a plug-in."""
-    name = LEARNED_PLANNERS.get(name, name)
-    if name in PLANNER_NAMES:
+    """Raise ValueError naming the known planners if ``name`` is neither built in nor a plug-in
+    (a learned planner's name is known without importing torch)."""
+    if name in PLANNER_NAMES or name in LEARNED_PLANNERS:
         return
     if is_plugin(name):
         _plugin_factory(name)
@@ -87,11 +97,30 @@ def make_planner(name: str, params: Any = None) -> Planner:
     """
     check_planner_name(name)
     if name in LEARNED_PLANNERS:
+        require_torch(f"planner {name!r}")
         name, params = LEARNED_PLANNERS[name], None if isinstance(params, PlannersConfig) else params
     planner = _plugin_factory(name)(params) if is_plugin(name) else _build(name, _params_for(name, params))
     if not isinstance(planner, Planner):
         raise ValueError(f"planner {name!r}: factory returned {type(planner).__name__}, not a Planner")
     return planner
+
+
+def preflight(name: str, params: Any, lattice: Lattice, grid: GridSpec) -> None:
+    """Check a planner that another process will make (``planner.isolate``), as far as that can be
+    done here without torch: a learned planner's params, policy folder, manifest, file hashes and
+    fit to the lattice and map (``policy_files.preflight``), torch being installed; any other
+    planner is made and checked against the mission as ``make_planner`` would, then dropped.
+    ValueError naming the problem."""
+    check_planner_name(name)
+    if name in LEARNED_PLANNERS:
+        require_torch(f"planner {name!r}")
+        policy_preflight(None if isinstance(params, PlannersConfig) else params, _DEFAULT_POLICY[name],
+                         lattice, grid)
+        return
+    planner = make_planner(name, params)
+    check = getattr(planner, "check_compatible", None)
+    if check is not None:
+        check(lattice, grid)
 
 
 def _params_for(name: str, params: Any) -> Any:
