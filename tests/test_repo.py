@@ -24,6 +24,10 @@ def test_readme_opens_with_two_setup_commands() -> None:
         assert "\n" not in cmd
     assert "pytest" in tests
     assert "companion" in main_job
+    # the main job's demo flies the shipped learned planner: its install needs the torch extra;
+    # the test command needs every test's tools (tests/test_install.py checks what each extra holds)
+    assert "'.[learned]'" in main_job
+    assert "'.[dev]'" in tests
 
 
 def test_ci_runs_the_readme_test_command_and_fails_on_no_tests() -> None:

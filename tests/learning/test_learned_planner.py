@@ -123,12 +123,12 @@ def test_registry_names_for_the_benchmark_and_the_daemon(gru_policy: Path, tmp_p
     """``learned`` takes a folder (a mission's ``planner: {name: learned, params: {policy: DIR}}``);
     ``ours-lstm`` / ``ours-nolstm`` are the shipped folders (the benchmark rows), which ignore the
     baselines' PlannersConfig the benchmark hands every registry name."""
-    import companion.planners.learned as learned
+    import companion.planners.policy_files as policy_files  # resolve_policy_path reads it there
 
     check_planner_name("ours-lstm")
     assert display_name("ours-lstm") == "Ours-LSTM" and display_name("ours-nolstm") == "Ours-noLSTM"
     assert isinstance(make_planner("learned", {"policy": str(gru_policy)}), LearnedPlanner)
-    monkeypatch.setattr(learned, "SHIPPED_POLICIES", tmp_path)
+    monkeypatch.setattr(policy_files, "SHIPPED_POLICIES", tmp_path)
     with pytest.raises(PolicyError, match="no shipped policy of that name"):
         make_planner("ours-lstm", PlannersConfig())
     shutil.copytree(gru_policy, tmp_path / "ours-lstm")
