@@ -75,6 +75,7 @@ def test_flight_path_with_a_baseline_imports_no_training_code(tmp_path: Path) ->
         assert main(["validate", {str(greedy)!r}]) == 0
         assets, planner = companion.run_cli.load(Path({str(greedy)!r}), for_flight=True)
         assert planner is not None and planner.name == "greedy", planner
+        assert "cma" not in sys.modules  # only the cmaes planner pays for cma's import (seconds)
     """, report=True)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(proc.stdout.splitlines()[-1]) == []

@@ -42,15 +42,22 @@ _DEFAULT_POLICY: dict[str, str | None] = {"ours-nolstm": "ours-nolstm", "ours-ls
 
 
 def _build(name: str, params: Any) -> Planner:
-    from companion.planners.cmaes import CMAESPlanner
+    """A built-in planner, importing only its own module (cmaes pulls in cma, and with it
+    scipy.stats and matplotlib: seconds of start-up every other planner need not pay)."""
+    if name == "cmaes":
+        from companion.planners.cmaes import CMAESPlanner
+
+        return CMAESPlanner(params)
+    if name in ("lawnmower", "random"):
+        from companion.planners.lawnmower import LawnmowerPlanner, RandomPlanner
+
+        return LawnmowerPlanner(params) if name == "lawnmower" else RandomPlanner(params)
     from companion.planners.horizon import coverage_planner, dp_planner, greedy_planner
-    from companion.planners.lawnmower import LawnmowerPlanner, RandomPlanner
 
     factories: dict[str, Callable[[Any], Planner]] = {
-        "greedy": greedy_planner, "dp": dp_planner, "cmaes": CMAESPlanner,
+        "greedy": greedy_planner, "dp": dp_planner,
         "coverage": lambda p: coverage_planner(p, prioritised=False),
         "prioritised_coverage": lambda p: coverage_planner(p, prioritised=True),
-        "lawnmower": LawnmowerPlanner, "random": RandomPlanner,
     }
     return factories[name](params)
 
