@@ -8,6 +8,7 @@ runs in a fresh process started in a scratch folder (so the install's own code i
 the checkout's):
 
 * ``import``: ``import companion.run_cli`` (what ``companion run`` imports before it parses flags);
+* ``import_daemon``: that and ``companion.mission.daemon`` (what ``companion run`` imports to fly);
 * ``help``: ``companion run --help``;
 * ``validate``: ``companion validate`` of the shipped mission with the ``greedy`` baseline;
 * ``daemon_load``: what the daemon's process loads before it connects for the shipped mission
@@ -32,6 +33,7 @@ _GREEDY = (_MISSION + "; import re, sys; t = p.read_text(); "
            "open(sys.argv[1], 'w').write(re.sub(r'(?m)^  name: .*$', '  name: greedy', t, count=1))")
 _CASES: dict[str, str] = {
     "import": "import sys, companion.run_cli",
+    "import_daemon": "import sys, companion.run_cli, companion.mission.daemon",
     "help": ("import sys; from companion.cli import main\ntry:\n    main(['run', '--help'])\n"
              "except SystemExit:\n    pass"),
     "validate": "import sys; from companion.cli import main; assert main(['validate', 'greedy.yaml']) == 0",
