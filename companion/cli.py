@@ -31,6 +31,23 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
 }
 
 
+# a package that only an extra installs -> that extra (pyproject.toml; README "Which install"), and
+# the subcommands that need a whole extra (export imports policies.env, so gymnasium, as train does)
+EXTRA_OF: dict[str, str] = {"torch": "learned", "gymnasium": "train", "tensorboard": "train", "ray": "ray",
+                            "mavsdk": "dev"}
+SUBCOMMAND_EXTRA: dict[str, str] = {"train": "train", "export": "train"}
+
+
+def missing_extra(exc: ModuleNotFoundError, subcommand: str | None = None) -> str | None:
+    """The one-line error for a missing package that an extra installs, naming the subcommand's extra
+    where it has one (None: not such a package)."""
+    root = (exc.name or "").partition(".")[0]
+    if root not in EXTRA_OF:
+        return None
+    extra = SUBCOMMAND_EXTRA.get(subcommand or "", EXTRA_OF[root])
+    return f"needs {root}, which is not installed: pip install '.[{extra}]' (after pip install torch==2.13.0)"
+
+
 class UsageError(Exception):
     """Bad input from the user: printed as 'companion: error: ...' with exit code 2."""
 
@@ -60,12 +77,18 @@ def main(argv: Sequence[str] | None = None) -> int:
         top.parse_args(argv[:1])  # argparse prints the choices and exits 2
         return 2
     module_name, help_ = SUBCOMMANDS[name]
-    module = importlib.import_module(module_name)
-    parser = argparse.ArgumentParser(prog=f"companion {name}", description=help_)
-    module.build_parser(parser)
-    args = parser.parse_args(argv[1:])
     try:
+        module = importlib.import_module(module_name)
+        parser = argparse.ArgumentParser(prog=f"companion {name}", description=help_)
+        module.build_parser(parser)
+        args = parser.parse_args(argv[1:])
         return int(module.run(args))
+    except ModuleNotFoundError as exc:
+        hint = missing_extra(exc, name)
+        if hint is None:
+            raise
+        print(f"companion {name}: error: {hint}", file=sys.stderr)
+        return 2
     except UsageError as exc:
         print(f"companion {name}: error: {exc}", file=sys.stderr)
         return 2

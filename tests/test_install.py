@@ -27,12 +27,14 @@ TRAINING_MODULES = ("torch", "gymnasium", "tensorboard", "mavsdk", "ray")
 SHIPPED_MISSION = ROOT / "companion" / "configs" / "mission.yaml"
 
 
-def _python(code: str, *, block_torch: bool = False, report: bool = False,
+def _python(code: str, *, block_torch: bool = False, block: str | None = None, report: bool = False,
             timeout_s: float = 120.0) -> subprocess.CompletedProcess[str]:
     """Run code in a fresh interpreter from the repository root. block_torch: as if torch were not
     installed (a first meta-path finder refuses it: ``import torch`` and ``find_spec`` fail);
-    report: print the training modules it imported, as JSON, last."""
-    prelude = "import sys\n" + (_BLOCK_TORCH if block_torch else "")
+    block: the same for another package; report: print the training modules it imported, as JSON,
+    last."""
+    blocked = "torch" if block_torch else block
+    prelude = "import sys\n" + (_BLOCK.replace("BLOCKED", blocked) if blocked else "")
     env = {**os.environ, "PYTHONPATH": str(ROOT)}
     source = prelude + textwrap.dedent(code) + (_LOADED if report else "")
     return subprocess.run([sys.executable, "-c", source], cwd=ROOT, env=env, capture_output=True, text=True,
@@ -50,14 +52,14 @@ def _mission(tmp_path: Path, name: str, planner: dict[str, Any], **overrides: An
     return path
 
 
-_BLOCK_TORCH = """
-class _NoTorch:
+_BLOCK = """
+class _Refuse:
     @staticmethod
     def find_spec(name, path=None, target=None):
-        if name == "torch" or name.startswith("torch."):
+        if name == "BLOCKED" or name.startswith("BLOCKED."):
             raise ModuleNotFoundError(f"No module named {name!r}", name=name)
         return None
-sys.meta_path.insert(0, _NoTorch)
+sys.meta_path.insert(0, _Refuse)
 """
 _LOADED = f"""
 import json
@@ -138,6 +140,21 @@ def test_a_learned_planner_without_torch_is_one_line_naming_the_extra(tmp_path: 
     err = proc.stderr.strip()
     assert len(err.splitlines()) == 1, err
     assert "needs torch" in err and "pip install '.[learned]'" in err and "ours-lstm" in err
+
+
+@pytest.mark.parametrize(("argv", "blocked", "extra"), [
+    (["train", "train_ff"], "gymnasium", "train"),
+    (["export", "no-such.pt", "-o", "no-such-dir"], "torch", "train"),
+])
+def test_training_without_its_extra_is_one_line_naming_it(argv: list[str], blocked: str, extra: str) -> None:
+    proc = _python(f"""
+        from companion.cli import main
+        sys.exit(main({argv!r}))
+    """, block=blocked)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    err = proc.stderr.strip()
+    assert len(err.splitlines()) == 1, err
+    assert f"needs {blocked}" in err and f"pip install '.[{extra}]'" in err, err
 
 
 def test_a_baseline_flies_without_torch(tmp_path: Path) -> None:
