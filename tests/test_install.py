@@ -104,6 +104,11 @@ def test_isolated_preflight_refuses_a_bad_policy_without_torch(tmp_path: Path) -
     data[len(data) // 2] ^= 0xFF
     module.write_bytes(bytes(data))
     corrupt = _mission(tmp_path, "corrupt", {"name": "learned", "params": {"policy": str(policy)}})
+    hostile = tmp_path / "hostile"
+    shutil.copytree(ROOT / "policies" / "ours-lstm", hostile)
+    manifest = json.loads((hostile / "manifest.json").read_text())
+    (hostile / "manifest.json").write_text(json.dumps({**manifest, "files": ["policy.pt"]}))
+    hostile_files = _mission(tmp_path, "hostile", {"name": "learned", "params": {"policy": str(hostile)}})
     # the agile lattice on 1 m cells: 10 cells per tile where the policy was trained on 3
     wrong_cells = _mission(tmp_path, "cells", {"name": "ours-lstm", "params": {}},
                            area={"origin_ne_m": [-10.0, -10.0], "size_cells": [40, 40], "cell_m": 1.0})
@@ -112,7 +117,7 @@ def test_isolated_preflight_refuses_a_bad_policy_without_torch(tmp_path: Path) -
         from pathlib import Path
         from companion.cli import UsageError
         from companion.run_cli import load
-        for path in ({str(corrupt)!r}, {str(wrong_cells)!r}):
+        for path in ({str(corrupt)!r}, {str(wrong_cells)!r}, {str(hostile_files)!r}):
             try:
                 load(Path(path), for_flight=True)
             except UsageError as exc:
@@ -124,6 +129,7 @@ def test_isolated_preflight_refuses_a_bad_policy_without_torch(tmp_path: Path) -
     lines = proc.stdout.splitlines()
     assert "SHA-256 differs" in lines[0] and "planner" in lines[0], lines[0]
     assert "cells per tile" in lines[1], lines[1]
+    assert "SHA-256 differs" in lines[2] and "hostile" in lines[2], lines[2]
     assert json.loads(lines[-1]) == []
 
 

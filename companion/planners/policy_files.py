@@ -33,7 +33,7 @@ VERTEX_STATE_TOL = 1e-3  # of the tile width: the paper / agile twins differ by 
 DURATION_TOL_S = 1e-3  # the twins' edge durations differ by ~5e-5 s
 CELLS_PER_TILE_RTOL = 1e-6
 MANIFEST_KEYS = ("format", "version", "variant", "state_size", "n_actions", "n_vertices",
-                  "observation_layout", "lattice", "cell_m", "torch_version", "files", "golden")
+                 "observation_layout", "lattice", "cell_m", "torch_version", "files", "golden")
 
 LEARNED_EXTRA_HINT = "pip install '.[learned]'"  # the extra that brings torch
 
@@ -161,7 +161,8 @@ def check_layout(manifest: PolicyManifest) -> None:
 
 def check_file(manifest: PolicyManifest, name: str) -> Path:
     path = manifest.path.parent / name
-    want = manifest.data["files"].get(name)
+    files = manifest.data["files"]
+    want = files.get(name) if isinstance(files, dict) else None  # a hostile manifest: not a mapping
     if not path.is_file():
         raise PolicyError(f"{path}: missing (the manifest lists it)")
     if want != sha256_file(path):
@@ -245,7 +246,7 @@ def preflight(params: typing.Mapping[str, Any] | None, default_policy: str | Non
               grid: GridSpec) -> PolicyManifest:
     """Every check of a learned planner that needs no torch, for a process that will not load it:
     torch is installed (TorchMissingError naming the extra), the params, the folder, its manifest,
-    the SHA-256 of every file it lists and the fit to the lattice and map (PolicyError). What is
+    the SHA-256 of its module and golden files and the fit to the lattice and map (PolicyError). What is
     left for the process that loads it: that torch loads the module and it reproduces its golden
     output."""
     parsed = parse_learned_params(params, default_policy)
