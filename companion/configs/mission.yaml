@@ -67,6 +67,13 @@ search:
   max_time_s: 0.0                # 0 = no limit (vehicle s of search)
   found_threshold: 0.95          # belief at which a cell counts as a found target
   seed: 0                        # the planner's seed
+geofence:                        # the autopilot's own fence, uploaded before takeoff (mission protocol)
+  enabled: true                  # inclusion: the area grown by margin_m, and home; exclusions: no-fly cells
+  margin_m: 15.0                 # m beyond the area (more than stream.geofence_margin_m)
+  action: hold                   # on a breach: hold, return, land or warn (PX4 GF_ACTION, ArduPilot FENCE_ACTION)
+mavlink:
+  system_id: 245                 # the companion's own MAVLink ids, 1..255 (a ground station is usually 255)
+  component_id: 191              # MAV_COMP_ID_ONBOARD_COMPUTER
 timeouts:
   discovery_s: 30.0              # wait for the vehicle's first heartbeat (wall s)
   heartbeat_s: 3.0               # heartbeat silence that counts as link loss (wall s)

@@ -15,6 +15,8 @@ A mission file is YAML (``companion/configs/mission.yaml`` is the documented def
     detections: {max_age_s: 5, ...}
     search: {max_decisions: 0, ...}
     timeouts: {...}
+    geofence: {enabled: true, margin_m: 15, action: hold}   # the autopilot's fence, uploaded before takeoff
+    mavlink: {system_id: 245, component_id: 191}            # the companion's own MAVLink ids
     log_dir: runs/mission
     checkpoint_interval_s: 10
 
@@ -44,6 +46,8 @@ from companion.mission.config_sections import (
     AreaConfig,
     DetectionsConfig,
     EnergyConfig,
+    GeofenceConfig,
+    MavlinkIdsConfig,
     PlannerConfig,
     PowerConfig,
     PriorConfig,
@@ -60,8 +64,9 @@ if typing.TYPE_CHECKING:
     from companion.zenoh_session import ZenohSecurity
 
 __all__ = [
-    "SHIPPED_LATTICES", "YAW_MODES", "AreaConfig", "DetectionsConfig", "EnergyConfig", "MissionConfig",
-    "MissionConfigError", "PlannerConfig", "PowerConfig", "PriorConfig", "SearchLimits", "StreamConfig",
+    "SHIPPED_LATTICES", "YAW_MODES", "AreaConfig", "DetectionsConfig", "EnergyConfig", "GeofenceConfig",
+    "MavlinkIdsConfig", "MissionConfig", "MissionConfigError", "PlannerConfig", "PowerConfig", "PriorConfig",
+    "SearchLimits", "StreamConfig",
     "Timeouts", "ZenohConfig", "ZenohTlsConfig", "load_mission", "mission_from_mapping",
 ]
 
@@ -90,6 +95,8 @@ class MissionConfig:
     detections: DetectionsConfig = field(default_factory=DetectionsConfig)
     search: SearchLimits = field(default_factory=SearchLimits)
     timeouts: Timeouts = field(default_factory=Timeouts)
+    geofence: GeofenceConfig = field(default_factory=GeofenceConfig)
+    mavlink: MavlinkIdsConfig = field(default_factory=MavlinkIdsConfig)
     log_dir: Path = Path("runs/mission")
     checkpoint_interval_s: float = 10.0
     source: Path | None = None
@@ -99,6 +106,12 @@ class MissionConfig:
 
         detections_key(self.vehicle_id)
         _positive(self, "altitude_m", "checkpoint_interval_s")
+        if self.geofence.enabled and self.geofence.margin_m <= self.stream.geofence_margin_m:
+            raise ValueError(
+                f"geofence.margin_m {self.geofence.margin_m:g} must be more than stream.geofence_margin_m "
+                f"{self.stream.geofence_margin_m:g}: the autopilot's fence must hold the daemon's clamped "
+                "setpoints"
+            )
         sensor = self.sensor_config()
         if not sensor.min_altitude_m <= self.altitude_m <= sensor.max_altitude_m:
             raise ValueError(

@@ -293,6 +293,50 @@ class SearchLimits:
 
 
 @dataclass(frozen=True)
+class GeofenceConfig:
+    """The autopilot's own geofence, uploaded before takeoff (``companion.mission.fence_plan``).
+
+    Attributes:
+        enabled: upload the search area (grown by margin_m, and home) as an inclusion fence and the
+            no-fly cells as exclusion fences, and enable the fence, so the autopilot keeps the vehicle
+            inside even if the companion computer dies. A refused upload fails the preflight.
+        margin_m: how far beyond the area (and around home) the autopilot lets the vehicle go, m; more
+            than stream.geofence_margin_m, so that the daemon's own clamped setpoints stay inside.
+        action: what a breach does: hold, return, land or warn (PX4 GF_ACTION, ArduPilot FENCE_ACTION).
+    """
+
+    enabled: bool = True
+    margin_m: float = 15.0
+    action: str = "hold"
+
+    def __post_init__(self) -> None:
+        from companion.mission.fence_plan import FENCE_ACTIONS
+
+        _positive(self, "margin_m")
+        if self.action not in FENCE_ACTIONS:
+            raise ValueError(f"action {self.action!r} is not one of {', '.join(FENCE_ACTIONS)}")
+
+
+@dataclass(frozen=True)
+class MavlinkIdsConfig:
+    """The companion's own MAVLink ids.
+
+    Attributes:
+        system_id: our system id, 1..255 (245 by default; a ground station is usually 255).
+        component_id: our component id, 1..255 (191: MAV_COMP_ID_ONBOARD_COMPUTER).
+    """
+
+    system_id: int = 245
+    component_id: int = 191
+
+    def __post_init__(self) -> None:
+        for name in ("system_id", "component_id"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
+                raise ValueError(f"{name} must be an integer in 1..255, got {v!r}")
+
+
+@dataclass(frozen=True)
 class Timeouts:
     """Timeouts: vehicle discovery and heartbeat in wall s, flight phases in vehicle s.
 

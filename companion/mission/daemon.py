@@ -34,6 +34,7 @@ import numpy as np
 from companion.mission.checkpoint import check_fits, load_checkpoint
 from companion.mission.daemon_core import DaemonCore
 from companion.mission.link import MavlinkLink
+from companion.mission.link_mission import MissionClient
 from companion.mission.mav_transport import LinkOpenError
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
@@ -158,7 +159,10 @@ class MissionDaemon(DaemonCore):
             heartbeat_timeout_s=c.timeouts.heartbeat_s,
             tlog_path=self.log_dir / "flight.tlog",
             signing_key_path=self.signing_key_path,
+            source_system=c.mavlink.system_id,
+            source_component=c.mavlink.component_id,
         )
+        self.mission_client = MissionClient(self.link, c.mavlink.system_id)  # sees HOME_POSITION from now on
         events = self.link.events()  # subscribed now, before any await: CONNECTED cannot be missed
         self.spawn(self._link_events(events), "link-events")
         await asyncio.get_running_loop().run_in_executor(self.io_executor, _warm_up_io)

@@ -29,6 +29,7 @@ from companion.mission.checkpoint import Checkpoint, save_checkpoint
 from companion.mission.detections_intake import DetectionIntake, write_record
 from companion.mission.energy_monitor import EnergyMonitor, resumed_spend_j
 from companion.mission.link import MavlinkLink
+from companion.mission.link_mission import MissionClient
 from companion.mission.mav_types import LinkEvent, VehicleState
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
@@ -81,6 +82,7 @@ class DaemonCore:
         self._build_cores()
         self.resumed_from: Checkpoint | None = None
         self.link: MavlinkLink | None = None
+        self.mission_client: MissionClient | None = None  # fence upload, parameters (set with the link)
         self.bridge: ZenohBridge | None = None
         self.mlog: MissionLog | None = None
         self.path: list[tuple[float, float, float]] = []

@@ -18,7 +18,10 @@ from typing import Any
 import numpy as np
 
 from companion.mission.assets import start_node_ne_m
+from companion.mission.fence_plan import FencePlanError, fence_action_param, local_origin, plan_fence
 from companion.mission.flight_phases import SearchPhases
+from companion.mission.link_mission import MAV_PARAM_TYPE_INT8, MAV_PARAM_TYPE_INT32, MissionUploadError
+from companion.mission.mav_types import CommandError
 from companion.mission.state_machine import (
     MissionOutcome,
     MissionState,
@@ -33,6 +36,7 @@ from companion.mission.streamer import Setpoint
 from companion.mission.trajectory import HoldSegment
 
 S = MissionState
+MAV_CMD_DO_FENCE_ENABLE = 207
 TELEMETRY_HZ = {
     "LOCAL_POSITION_NED": 20.0,
     "ATTITUDE": 5.0,
@@ -80,6 +84,10 @@ class FlightController(SearchPhases):
                     MissionOutcome.PREFLIGHT_FAILED if problems else MissionOutcome.ABORTED_BY_OPERATOR, why
                 )
                 return
+            problem = await self._upload_geofence()
+            if problem:
+                self.finish(MissionOutcome.PREFLIGHT_FAILED, problem)
+                return
             await self._arm_and_take_off()
             mode = "search"
         await self._airborne_loop(mode)
@@ -93,6 +101,43 @@ class FlightController(SearchPhases):
                 "position, battery and home known",
             )
         return self.link.state
+
+    async def _upload_geofence(self) -> str:
+        """Give the autopilot the search area as its fence (``geofence`` key); '' or the one-line problem."""
+        d = self.d
+        g = self.cfg.geofence
+        client = d.mission_client
+        if not g.enabled or client is None:
+            return ""
+        try:
+            if client.home is None:
+                await self.link.request_message("HOME_POSITION")
+                await self.link.wait_until(lambda s: client.home is not None, 2.0, "HOME_POSITION")
+            assert client.home is not None
+            lat, lon, alt, home_ned = client.home
+            plan = plan_fence(d.assets.grid, g.margin_m, (home_ned[0], home_ned[1]), d.assets.obstacles)
+            origin = local_origin(lat, lon, alt, home_ned)
+            autopilot = self.link.autopilot.value if self.link.autopilot is not None else ""
+            name, value = fence_action_param(autopilot, g.action)
+            px4 = autopilot == "px4"
+            await client.set_param(name, value, bytewise=px4,
+                                   param_type=MAV_PARAM_TYPE_INT32 if px4 else MAV_PARAM_TYPE_INT8)
+            await client.upload_fence(plan.items(*origin))
+            if not px4:
+                await client.set_param("FENCE_ENABLE", 1, bytewise=False, param_type=MAV_PARAM_TYPE_INT8)
+            await self.link.command_long(MAV_CMD_DO_FENCE_ENABLE, 1.0)
+        except (MissionUploadError, FencePlanError, CommandError, TimeoutError) as exc:
+            return f"geofence not set on the autopilot, vehicle not armed: {exc}"
+        d.event(
+            "geofence",
+            uploaded=True,
+            vertices_ne_m=[list(v) for v in plan.inclusion_ne_m],
+            exclusions=len(plan.exclusions_ne_m),
+            margin_m=g.margin_m,
+            action=g.action,
+            param=f"{name}={value}",
+        )
+        return ""
 
     async def _arm_and_take_off(self) -> None:
         d = self.d
