@@ -256,6 +256,10 @@ class MissionDaemon(DaemonCore):
             self.sm.finish(MissionOutcome.FAILED, "the flight ended without an outcome", self.t)
         self.write_checkpoint("final")
         self._write_report()
+        try:
+            self.publish_status(final=True)  # the outcome, before the Zenoh session closes
+        except Exception as exc:  # the report is written; a failing bridge must not lose the shutdown
+            log.warning("final status not published: %s", exc)
         if self.planner_worker is not None:
             starting = self._planner_starting
             if starting is not None and not starting.done():

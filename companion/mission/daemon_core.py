@@ -82,6 +82,8 @@ class DaemonCore:
         self._build_cores()
         self.resumed_from: Checkpoint | None = None
         self.link: MavlinkLink | None = None
+        self.spent_high_j = 0.0  # the status stream's and the report's spend: never decreasing
+        self.last_status: MissionStatus | None = None
         self.mission_client: MissionClient | None = None  # fence upload, parameters (set with the link)
         self.bridge: ZenohBridge | None = None
         self.mlog: MissionLog | None = None
@@ -284,12 +286,28 @@ class DaemonCore:
     def found(self) -> tuple[Any, Any]:
         return self.intake.found_arrays()
 
-    def publish_status(self) -> None:
-        if self.bridge is None or self.link is None:
-            return
+    def energy_figures(self) -> tuple[float, float, float]:
+        """(spent_j, left_j, reserve_margin_j) as the status stream and the report give them: the spend
+        is the high mark of the monitor's figure, so it never decreases (see ``status``)."""
+        self.spent_high_j = max(self.spent_high_j, self.monitor.spent_j)
+        left_j = self.config.energy.budget_j - self.spent_high_j
+        return self.spent_high_j, left_j, left_j - self.config.energy.reserve_j
+
+    def confirmed_targets(self) -> int:
+        """Found cells whose belief is still at or above the found threshold (the report's targets_found)."""
+        cells, _ = self.found()
+        if not cells.size:
+            return 0
+        prob = self.belief.prob
+        return int(np.count_nonzero(prob[cells[:, 0], cells[:, 1]] >= self.belief.found_threshold))
+
+    def status(self, final: bool = False) -> MissionStatus:
+        """The live status now (the last one: final=True, with the outcome and its reason)."""
+        assert self.link is not None
         st = self.link.state
         c = self.intake.counters
-        status = MissionStatus(
+        spent_j, left_j, margin_j = self.energy_figures()
+        return MissionStatus(
             self.config.vehicle_id,
             self.t,
             self.sm.state.value,
@@ -297,18 +315,28 @@ class DaemonCore:
             st.position_ned_m,
             st.battery_remaining_pct,
             self.link.link_status.value,
-            self.monitor.spent_j,
-            self.monitor.left_j,
+            spent_j,
+            left_j,
             self.session.decisions,
-            len(self.intake.found_at_s),
+            self.confirmed_targets(),
             float(100.0 * self.belief.covered_mask.mean()),
             {
                 "fused": c.fused,
                 "gated": c.gated,
                 "rejected": sum(c.rejected.values()),
-                "dropped": self.bridge.dropped,
+                "dropped": self.bridge.dropped if self.bridge is not None else 0,
             },
+            reserve_margin_j=margin_j,
+            found_ever=len(self.intake.found_at_s),
+            final=final,
+            reason=(self.sm.outcome_reason or "") if final else "",
         )
+
+    def publish_status(self, final: bool = False) -> None:
+        if self.bridge is None or self.link is None:
+            return
+        status = self.status(final)
+        self.last_status = status
         self.bridge.publish_status(status.encode())
 
     def _snapshot(self) -> Checkpoint:

@@ -47,6 +47,8 @@ def _energy(d: DaemonCore) -> dict[str, Any]:
     before the landing was priced in); ``reserve_held_at_end``: at the end of the mission."""
     reserve = d.config.energy.reserve_j
     out: dict[str, Any] = dict(d.monitor.summary())
+    out["model_spent_j"] = out["spent_j"]  # the monitor's figure now (it can fall; see status)
+    out["spent_j"], out["left_j"], out["reserve_margin_j"] = d.energy_figures()
     left_home = getattr(d.flight, "left_at_home_j", None) if d.flight is not None else None
     on_ground = getattr(d.flight, "left_on_ground_j", None) if d.flight is not None else None
     out["left_at_home_j"] = left_home

@@ -123,4 +123,4 @@ def test_status_round_trip_and_errors() -> None:
     with pytest.raises(ValueError, match="schema"):
         decode_status(b'{"schema": "other"}')
     with pytest.raises(ValueError, match="fields"):
-        decode_status(b'{"schema": "uav-active-search/mission-status", "version": 1, "vehicle_id": "x"}')
+        decode_status(b'{"schema": "uav-active-search/mission-status", "version": 2, "vehicle_id": "x"}')

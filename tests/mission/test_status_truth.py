@@ -1,0 +1,49 @@
+"""The live status tells the truth: a real daemon flies a mission against the SITL stub while a Zenoh peer
+records every status message; the stream's spend never goes down, and its last message is final, holds
+the outcome and carries the report's figures (confirmed targets, energy, reserve margin, decisions)."""
+
+from __future__ import annotations
+
+import itertools
+import json
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from companion.mission.status import MissionStatus, decode_status
+from companion.zenoh_session import open_session
+from tests.mission.sitl_fixtures import MissionRig
+
+pytestmark = [pytest.mark.integration, pytest.mark.slow]
+
+
+def test_last_status_agrees_with_the_report(tmp_path: Path) -> None:
+    stream: list[MissionStatus] = []
+    with MissionRig(tmp_path) as rig:
+        session = open_session(connect=[f"tcp/127.0.0.1:{rig.zenoh_port}"])
+        try:
+            def on(sample: Any) -> None:
+                stream.append(decode_status(sample.payload.to_bytes()))
+
+            sub = session.declare_subscriber("uav/uav1/mission/status", on)
+            result = rig.run_daemon()
+            sub.undeclare()
+        finally:
+            session.close()
+    assert result.returncode == 0, result.stdout[-3000:]
+    report = json.loads((rig.log_dir / "report.json").read_text())
+    assert len(stream) > 10
+    spent = [s.energy_spent_j for s in stream]
+    assert all(b >= a for a, b in itertools.pairwise(spent)), "energy spent went down in the stream"
+    assert [s.final for s in stream].count(True) == 1 and stream[-1].final
+    last = stream[-1]
+    assert last.outcome == report["outcome"] is not None and last.reason == report["reason"]
+    assert last.decisions == report["decisions"]
+    assert last.targets_found == report["search"]["targets_found"]
+    assert last.found_ever == report["search"]["found_ever"] >= last.targets_found
+    energy = report["energy"]
+    assert last.energy_spent_j == energy["spent_j"] and last.energy_left_j == energy["left_j"]
+    assert last.reserve_margin_j == energy["reserve_margin_j"] == energy["left_j"] - energy["reserve_j"]
+    assert last.detections["fused"] == report["detections"]["fused"]
+    assert all(s.targets_found <= s.found_ever for s in stream)
