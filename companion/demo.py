@@ -71,6 +71,15 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
         action="store_true",
         help="plaintext Zenoh (no TLS, no ACL): anyone on the network can publish detections",
     )
+    from companion.run_cli import add_progress_flags
+
+    add_progress_flags(parser)
+
+
+def watch_command(args: argparse.Namespace, vehicle_id: str, zenoh_port: int) -> str:
+    """The exact ``companion watch`` command line that follows this demo's vehicle live."""
+    tls = "" if args.insecure else f" --tls {(args.out / 'keys').resolve()}"
+    return (f"companion watch --vehicle-id {vehicle_id} --connect {_zenoh_endpoint(args, zenoh_port)}{tls}")
 
 
 def _realtime_allowed() -> bool:
@@ -207,7 +216,9 @@ def _ground_truth_lines(report: dict[str, Any], world: Any) -> list[str]:
 
 
 def run(args: argparse.Namespace) -> int:
-    from companion.run_cli import fly, load, summary_lines
+    from companion.run_cli import fly, load, progress_printer, summary_lines
+
+    progress = progress_printer(args)
 
     out: Path = args.out
     out.mkdir(parents=True, exist_ok=True)
@@ -221,11 +232,14 @@ def run(args: argparse.Namespace) -> int:
         f"{assets.config.planner.name}; budget {assets.config.energy.budget_j:.0f} J; Zenoh "
         + ("PLAINTEXT (--insecure)" if args.insecure else f"mutual TLS + ACL (keys in {out / 'keys'})")
     )
+    print(f"watch it live from another terminal: {watch_command(args, assets.config.vehicle_id, zenoh_port)}",
+          flush=True)
     key = None if args.unsigned else _write_signing_key(out)
     sitl = _start_sitl(args, mav_port, zenoh_port, out / "sitl.log", key)
     t0 = time.monotonic()
     try:
-        report = fly(assets, planner, f"udpin:127.0.0.1:{mav_port}", assets.config.log_dir, signing_key=key)
+        report = fly(assets, planner, f"udpin:127.0.0.1:{mav_port}", assets.config.log_dir, signing_key=key,
+                     progress=progress, progress_interval_s=args.progress_s)
     finally:
         _stop(sitl)
     for line in summary_lines(report) + _ground_truth_lines(report, world):

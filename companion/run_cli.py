@@ -1,12 +1,14 @@
 """``companion run`` (fly a mission) and ``companion validate`` (check one without flying).
 
-    companion run --connection udpin:0.0.0.0:14540 --config mission.yaml [--log-dir DIR] [--resume]
+    companion run --connection udpin:0.0.0.0:14540 --config mission.yaml [--log-dir DIR] [--resume] [-q]
     companion validate mission.yaml
 
 ``run`` loads and cross-checks the mission (the same checks as ``validate``), connects to the
 autopilot at the pymavlink-style URL (``udpin:HOST:PORT``, ``udpout:HOST:PORT``, ``tcp:HOST:PORT``,
 ``/dev/ttyUSB0,921600``), flies it and prints a summary; everything it writes is in the log
 folder (mission.jsonl, flight.tlog, detections.rec, checkpoint.npz, report.json, report.png).
+During the flight a progress line (state, confirmed targets, energy left, reserve margin,
+decisions) is printed every ``--progress-s`` vehicle seconds (5), ``-q`` to silence it.
 Exit status: 0 when the vehicle came home and landed (outcome completed, returned on reserve
 or stopped by the operator), 1 for any other outcome, 2 for a bad mission file or flag, and for
 a connection that failed before the flight (refused, port in use, no such device, no vehicle
@@ -51,7 +53,32 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
         help="MAVLink 2 signing key file (32 bytes or 64 hex digits)",
     )
     parser.add_argument("-v", "--verbose", action="store_true", help="log every transition to stderr")
+    add_progress_flags(parser)
     parser.set_defaults(_command="run")
+
+
+PROGRESS_INTERVAL_S = 5.0
+
+
+def add_progress_flags(parser: argparse.ArgumentParser) -> None:
+    """-q and --progress-s (shared by run and demo)."""
+    parser.add_argument("-q", "--quiet", action="store_true",
+                        help="no progress lines during the flight (only the summary)")
+    parser.add_argument("--progress-s", type=float, default=PROGRESS_INTERVAL_S, metavar="S",
+                        help=f"vehicle seconds between progress lines (default {PROGRESS_INTERVAL_S:g})")
+
+
+def progress_printer(args: argparse.Namespace) -> Any:
+    """print (flushed) unless -q; UsageError for a bad --progress-s."""
+    import math
+
+    if not (math.isfinite(args.progress_s) and args.progress_s > 0):
+        raise UsageError(
+            f"--progress-s must be a positive number of vehicle seconds, got {args.progress_s!r}"
+        )
+    if args.quiet:
+        return None
+    return lambda line: print(line, flush=True)
 
 
 def load(path: Path) -> tuple[Any, Any]:
@@ -113,14 +140,18 @@ def fly(
     log_dir: Path,
     resume: bool = False,
     signing_key: Path | None = None,
+    progress: Any = None,
+    progress_interval_s: float = PROGRESS_INTERVAL_S,
 ) -> dict[str, Any]:
     """Fly one mission to its end (asyncio.run); the report. UsageError (one line) when the link could
-    not be opened or no vehicle answered."""
+    not be opened or no vehicle answered. progress: called with a progress line every
+    progress_interval_s vehicle seconds (None: silent)."""
     from companion.mission.daemon import MissionDaemon
 
     isolated = assets.config.planner.isolate
     daemon = MissionDaemon(assets, None if isolated else planner, connection, log_dir, resume=resume,
-                           signing_key_path=signing_key)
+                           signing_key_path=signing_key, progress=progress,
+                           progress_interval_s=progress_interval_s)
     report = asyncio.run(daemon.run())
     if daemon.connection_error is not None:
         raise UsageError(daemon.connection_error)
@@ -134,6 +165,7 @@ def run(args: argparse.Namespace) -> int:
         level=logging.INFO if args.verbose else logging.WARNING,
         format="%(asctime)s %(name)s %(levelname)s: %(message)s",
     )
+    progress = progress_printer(args)
     assets, planner = load(args.config)
     log_dir = args.log_dir or assets.config.log_dir
     if args.resume and not (Path(log_dir) / "checkpoint.npz").is_file():
@@ -144,7 +176,8 @@ def run(args: argparse.Namespace) -> int:
         parse_url(args.connection)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
-    report = fly(assets, planner, args.connection, Path(log_dir), args.resume, args.signing_key)
+    report = fly(assets, planner, args.connection, Path(log_dir), args.resume, args.signing_key,
+                 progress, args.progress_s)
     for line in summary_lines(report):
         print(line)
     print(f"report: {Path(log_dir) / 'report.json'}")

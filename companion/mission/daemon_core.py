@@ -16,7 +16,7 @@ import contextlib
 import logging
 import os
 import time
-from collections.abc import AsyncIterator, Coroutine
+from collections.abc import AsyncIterator, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -41,7 +41,7 @@ from companion.mission.state_machine import (
     Transition,
     classify_mode,
 )
-from companion.mission.status import MissionStatus
+from companion.mission.status import MissionStatus, progress_line
 from companion.mission.streamer import GapStats, Geofence, SetpointStreamer
 from companion.mission.zenoh_bridge import ZenohBridge
 
@@ -60,6 +60,8 @@ class DaemonCore:
         connection: the MAVLink URL (udpin:0.0.0.0:14540, /dev/ttyUSB0,921600, ...).
         log_dir: output folder (created). resume: continue from log_dir/checkpoint.npz.
         signing_key_path: MAVLink 2 signing key file, or None.
+        progress: called with a one-line progress view (``status.progress_line``) every
+            progress_interval_s vehicle seconds (None: no progress lines).
     """
 
     def __init__(
@@ -71,7 +73,11 @@ class DaemonCore:
         *,
         resume: bool = False,
         signing_key_path: Path | None = None,
+        progress: Callable[[str], object] | None = None,
+        progress_interval_s: float = 5.0,
     ) -> None:
+        self.progress = progress
+        self.progress_interval_s = progress_interval_s
         self.assets = assets
         self.config = assets.config
         self.planner = planner
@@ -246,7 +252,7 @@ class DaemonCore:
 
     async def _monitor(self) -> None:
         assert self.link is not None
-        next_path = next_status = next_ckpt = 0.0
+        next_path = next_status = next_ckpt = next_progress = 0.0
         rate = self.config.zenoh.status_rate_hz
         while True:
             st = self.link.state
@@ -260,6 +266,9 @@ class DaemonCore:
             if rate > 0 and now >= next_status:
                 self.publish_status()
                 next_status = now + 1.0 / rate
+            if self.progress is not None and self.progress_interval_s > 0 and now >= next_progress:
+                self.progress(progress_line(self.status()))
+                next_progress = now + self.progress_interval_s
             if self.search_started and now >= next_ckpt:
                 if next_ckpt > 0:
                     await self.write_checkpoint_async("periodic")

@@ -117,3 +117,12 @@ def _check_types(st: MissionStatus) -> None:
         for k, v in st.detections.items()
     ):
         raise bad("detections")
+
+
+def progress_line(st: MissionStatus) -> str:
+    """The short progress line ``companion run`` / ``demo`` print every few vehicle seconds."""
+    out = (
+        f"[t={st.t_vehicle_s:6.0f} s] {st.state}: {st.targets_found} targets, {st.energy_left_j:.0f} J left, "
+        f"reserve margin {st.reserve_margin_j:.0f} J, {st.decisions} decisions"
+    )
+    return out + (f"; outcome {st.outcome}" if st.final else "")

@@ -47,3 +47,6 @@ def test_last_status_agrees_with_the_report(tmp_path: Path) -> None:
     assert last.reserve_margin_j == energy["reserve_margin_j"] == energy["left_j"] - energy["reserve_j"]
     assert last.detections["fused"] == report["detections"]["fused"]
     assert all(s.targets_found <= s.found_ever for s in stream)
+    # companion run's progress lines (every 5 vehicle s by default): state, targets, energy left, margin
+    progress = [line for line in result.stdout.splitlines() if line.startswith("[t=")]
+    assert len(progress) >= 2 and all("J left, reserve margin" in line for line in progress), result.stdout
