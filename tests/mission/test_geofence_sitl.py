@@ -22,10 +22,14 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 MARGIN_M = 12.0
 TOLERANCE_M = 3.0  # the stop-point prediction and the hold controller's settling
 PX4_OFFBOARD = 6  # PX4 custom main mode
+OUR_SYSID, OUR_COMPID = 77, 190
 
 
 def test_fence_holds_vehicle_inside_after_sigkill(tmp_path: Path) -> None:
-    mission = {"geofence": {"enabled": True, "margin_m": MARGIN_M, "action": "hold"}}
+    mission = {
+        "geofence": {"enabled": True, "margin_m": MARGIN_M, "action": "hold"},
+        "mavlink": {"system_id": OUR_SYSID, "component_id": OUR_COMPID},  # not 245/191
+    }
     with MissionRig(tmp_path, budget_j=60_000.0, mission=mission) as rig:
         watcher = StatusWatcher(rig.zenoh_port)
         try:
@@ -41,6 +45,15 @@ def test_fence_holds_vehicle_inside_after_sigkill(tmp_path: Path) -> None:
             no_fly_rectangles(rig.world.no_fly))
         proc.send_signal(signal.SIGKILL)  # no shutdown at all: the autopilot is on its own
         proc.wait(30)
+        tlog = mavutil.mavlink_connection(str(rig.log_dir / "flight.tlog"))
+        kinds, ids = set(), set()
+        wanted = ["HEARTBEAT", "MISSION_COUNT", "SET_POSITION_TARGET_LOCAL_NED"]
+        while (m := tlog.recv_match(type=wanted)) is not None:
+            if m.get_srcSystem() != 1:  # what the daemon sent (the vehicle is system 1)
+                kinds.add(m.get_type())
+                ids.add((m.get_srcSystem(), m.get_srcComponent()))
+        tlog.close()
+        assert kinds == set(wanted) and ids == {(OUR_SYSID, OUR_COMPID)}, (kinds, ids)
 
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{rig.mav_port}", source_system=250,
                                          source_component=190)
