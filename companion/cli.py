@@ -27,6 +27,7 @@ SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "benchmark": ("companion.benchmark_cli", "fly planners over a seeded world suite: Table 1, Fig. 3-4"),
     "run": ("companion.run_cli", "fly a search mission (--connection URL --config mission.yaml)"),
     "validate": ("companion.run_cli", "check a mission file without flying (companion validate FILE)"),
+    "replay": ("companion.replay_cli", "rebuild a mission's belief from detections.rec, redraw it (LOGDIR)"),
     "watch": ("companion.watch", "live one-line view of a vehicle from Zenoh (--vehicle-id ID --connect EP)"),
     "keys": ("companion.keys", "make a demo CA and Zenoh mTLS certificates (keys init DIR --vehicle-id ID)"),
 }

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import itertools
 import json
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -50,3 +52,16 @@ def test_last_status_agrees_with_the_report(tmp_path: Path) -> None:
     # companion run's progress lines (every 5 vehicle s by default): state, targets, energy left, margin
     progress = [line for line in result.stdout.splitlines() if line.startswith("[t=")]
     assert len(progress) >= 2 and all("J left, reserve margin" in line for line in progress), result.stdout
+
+    # companion replay rebuilds the same belief from detections.rec and redraws it (the report untouched)
+    before = (rig.log_dir / "report.png").read_bytes()
+    replayed = subprocess.run([sys.executable, "-m", "companion", "replay", str(rig.log_dir)],
+                              capture_output=True, text=True, timeout=120)
+    assert replayed.returncode == 0, replayed.stderr
+    assert "belief equals the final checkpoint's: True" in replayed.stdout, replayed.stdout
+    again = json.loads((rig.log_dir / "replay.json").read_text())
+    assert again["frames_fused"] == report["detections"]["fused_mission"] and again["frames_skipped"] == 0
+    for key in ("targets_found", "found_ever", "coverage_pct", "cells_seen_pct"):
+        assert again["search"][key] == report["search"][key], key
+    assert again["path_points"] > 10 and (rig.log_dir / "replay.png").stat().st_size > 0
+    assert (rig.log_dir / "report.png").read_bytes() == before
