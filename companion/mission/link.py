@@ -45,7 +45,7 @@ from companion.mission.link_health import LinkMonitor, LinkStatus
 from companion.mission.link_io import LinkIO
 from companion.mission.mav_codec import MavlinkCodec, mavlink2
 from companion.mission.mav_modes import HOLD_MODE, OFFBOARD_MODE, mode_params
-from companion.mission.mav_tlog import TlogWriter
+from companion.mission.mav_tlog import TlogWriter, VehicleTimeStamps
 from companion.mission.mav_transport import DiscoveryTimeoutError, open_transport, parse_url
 from companion.mission.mav_types import Autopilot, LinkCounters, LinkEvent, VehicleState
 from companion.signing import load_signing_key
@@ -124,13 +124,16 @@ class MavlinkLink(LinkIO):
         key = load_signing_key(Path(signing_key_path)) if signing_key_path is not None else None
         codec = MavlinkCodec(source_system, source_component, counters, key, accept_unsigned)
         transport = await open_transport(parsed, connect_timeout_s)
+        stamps = VehicleTimeStamps()  # the tlog is stamped in vehicle time (mav_tlog)
         try:
-            tlog = TlogWriter(Path(tlog_path)) if tlog_path is not None else None
+            tlog = TlogWriter(Path(tlog_path), clock=stamps) if tlog_path is not None else None
         except ValueError:
             transport.close()
             raise
         target = (target_system, target_component) if target_system is not None else None
-        return cls(parsed, transport, codec, counters, monitor, tlog, target, connect_timeout_s)
+        link = cls(parsed, transport, codec, counters, monitor, tlog, target, connect_timeout_s)
+        stamps.bind(link.vehicle_time_s)
+        return link
 
     # ------------------------------------------------------------------ state and time
     @property

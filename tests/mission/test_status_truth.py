@@ -53,6 +53,17 @@ def test_last_status_agrees_with_the_report(tmp_path: Path) -> None:
     progress = [line for line in result.stdout.splitlines() if line.startswith("[t=")]
     assert len(progress) >= 2 and all("J left, reserve margin" in line for line in progress), result.stdout
 
+    # the tlog is stamped in vehicle time: its span is the vehicle's (4x SITL), not the wall's
+    from pymavlink import mavutil
+
+    tlog = mavutil.mavlink_connection(str(rig.log_dir / "flight.tlog"))
+    pairs = []
+    while (m := tlog.recv_match(type="LOCAL_POSITION_NED")) is not None:
+        pairs.append((m._timestamp, m.time_boot_ms * 1e-3))
+    tlog.close()
+    span_tlog_s, span_vehicle_s = pairs[-1][0] - pairs[0][0], pairs[-1][1] - pairs[0][1]
+    assert span_vehicle_s > 20 and 0.9 < span_tlog_s / span_vehicle_s < 1.1, (span_tlog_s, span_vehicle_s)
+
     # companion replay rebuilds the same belief from detections.rec and redraws it (the report untouched)
     before = (rig.log_dir / "report.png").read_bytes()
     replayed = subprocess.run([sys.executable, "-m", "companion", "replay", str(rig.log_dir)],
