@@ -27,14 +27,14 @@ from companion.mission.status import MissionStatus, decode_status
 def status_line(st: MissionStatus) -> str:
     """One line of the view (units in the text)."""
     battery = f"{st.battery_pct:.0f} %" if st.battery_pct is not None else "?"
-    n, e, d = st.position_ned_m
+    n, e, up = (round(v) for v in (st.position_ned_m[0], st.position_ned_m[1], -st.position_ned_m[2]))
     head = f"{st.vehicle_id} t={st.t_vehicle_s:7.1f} s  {st.state:<16}"
     if st.final:
         head += f" outcome {st.outcome}" + (f" ({st.reason})" if st.reason else "")
     return (
         f"{head}  targets {st.targets_found} (found ever {st.found_ever})  "
         f"energy spent {st.energy_spent_j:.0f} J, left {st.energy_left_j:.0f} J, reserve margin "
-        f"{st.reserve_margin_j:.0f} J  decisions {st.decisions}  pos ({n:.0f}, {e:.0f}, {-d:.0f} up) m  "
+        f"{st.reserve_margin_j:.0f} J  decisions {st.decisions}  pos ({n}, {e}, {up} up) m  "
         f"battery {battery}  link {st.link}"
     )
 

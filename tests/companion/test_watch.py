@@ -32,6 +32,7 @@ def test_status_line_names_the_figures() -> None:
                  "reserve margin 5500 J", "decisions 3", "battery 88 %", "link up"):
         assert part in line, (part, line)
     assert "outcome completed (search over)" in status_line(FINAL)
+    assert "pos (0, 0, 0 up) m" in status_line(replace(ST, position_ned_m=(-0.3, -0.2, 0.1)))  # no "-0"
 
 
 def test_watch_skips_bad_messages_and_ends_on_final() -> None:
