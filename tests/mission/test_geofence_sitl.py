@@ -45,15 +45,17 @@ def test_fence_holds_vehicle_inside_after_sigkill(tmp_path: Path) -> None:
             no_fly_rectangles(rig.world.no_fly))
         proc.send_signal(signal.SIGKILL)  # no shutdown at all: the autopilot is on its own
         proc.wait(30)
+        # the daemon's own frames in its tlog (flushed once a second: the kill may cut the last second off,
+        # so only the preflight's frames are certain to be there) carry the mission file's ids
         tlog = mavutil.mavlink_connection(str(rig.log_dir / "flight.tlog"))
         kinds, ids = set(), set()
-        wanted = ["HEARTBEAT", "MISSION_COUNT", "SET_POSITION_TARGET_LOCAL_NED"]
-        while (m := tlog.recv_match(type=wanted)) is not None:
-            if m.get_srcSystem() != 1:  # what the daemon sent (the vehicle is system 1)
+        while (m := tlog.recv_match()) is not None:
+            if m.get_srcSystem() != 1:  # the vehicle is system 1
                 kinds.add(m.get_type())
                 ids.add((m.get_srcSystem(), m.get_srcComponent()))
         tlog.close()
-        assert kinds == set(wanted) and ids == {(OUR_SYSID, OUR_COMPID)}, (kinds, ids)
+        assert {"HEARTBEAT", "COMMAND_LONG", "PARAM_SET", "MISSION_COUNT", "MISSION_ITEM_INT"} <= kinds, kinds
+        assert ids == {(OUR_SYSID, OUR_COMPID)}, ids
 
         gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{rig.mav_port}", source_system=250,
                                          source_component=190)
