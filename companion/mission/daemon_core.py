@@ -16,7 +16,7 @@ import contextlib
 import logging
 import os
 import time
-from collections.abc import AsyncIterator, Coroutine
+from collections.abc import AsyncIterator, Callable, Coroutine
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -29,6 +29,7 @@ from companion.mission.checkpoint import Checkpoint, save_checkpoint
 from companion.mission.detections_intake import DetectionIntake, write_record
 from companion.mission.energy_monitor import EnergyMonitor, resumed_spend_j
 from companion.mission.link import MavlinkLink
+from companion.mission.link_mission import MissionClient
 from companion.mission.mav_types import LinkEvent, VehicleState
 from companion.mission.mission_log import MissionLog
 from companion.mission.planner_worker import PlannerWorker
@@ -40,7 +41,7 @@ from companion.mission.state_machine import (
     Transition,
     classify_mode,
 )
-from companion.mission.status import MissionStatus
+from companion.mission.status import MissionStatus, progress_line
 from companion.mission.streamer import GapStats, Geofence, SetpointStreamer
 from companion.mission.zenoh_bridge import ZenohBridge
 
@@ -59,6 +60,8 @@ class DaemonCore:
         connection: the MAVLink URL (udpin:0.0.0.0:14540, /dev/ttyUSB0,921600, ...).
         log_dir: output folder (created). resume: continue from log_dir/checkpoint.npz.
         signing_key_path: MAVLink 2 signing key file, or None.
+        progress: called with a one-line progress view (``status.progress_line``) every
+            progress_interval_s vehicle seconds (None: no progress lines).
     """
 
     def __init__(
@@ -70,7 +73,11 @@ class DaemonCore:
         *,
         resume: bool = False,
         signing_key_path: Path | None = None,
+        progress: Callable[[str], object] | None = None,
+        progress_interval_s: float = 5.0,
     ) -> None:
+        self.progress = progress
+        self.progress_interval_s = progress_interval_s
         self.assets = assets
         self.config = assets.config
         self.planner = planner
@@ -81,6 +88,9 @@ class DaemonCore:
         self._build_cores()
         self.resumed_from: Checkpoint | None = None
         self.link: MavlinkLink | None = None
+        self.spent_high_j = 0.0  # the status stream's and the report's spend: never decreasing
+        self.last_status: MissionStatus | None = None
+        self.mission_client: MissionClient | None = None  # fence upload, parameters (set with the link)
         self.bridge: ZenohBridge | None = None
         self.mlog: MissionLog | None = None
         self.path: list[tuple[float, float, float]] = []
@@ -242,7 +252,7 @@ class DaemonCore:
 
     async def _monitor(self) -> None:
         assert self.link is not None
-        next_path = next_status = next_ckpt = 0.0
+        next_path = next_status = next_ckpt = next_progress = 0.0
         rate = self.config.zenoh.status_rate_hz
         while True:
             st = self.link.state
@@ -256,6 +266,9 @@ class DaemonCore:
             if rate > 0 and now >= next_status:
                 self.publish_status()
                 next_status = now + 1.0 / rate
+            if self.progress is not None and self.progress_interval_s > 0 and now >= next_progress:
+                self.progress(progress_line(self.status()))
+                next_progress = now + self.progress_interval_s
             if self.search_started and now >= next_ckpt:
                 if next_ckpt > 0:
                     await self.write_checkpoint_async("periodic")
@@ -282,12 +295,28 @@ class DaemonCore:
     def found(self) -> tuple[Any, Any]:
         return self.intake.found_arrays()
 
-    def publish_status(self) -> None:
-        if self.bridge is None or self.link is None:
-            return
+    def energy_figures(self) -> tuple[float, float, float]:
+        """(spent_j, left_j, reserve_margin_j) as the status stream and the report give them: the spend
+        is the high mark of the monitor's figure, so it never decreases (see ``status``)."""
+        self.spent_high_j = max(self.spent_high_j, self.monitor.spent_j)
+        left_j = self.config.energy.budget_j - self.spent_high_j
+        return self.spent_high_j, left_j, left_j - self.config.energy.reserve_j
+
+    def confirmed_targets(self) -> int:
+        """Found cells whose belief is still at or above the found threshold (the report's targets_found)."""
+        cells, _ = self.found()
+        if not cells.size:
+            return 0
+        prob = self.belief.prob
+        return int(np.count_nonzero(prob[cells[:, 0], cells[:, 1]] >= self.belief.found_threshold))
+
+    def status(self, final: bool = False) -> MissionStatus:
+        """The live status now (the last one: final=True, with the outcome and its reason)."""
+        assert self.link is not None
         st = self.link.state
         c = self.intake.counters
-        status = MissionStatus(
+        spent_j, left_j, margin_j = self.energy_figures()
+        return MissionStatus(
             self.config.vehicle_id,
             self.t,
             self.sm.state.value,
@@ -295,18 +324,28 @@ class DaemonCore:
             st.position_ned_m,
             st.battery_remaining_pct,
             self.link.link_status.value,
-            self.monitor.spent_j,
-            self.monitor.left_j,
+            spent_j,
+            left_j,
             self.session.decisions,
-            len(self.intake.found_at_s),
+            self.confirmed_targets(),
             float(100.0 * self.belief.covered_mask.mean()),
             {
                 "fused": c.fused,
                 "gated": c.gated,
                 "rejected": sum(c.rejected.values()),
-                "dropped": self.bridge.dropped,
+                "dropped": self.bridge.dropped if self.bridge is not None else 0,
             },
+            reserve_margin_j=margin_j,
+            found_ever=len(self.intake.found_at_s),
+            final=final,
+            reason=(self.sm.outcome_reason or "") if final else "",
         )
+
+    def publish_status(self, final: bool = False) -> None:
+        if self.bridge is None or self.link is None:
+            return
+        status = self.status(final)
+        self.last_status = status
         self.bridge.publish_status(status.encode())
 
     def _snapshot(self) -> Checkpoint:
