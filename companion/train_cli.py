@@ -1,14 +1,18 @@
-"""``companion train CONFIG``: train the learned planner with A3C (policies/train).
+"""``companion train CONFIG``: train the learned planner (policies/train), with the config's ``algo``:
+A3C (``a3c``, the paper's, the default) or the synchronous batched PPO (``ppo``, policies/train/ppo.py).
 
     companion train policies/configs/train_lstm.yaml              # the recurrent policy (Ours-LSTM)
     companion train train_ff                                      # a shipped config by name
     companion train CONFIG --resume                               # continue the run_dir's latest checkpoint
     companion train CONFIG --resume runs/x/checkpoints/ckpt_000001000.pt
     companion train CONFIG --run-dir runs/try2 --total-env-steps 200000 --workers 2
-    companion train CONFIG --ray-address local                    # workers as Ray actors (extra 'ray')
+    companion train CONFIG --ray-address local                    # A3C workers as Ray actors (extra 'ray')
+    companion train train_ppo_30min                               # PPO over 64 worlds at once, one process
 
 The run directory gets TensorBoard events (``tensorboard --logdir RUN_DIR/tb``), checkpoints,
-``episodes.csv``, ``config.yaml`` and ``summary.yaml``. Ctrl-C stops cleanly with a checkpoint.
+``episodes.csv``, ``config.yaml`` and ``summary.yaml`` (PPO adds ``validation.csv``: the greedy policy's
+search efficiency on validation worlds against env steps and wall time). Ctrl-C stops cleanly with a
+checkpoint.
 """
 
 from __future__ import annotations
@@ -51,12 +55,14 @@ def load_config(ref: str, overrides: dict[str, Any]) -> Any:
 
 def run(args: argparse.Namespace) -> int:
     from policies.train.a3c import train
+    from policies.train.ppo import train_ppo
 
     config = load_config(args.config, {"run_dir": args.run_dir, "total_env_steps": args.total_env_steps,
                                        "workers": args.workers, "seed": args.seed,
                                        "ray_address": args.ray_address})
     try:
-        result = train(config, resume=args.resume, progress=not args.no_progress)
+        trainer = train_ppo if config.algo == "ppo" else train
+        result = trainer(config, resume=args.resume, progress=not args.no_progress)
     except ValueError as exc:
         raise UsageError(str(exc)) from None
     s = result.summary

@@ -21,6 +21,8 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     network: {...}              # policies.networks.NetworkConfig
     loss: {...}                 # policies.losses.LossConfig
     optim: {...}                # OptimConfig below
+    algo: a3c                   # a3c (the paper's, policies.train.a3c) or ppo (policies.train.ppo)
+    ppo: {...}                  # PPOConfig below (used with algo: ppo; workers is then ignored)
 
 Relative paths inside ``env`` (and an ``env`` path itself) are resolved against the YAML file's
 folder; ``run_dir`` and ``init_weights`` against the working directory, so runs land where the
@@ -109,6 +111,57 @@ class OptimConfig:
         return d
 
 
+ALGOS = ("a3c", "ppo")
+
+
+@dataclass(frozen=True)
+class PPOConfig:
+    """The synchronous batched PPO trainer (``policies.train.ppo``).
+
+    Attributes:
+        num_envs: N, worlds stepped at once in one BatchedSearchEnv (one forward pass per step).
+        epochs: passes over each rollout; minibatches: minibatches of rows per pass.
+        clip_eps: the surrogate's ratio clip.
+        validation_every_updates: validate the greedy policy every this many updates.
+        validation_worlds: validation worlds (seeds validation_seed, validation_seed + 1, ...).
+        validation_seed: first validation seed (default far from the benchmark's seeds 0..).
+        scenario_every_updates: with env.scenario enabled, draw a new scenario this often.
+        world_pool_size: > 0: without scenarios or world files, training plays a pool of this
+            many pre-generated worlds (companion.worlds.WorldPool); 0: a new world per episode.
+    """
+
+    num_envs: int = 64
+    epochs: int = 4
+    minibatches: int = 4
+    clip_eps: float = 0.2
+    validation_every_updates: int = 20
+    validation_worlds: int = 32
+    validation_seed: int = 900_000
+    scenario_every_updates: int = 4
+    world_pool_size: int = 0
+
+    def __post_init__(self) -> None:
+        for name, low in (("num_envs", 1), ("epochs", 1), ("minibatches", 1), ("validation_every_updates", 1),
+                          ("validation_worlds", 1), ("validation_seed", 0), ("scenario_every_updates", 1),
+                          ("world_pool_size", 0)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < low:
+                raise ValueError(f"PPOConfig.{name} must be an integer >= {low}, got {v!r}")
+        if self.minibatches > self.num_envs:
+            raise ValueError(f"PPOConfig.minibatches ({self.minibatches}) must not exceed num_envs "
+                             f"({self.num_envs}): a minibatch is a set of rows")
+        c = self.clip_eps
+        if isinstance(c, bool) or not isinstance(c, int | float) or not (math.isfinite(c) and 0 < c < 1):
+            raise ValueError(f"PPOConfig.clip_eps must be in (0, 1), got {c!r}")
+
+    @classmethod
+    def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> PPOConfig:
+        return config_from_dict(cls, data, where)
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+
 @dataclass(frozen=True)
 class TrainConfig:
     """One training run (module docstring for every field)."""
@@ -131,8 +184,15 @@ class TrainConfig:
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
+    algo: str = "a3c"
+    ppo: PPOConfig = field(default_factory=PPOConfig)
 
     def __post_init__(self) -> None:
+        if self.algo not in ALGOS:
+            raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.algo == "ppo" and self.ray_address is not None:
+            raise ValueError("TrainConfig.ray_address: the PPO trainer runs in one process "
+                             "(no Ray workers yet)")
         if not isinstance(self.name, str) or not self.name:
             raise ValueError(f"TrainConfig.name must be a non-empty string, got {self.name!r}")
         if not isinstance(self.run_dir, str) or not self.run_dir:
@@ -167,6 +227,8 @@ class TrainConfig:
 
     @property
     def env_steps_per_update(self) -> int:
+        if self.algo == "ppo":
+            return self.ppo.num_envs * self.rollout_steps
         return self.envs_per_worker * self.rollout_steps
 
     @classmethod
@@ -179,7 +241,7 @@ class TrainConfig:
         values = dict(data)
         if "env" in values:
             values["env"] = _env_section(values["env"], f"{prefix}env", base_dir)
-        for name in ("network", "loss", "optim"):
+        for name in ("network", "loss", "optim", "ppo"):
             if name in values:
                 section = values[name]
                 if section is None:
@@ -204,7 +266,7 @@ class TrainConfig:
 
 
 _SECTIONS: dict[str, type] = {"env": EnvConfig, "network": NetworkConfig, "loss": LossConfig,
-                              "optim": OptimConfig}
+                              "optim": OptimConfig, "ppo": PPOConfig}
 
 
 def _env_section(value: Any, where: str, base_dir: Path | None) -> EnvConfig:
