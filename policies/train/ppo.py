@@ -14,7 +14,7 @@ forward pass of the network per decision), then learns from that rollout:
 3. ``ppo.epochs`` passes over the rollout in ``ppo.minibatches`` minibatches of *rows*: each
    minibatch replays its rows' whole sequences from their stored start state, zeroing the state
    at the same episode boundaries, so a recurrent core sees exactly the states it acted with
-   (for the feed-forward core this is the same as shuffling steps, only in sequence order).
+   (the feed-forward core, which carries no state, takes a minibatch's decisions in one pass).
    The loss of a minibatch is the clipped surrogate ``-min(r A, clip(r, 1 - eps, 1 + eps) A)``
    plus ``value_coef`` x the squared error to the lambda-returns, minus ``entropy_coef`` x the
    masked entropy, plus the valid-action loss (``policies.losses.valid_loss``, the A3C's); its
@@ -271,9 +271,15 @@ class PPOTrainer:
         """(T, B, A) logits and valid logits and (T, B) values of the rollout's ``rows`` under the
         current network, each row's sequence replayed from its stored start state with the
         state zeroed where its episodes ended (module docstring, step 3)."""
+        T, b = r.actions.shape[0], int(rows.numel())
+        if not self.model.config.recurrent:  # no state to carry: one pass over all T x B decisions
+            flat = {k: v[:, rows].reshape(T * b, *v.shape[2:]) for k, v in r.obs.items()}
+            out = self.model.forward_obs(flat, self.model.initial_state(T * b))
+            return (out.logits.reshape(T, b, -1), out.valid_logits.reshape(T, b, -1),
+                    out.value.reshape(T, b))
         state = r.state0[rows]
         logits, valids, values = [], [], []
-        for t in range(r.actions.shape[0]):
+        for t in range(T):
             state = state * (1.0 - r.resets[t, rows]).unsqueeze(1)
             out = self.model.forward_obs({k: v[t, rows] for k, v in r.obs.items()}, state)
             state = out.state

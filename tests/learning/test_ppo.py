@@ -128,3 +128,16 @@ def test_ppo_config_round_trips_and_rejects_bad_values() -> None:
         TrainConfig(algo="ppo", ray_address="local")
     with pytest.raises(ValueError, match=r"PPOConfig\.num_envs"):
         TrainConfig.from_dict({"algo": "ppo", "ppo": {"num_envs": 0}})
+
+
+def test_feed_forward_replay_in_one_pass_equals_the_rollout(tmp_path: Path) -> None:
+    config = ppo_smoke(tmp_path / "run")
+    config = dataclasses.replace(config, network=dataclasses.replace(config.network, core="ff"))
+    trainer = PPOTrainer(Session(config, None, progress=False))
+    r, _ = trainer.collect()
+    with torch.no_grad():
+        logits, _, values = trainer.replay(r, torch.tensor([3, 0, 5]))
+    logp = torch.log_softmax(masked_logits(logits, r.obs["action_mask"][:, [3, 0, 5]]), dim=-1)
+    logp = logp.gather(-1, r.actions[:, [3, 0, 5]].unsqueeze(-1)).squeeze(-1)
+    torch.testing.assert_close(logp, r.logp[:, [3, 0, 5]], atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(values, r.values[:, [3, 0, 5]], atol=1e-5, rtol=1e-5)
