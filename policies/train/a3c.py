@@ -160,6 +160,11 @@ class Session:
         return save_checkpoint(self.run_dir, self.config, self.model, self.adam, self.counters,
                                self.config.keep_checkpoints)
 
+    def _actors(self) -> str:
+        if self.config.algo == "ppo":
+            return f"PPO, {self.config.ppo.num_envs} worlds at once"
+        return f"{self.config.workers} workers"
+
     def finish(self, checkpoint: Path) -> TrainResult:
         summary = {"env_steps": self.counters.env_steps, "updates": self.counters.updates,
                    "episodes": self.counters.episodes, "wall_time_s": self.counters.wall_time_s,
@@ -167,7 +172,7 @@ class Session:
         (self.run_dir / "summary.yaml").write_text(yaml.safe_dump(summary, sort_keys=False))
         c = self.counters
         title = (f"# {self.config.name}: {c.env_steps} environment steps, {c.episodes} episodes, "
-                 f"{c.wall_time_s:.0f} s of training (sampled policy, {self.config.workers} workers)\n\n")
+                 f"{c.wall_time_s:.0f} s of training (sampled policy, {self._actors()})\n\n")
         (self.run_dir / "curves.md").write_text(title + curves_markdown(self.monitor.csv_path))
         return TrainResult(self.run_dir, checkpoint, self.counters, summary)
 
