@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import signal
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,7 +64,14 @@ from policies.losses import (
     valid_loss,
 )
 from policies.networks import PolicyNet, obs_to_tensors
-from policies.train.a3c import Session, TrainResult, budget_reached, current_lr, worker_seed
+from policies.train.a3c import (
+    Session,
+    TrainResult,
+    _stop_on_sigterm,
+    budget_reached,
+    current_lr,
+    worker_seed,
+)
 from policies.train.checkpoint import latest_checkpoint
 from policies.train.config import TrainConfig
 from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats
@@ -102,10 +110,13 @@ def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
         path = Path(str(resume))
     session = Session(config, path, progress)
     trainer = PPOTrainer(session)
+    previous = _stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
     try:
         trainer.run()
     finally:
         checkpoint = session.save()
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     trainer.validate_and_log()
     return session.finish(checkpoint)
 
