@@ -88,7 +88,8 @@ def test_adam_state_round_trip_and_mismatch() -> None:
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
-    assert config.network.recurrent == (not name.startswith("train_ff"))
+    feed_forward = name.startswith("train_ff") or name == "train_ppo_30min"  # the 30-min PPO config: ff
+    assert config.network.recurrent == (not feed_forward)
     assert TrainConfig.from_dict(config.to_dict()) == config
 
 
