@@ -10,7 +10,7 @@ algo: ppo
 seed: 0
 run_dir: runs/train_ppo_30min
 rollout_steps: 32           # 64 x 32 = 2048 env steps per update
-total_env_steps: 1000000
+total_env_steps: 600000     # 11-37 min at the 270-900 env steps/s measured on the 2 shared cores
 checkpoint_every_updates: 50
 keep_checkpoints: 3
 log_every_s: 30.0

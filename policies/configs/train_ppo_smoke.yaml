@@ -1,4 +1,4 @@
-# A tiny PPO run for tests and for checking an installation (a few seconds on 2 cores):
+# A tiny PPO run for tests and for checking an installation (~15 s on 2 loaded cores):
 #   companion train train_ppo_smoke --run-dir /tmp/ppo_smoke
 # Short episodes (8 kJ, ~8 primitives), 8 worlds at once, 8-decision rollouts, a GRU core.
 name: train_ppo_smoke
