@@ -6,6 +6,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import signal
+import subprocess
+import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -19,7 +23,7 @@ from policies.train.a3c import Session
 from policies.train.checkpoint import load_checkpoint
 from policies.train.config import PPOConfig, TrainConfig, shipped_config
 from policies.train.ppo import PPOTrainer, train_ppo, validate
-from tests.learning.conftest import PAPER
+from tests.learning.conftest import PAPER, REPO
 from tests.learning.test_learned_planner import _fly
 
 
@@ -141,3 +145,34 @@ def test_feed_forward_replay_in_one_pass_equals_the_rollout(tmp_path: Path) -> N
     logp = logp.gather(-1, r.actions[:, [3, 0, 5]].unsqueeze(-1)).squeeze(-1)
     torch.testing.assert_close(logp, r.logp[:, [3, 0, 5]], atol=1e-5, rtol=1e-5)
     torch.testing.assert_close(values, r.values[:, [3, 0, 5]], atol=1e-5, rtol=1e-5)
+
+
+@pytest.mark.slow
+@pytest.mark.integration
+def test_sigterm_stops_a_ppo_run_with_a_checkpoint(tmp_path: Path) -> None:
+    """`kill PID` of a PPO run: it stops like Ctrl-C, saves its state and exits non-zero."""
+    run = tmp_path / "run"
+    text = shipped_config("train_ppo_smoke").read_text()
+    cfg = tmp_path / "no_periodic_checkpoints.yaml"  # so only the stop can write one
+    cfg.write_text(text.replace("checkpoint_every_updates: 2", "checkpoint_every_updates: 1000000"))
+    assert cfg.read_text() != text
+    proc = subprocess.Popen([sys.executable, "-m", "companion", "train", str(cfg), "--run-dir",
+                             str(run), "--no-progress", "--total-env-steps", "100000000"], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 180
+        curve = run / "validation.csv"
+        while time.monotonic() < deadline and proc.poll() is None:
+            if curve.exists() and curve.read_text().count("\n") >= 2:
+                break
+            time.sleep(0.5)
+        assert proc.poll() is None, "the run should be training"
+        assert not (run / "checkpoints" / "latest.pt").exists()
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=90)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode != 0, "an interrupted run does not claim success"
+    ckpt = load_checkpoint(run / "checkpoints" / "latest.pt")
+    assert ckpt.counters.env_steps >= int(_rows(run / "validation.csv")[0]["env_steps"]), err
