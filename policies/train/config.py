@@ -190,6 +190,9 @@ class TrainConfig:
     def __post_init__(self) -> None:
         if self.algo not in ALGOS:
             raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
+        if self.algo != "ppo" and isinstance(self.env, EnvConfig) and self.env.scenario.enabled:
+            raise ValueError("env.scenario.enabled: only the PPO trainer (algo: ppo) draws scenarios; "
+                             "the A3C workers would train on the fixed environment")
         if self.algo == "ppo" and self.ray_address is not None:
             raise ValueError("TrainConfig.ray_address: the PPO trainer runs in one process "
                              "(no Ray workers yet)")

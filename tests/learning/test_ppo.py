@@ -130,6 +130,9 @@ def test_ppo_config_round_trips_and_rejects_bad_values() -> None:
         PPOConfig(clip_eps=1.5)
     with pytest.raises(ValueError, match="ray_address"):
         TrainConfig(algo="ppo", ray_address="local")
+    with pytest.raises(ValueError, match=r"env\.scenario\.enabled: only the PPO trainer"):
+        TrainConfig.from_dict({"algo": "a3c", "env": {"scenario": {"enabled": True}}})
+    assert TrainConfig.from_dict({"algo": "ppo", "env": {"scenario": {"enabled": True}}}).env.scenario.enabled
     with pytest.raises(ValueError, match=r"PPOConfig\.num_envs"):
         TrainConfig.from_dict({"algo": "ppo", "ppo": {"num_envs": 0}})
 
