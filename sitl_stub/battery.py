@@ -15,7 +15,7 @@ from __future__ import annotations
 import bisect
 import enum
 import math
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 
 from companion.energy import PowerModel
 
@@ -170,8 +170,7 @@ def step(state: BatteryState, power_w: float, dt_s: float, config: BatteryConfig
     volts = terminal_voltage_v(ocv, power_w, config.internal_resistance_ohm)
     amps = power_w / volts if volts > 0 else 0.0
     pct = 100.0 * soc
-    return replace(
-        state,
+    return BatteryState(  # every field: the constructor, not dataclasses.replace (per physics step)
         energy_used_j=used,
         charge_used_mah=state.charge_used_mah + amps * dt_s / 3.6,
         remaining_pct=pct,
@@ -199,7 +198,12 @@ def power_of(
         return avionics_w
     if on_ground:
         return avionics_w + 0.1 * model.hover_w
-    return float(model.power_w(vel_ned_m_s, acc_ned_m_s2))
+    # PowerModel.power_w in scalar arithmetic (bit-identical: the same sums in the same order as
+    # numpy's norm of three elements), without its array round trip on every physics step
+    v, a = vel_ned_m_s, acc_ned_m_s2
+    speed = math.sqrt(v[0] * v[0] + v[1] * v[1] + v[2] * v[2])
+    accel = math.sqrt(a[0] * a[0] + a[1] * a[1] + a[2] * a[2])
+    return model.hover_w + model.accel_w_per_m_s2 * accel + model.drag_w_per_m3_s3 * speed**3
 
 
 def time_remaining_s(state: BatteryState, config: BatteryConfig) -> float:

@@ -128,20 +128,20 @@ def point_in_polygon(p_ne_m: NE, vertices_ne_m: Sequence[NE]) -> bool:
     x, y = p_ne_m
     n = len(vertices_ne_m)
     inside = False
-    for i in range(n):
-        (x1, y1), (x2, y2) = vertices_ne_m[i], vertices_ne_m[(i + 1) % n]
-        if _on_segment(x, y, x1, y1, x2, y2):
+    hypot = math.hypot
+    x2, y2 = vertices_ne_m[n - 1] if n else (0.0, 0.0)
+    for i in range(n):  # edge (i - 1) -> i: _on_segment inlined (checked 25x per vehicle second)
+        x1, y1 = x2, y2
+        x2, y2 = vertices_ne_m[i]
+        dx, dy = x2 - x1, y2 - y1
+        cross = dx * (y - y1) - dy * (x - x1)
+        if abs(cross) <= 1e-9 * max(1.0, hypot(dx, dy)) and (
+            min(x1, x2) - 1e-9 <= x <= max(x1, x2) + 1e-9 and min(y1, y2) - 1e-9 <= y <= max(y1, y2) + 1e-9
+        ):
             return True
-        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * (x2 - x1) / (y2 - y1):
+        if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * dx / dy:
             inside = not inside
     return inside
-
-
-def _on_segment(x: float, y: float, x1: float, y1: float, x2: float, y2: float) -> bool:
-    cross = (x2 - x1) * (y - y1) - (y2 - y1) * (x - x1)
-    if abs(cross) > 1e-9 * max(1.0, math.hypot(x2 - x1, y2 - y1)):
-        return False
-    return min(x1, x2) - 1e-9 <= x <= max(x1, x2) + 1e-9 and min(y1, y2) - 1e-9 <= y <= max(y1, y2) + 1e-9
 
 
 def stop_point(pos_ne_m: NE, vel_ne_m_s: NE, lookahead_s: float) -> NE:

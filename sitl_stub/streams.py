@@ -58,6 +58,8 @@ class TelemetryStreams:
         self.defaults_hz = dict(rates)
         self.interval_s = {n: (1.0 / hz if hz > 0 else 0.0) for n, hz in rates.items()}
         self._next_s = dict.fromkeys(rates, 0.0)
+        self._earliest_s = -math.inf  # no stream is due before this simulated time (cache of due())
+        self._earliest_for: tuple[float, ...] = ()
         self._explicit: set[str] = set()  # set per message by SET_MESSAGE_INTERVAL
 
     def set_interval_us(self, msg_id: int, interval_us: float) -> str:
@@ -102,10 +104,20 @@ class TelemetryStreams:
 
     def due(self, t_s: float) -> list[str]:
         """Names of the streams due at simulated time t_s (each advanced to its next slot)."""
+        intervals = tuple(self.interval_s.values())  # however interval_s changed, the cache is for these
+        if t_s < self._earliest_s and intervals == self._earliest_for:
+            return []  # most physics steps: nothing due, no walk over the streams
         out = []
+        earliest = math.inf
         for name, interval in self.interval_s.items():
-            if interval > 0 and t_s >= self._next_s[name]:
+            if interval <= 0:
+                continue
+            nxt = self._next_s[name]
+            if t_s >= nxt:
                 out.append(name)
-                nxt = self._next_s[name] + interval
-                self._next_s[name] = nxt if nxt > t_s else t_s + interval
+                nxt += interval
+                nxt = nxt if nxt > t_s else t_s + interval
+                self._next_s[name] = nxt
+            earliest = min(earliest, nxt)
+        self._earliest_s, self._earliest_for = earliest, intervals
         return out
