@@ -19,6 +19,7 @@ not the current position, so that its failsafe stops the vehicle inside the fenc
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -59,7 +60,12 @@ class Polygon:
     inclusion: bool
 
     def contains(self, p_ne_m: NE) -> bool:
-        return point_in_polygon(p_ne_m, self.vertices_ne_m)
+        return _in_edges(p_ne_m[0], p_ne_m[1], self._edges)
+
+    @functools.cached_property
+    def _edges(self) -> tuple[Edge, ...]:
+        """The edges' coefficients, computed once (the fence is checked 25x per vehicle second)."""
+        return _edges_of(self.vertices_ne_m)
 
 
 @dataclass(frozen=True)
@@ -125,17 +131,27 @@ def _kind(zone: Polygon | Circle) -> str:
 
 def point_in_polygon(p_ne_m: NE, vertices_ne_m: Sequence[NE]) -> bool:
     """Whether a point is inside a simple polygon (even-odd rule; edges count as inside)."""
-    x, y = p_ne_m
+    return _in_edges(p_ne_m[0], p_ne_m[1], _edges_of(vertices_ne_m))
+
+
+# one edge (x1, y1) -> (x2, y2): x1, y1, x2, y2, dx, dy, on-edge tolerance of the cross product
+Edge = tuple[float, float, float, float, float, float, float]
+
+
+def _edges_of(vertices_ne_m: Sequence[NE]) -> tuple[Edge, ...]:
     n = len(vertices_ne_m)
-    inside = False
-    hypot = math.hypot
-    x2, y2 = vertices_ne_m[n - 1] if n else (0.0, 0.0)
-    for i in range(n):  # edge (i - 1) -> i: _on_segment inlined (checked 25x per vehicle second)
-        x1, y1 = x2, y2
-        x2, y2 = vertices_ne_m[i]
+    out = []
+    for i in range(n):
+        (x1, y1), (x2, y2) = vertices_ne_m[i], vertices_ne_m[(i + 1) % n]
         dx, dy = x2 - x1, y2 - y1
-        cross = dx * (y - y1) - dy * (x - x1)
-        if abs(cross) <= 1e-9 * max(1.0, hypot(dx, dy)) and (
+        out.append((x1, y1, x2, y2, dx, dy, 1e-9 * max(1.0, math.hypot(dx, dy))))
+    return tuple(out)
+
+
+def _in_edges(x: float, y: float, edges: tuple[Edge, ...]) -> bool:
+    inside = False
+    for x1, y1, x2, y2, dx, dy, tol in edges:
+        if abs(dx * (y - y1) - dy * (x - x1)) <= tol and (  # on the edge's line: within its extent?
             min(x1, x2) - 1e-9 <= x <= max(x1, x2) + 1e-9 and min(y1, y2) - 1e-9 <= y <= max(y1, y2) + 1e-9
         ):
             return True

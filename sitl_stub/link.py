@@ -16,6 +16,7 @@ there and answers whoever spoke last.
 from __future__ import annotations
 
 import dataclasses
+import select
 import socket
 from dataclasses import dataclass
 from typing import Any
@@ -183,6 +184,10 @@ class UdpLink:
             self.sock.close()
             raise ValueError(f"MAVLink connection {url!r}: {exc.strerror or exc}") from None
         self.sock.setblocking(False)
+        # readiness without an exception: receive() runs before every physics step, and an
+        # empty socket's recvfrom raises (3 us) where poll(0) just answers (1 us)
+        self._poll = select.poll()
+        self._poll.register(self.sock, select.POLLIN)
 
     def fileno(self) -> int:
         return self.sock.fileno()
@@ -194,6 +199,8 @@ class UdpLink:
 
     def receive(self, max_datagrams: int = 256) -> list[bytes]:
         """Datagrams waiting now (never blocks)."""
+        if not self._poll.poll(0):
+            return []
         out = []
         for _ in range(max_datagrams):
             try:
