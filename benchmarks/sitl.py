@@ -1,19 +1,24 @@
 """SITL speedup benchmark: the highest --speedup K the stub holds while flying a search.
 
 For each K the stub runs as its own process (``python -m sitl_stub``) with the full load of
-a mission: a ground station (this process) on a real UDP socket that drains all telemetry
-and streams offboard setpoints at 20 Hz of *vehicle* time (so 20 K Hz of wall time, as a
+a mission, as the daemon gives it: a ground station (this process) on a real UDP socket that
+uploads the search area as a geofence polygon (FENCE_VERTICES vertices, checked by the stub
+25x per vehicle second), drains all telemetry and streams offboard setpoints at
+--setpoint-hz of *vehicle* time (50 Hz, the daemon's rate, so 50 K Hz of wall time, as a
 client that follows vehicle time does), and the camera over a world file publishing
 detections on a Zenoh session with a live subscriber. After arming and climbing to 10 m in
 offboard, the achieved speedup (vehicle seconds from LOCAL_POSITION_NED.time_boot_ms per
 wall second, at the client) is measured over several windows. K is *held* when the median
 window is at least 98 % of K; the stub's clock slips (pauses of simulated time instead of
 catch-up bursts longer than its --max-catchup-s, from its status lines) are reported too.
+``--setpoint-hz 20 --no-fence`` is the load this benchmark flew before issue #23 (its
+"20x held" figure), for comparison.
 
 Baseline (same run): the same loop at K = 1 (real time). Also reported: the free-running
 physics loop without sockets (``Simulation.step``), the ceiling of any K.
 
     .venv/bin/python -m benchmarks.sitl [--speedups 1,10,20,40,60,80] [--window-s 2] [--windows 3]
+                                        [--setpoint-hz 50] [--no-fence]
                                         [--max-catchup-s S] [--json out.json]
 """
 
@@ -22,6 +27,7 @@ from __future__ import annotations
 import argparse
 import math
 import os
+import queue
 import re
 import signal
 import socket
@@ -44,9 +50,20 @@ from sitl_stub.simulation import Simulation
 
 ROOT = Path(__file__).resolve().parents[1]
 
-SETPOINT_HZ_SIM = 20.0
+SETPOINT_HZ_SIM = 50.0  # the daemon's offboard rate (20 before issue #23)
 HOLD_FRACTION = 0.98
 LPN_ID = mavlink2.MAVLINK_MSG_ID_LOCAL_POSITION_NED.to_bytes(3, "little")
+# the replies of the mission protocol that the fence upload waits for
+MISSION_IDS = {
+    i.to_bytes(3, "little")
+    for i in (
+        mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST_INT,
+        mavlink2.MAVLINK_MSG_ID_MISSION_REQUEST,
+        mavlink2.MAVLINK_MSG_ID_MISSION_ACK,
+    )
+}
+FENCE_VERTICES = 64  # the search area as an inclusion polygon, radius FENCE_RADIUS_M around home
+FENCE_RADIUS_M = 150.0
 
 
 def _free_port(kind: int) -> int:
@@ -58,13 +75,16 @@ def _free_port(kind: int) -> int:
 class GroundStation(threading.Thread):
     """Drains telemetry (noting vehicle time) and streams setpoints at SETPOINT_HZ_SIM of vehicle time."""
 
-    def __init__(self, port: int, speedup: float) -> None:
+    def __init__(self, port: int, speedup: float, setpoint_hz: float = SETPOINT_HZ_SIM) -> None:
         super().__init__(daemon=True)
         self.mav = mavlink2.MAVLink(None, srcSystem=255, srcComponent=190)
+        self.parser = mavlink2.MAVLink(None)
+        self.parser.robust_parsing = True
+        self.mission_replies: queue.Queue[object] = queue.Queue()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
         self.sock.settimeout(0.001)
-        self.period_s = 1.0 / (SETPOINT_HZ_SIM * speedup)
+        self.period_s = 1.0 / (setpoint_hz * speedup)
         self.vehicle: tuple[str, int] | None = None
         self.received = 0
         self.vehicle_time_s = 0.0  # from LOCAL_POSITION_NED.time_boot_ms, read off the raw frame
@@ -90,6 +110,9 @@ class GroundStation(threading.Thread):
         if len(data) >= 12 and data[0] == 0xFD and data[7:10] == LPN_ID:
             payload = data[10 : 10 + data[1]] + bytes(4)  # MAVLink 2 strips trailing zero bytes
             self.vehicle_time_s = struct.unpack_from("<I", payload)[0] / 1000.0
+        elif len(data) >= 12 and data[0] == 0xFD and data[7:10] in MISSION_IDS:
+            for msg in self.parser.parse_buffer(data) or []:
+                self.mission_replies.put(msg)
 
     def run(self) -> None:
         setpoint = self.frame(
@@ -140,6 +163,47 @@ def _command(gcs: GroundStation, command: int, *params: float) -> None:
     gcs.send(gcs.frame(mavlink2.MAVLink_command_long_message(1, 1, command, 0, *p)))
 
 
+def _fence_items(home: tuple[float, float, float]) -> list[object]:
+    """MISSION_ITEM_INTs of an inclusion polygon of FENCE_VERTICES around home (mission_type 1)."""
+    lat0, lon0, _ = home
+    m_per_deg_lat = 111_320.0
+    m_per_deg_lon = m_per_deg_lat * math.cos(math.radians(lat0))
+    items: list[object] = []
+    for i in range(FENCE_VERTICES):
+        a = 2 * math.pi * i / FENCE_VERTICES
+        lat = lat0 + FENCE_RADIUS_M * math.cos(a) / m_per_deg_lat
+        lon = lon0 + FENCE_RADIUS_M * math.sin(a) / m_per_deg_lon
+        items.append(
+            mavlink2.MAVLink_mission_item_int_message(
+                1, 1, i, mavlink2.MAV_FRAME_GLOBAL, 5001, 0, 0, float(FENCE_VERTICES), 0, 0, 0,
+                round(lat * 1e7), round(lon * 1e7), 0.0, 1,
+            )
+        )
+    return items
+
+
+def _upload_fence(gcs: GroundStation, timeout_s: float = 15.0) -> None:
+    """The mission protocol's upload of the fence polygon; RuntimeError unless it is accepted."""
+    items = _fence_items(SitlConfig().home)
+    deadline = time.monotonic() + timeout_s
+    while gcs.vehicle is None and time.monotonic() < deadline:
+        time.sleep(0.01)
+    gcs.send(gcs.frame(mavlink2.MAVLink_mission_count_message(1, 1, len(items), 1)))
+    while time.monotonic() < deadline:
+        try:
+            msg: object = gcs.mission_replies.get(timeout=0.5)
+        except queue.Empty:
+            continue
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        if kind == "MISSION_ACK":
+            if msg.type != 0:  # type: ignore[attr-defined]
+                raise RuntimeError(f"fence upload refused: MISSION_ACK type {msg.type}")  # type: ignore[attr-defined]
+            return
+        if kind in ("MISSION_REQUEST_INT", "MISSION_REQUEST") and 0 <= msg.seq < len(items):  # type: ignore[attr-defined]
+            gcs.send(gcs.frame(items[msg.seq]))  # type: ignore[attr-defined]
+    raise RuntimeError(f"fence upload: no MISSION_ACK within {timeout_s:g} s")
+
+
 def _launch(
     gcs_port: int, speedup: float, world_file: Path, endpoint: str, extra: list[str]
 ) -> subprocess.Popen[str]:
@@ -162,10 +226,12 @@ def _launch(
 
 
 def _fly_and_time(
-    gcs: GroundStation, reader: StatusReader, window_s: float, windows: int
+    gcs: GroundStation, reader: StatusReader, window_s: float, windows: int, fence: bool
 ) -> tuple[list[float], float, str]:
-    """Arm, climb to 10 m, go offboard; (achieved speedup per window, slips, mode)."""
+    """Upload the fence, arm, climb to 10 m, go offboard; (achieved speedup per window, slips, mode)."""
     _wait_vehicle_time(gcs, 0.5, 15.0)
+    if fence:
+        _upload_fence(gcs)
     _command(gcs, 400, 1)
     _command(gcs, 22, *([math.nan] * 6), 498.0)  # 10 m above home (488 m AMSL)
     _wait_vehicle_time(gcs, gcs.vehicle_time_s + 9.0, 60.0)
@@ -182,12 +248,18 @@ def _fly_and_time(
 
 
 def measure(
-    speedup: float, window_s: float, windows: int, world_file: Path, extra: list[str]
+    speedup: float,
+    window_s: float,
+    windows: int,
+    world_file: Path,
+    extra: list[str],
+    setpoint_hz: float = SETPOINT_HZ_SIM,
+    fence: bool = True,
 ) -> dict[str, float]:
     """Fly a camera mission at speedup K against a SITL process; median achieved speedup, slips."""
     gcs_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
-    gcs = GroundStation(gcs_port, speedup)
+    gcs = GroundStation(gcs_port, speedup, setpoint_hz)
     gcs.start()
     proc = _launch(gcs_port, speedup, world_file, endpoint, extra)
     reader = StatusReader(proc)
@@ -198,7 +270,7 @@ def measure(
             wait_for_peers(sub_session, 1, 15.0)
             count = lambda _s: frames.__setitem__(0, frames[0] + 1)  # noqa: E731
             sub = sub_session.declare_subscriber("uav/*/detections", count)
-            per_window, slips, mode = _fly_and_time(gcs, reader, window_s, windows)
+            per_window, slips, mode = _fly_and_time(gcs, reader, window_s, windows, fence)
             sub.undeclare()
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -239,13 +311,20 @@ def main() -> int:
     ap.add_argument("--window-s", type=float, default=2.0, help="wall seconds of one measurement window")
     ap.add_argument("--windows", type=int, default=3, help="windows per K (the median decides)")
     ap.add_argument("--json", type=Path, help="write the report rows here")
+    ap.add_argument(
+        "--setpoint-hz", type=float, default=SETPOINT_HZ_SIM, help="offboard setpoints per vehicle second"
+    )
+    ap.add_argument("--no-fence", action="store_true", help="fly without the geofence polygon")
     ap.add_argument("--max-catchup-s", type=float, help="passed to the stub (default: the stub's)")
     args = ap.parse_args()
     ks = sorted({float(k) for k in args.speedups.split(",")} | {1.0})
     with tempfile.TemporaryDirectory() as tmp:
         world_file = save_world(generate_world(0), Path(tmp) / "bench.world")
         extra = [] if args.max_catchup_s is None else ["--max-catchup-s", str(args.max_catchup_s)]
-        results = [measure(k, args.window_s, args.windows, world_file, extra) for k in ks]
+        results = [
+            measure(k, args.window_s, args.windows, world_file, extra, args.setpoint_hz, not args.no_fence)
+            for k in ks
+        ]
     base = results[0]
     baseline = Timing("K=1 (real time)", 1, 1.0 / base["achieved"], 1.0 / base["achieved"])
     rows = []
@@ -261,6 +340,10 @@ def main() -> int:
     loop = free_running()
     rows.append(("free-running loop (no I/O) vs real time", loop, baseline, 1.0))
     report(rows, args.json)
+    print(
+        f"load: setpoints {args.setpoint_hz:g} Hz of vehicle time, "
+        f"geofence {'off' if args.no_fence else f'{FENCE_VERTICES}-vertex polygon'}, camera over Zenoh"
+    )
     held = [r["speedup"] for r in results if r["held"]]
     print(f"highest speedup held: K = {max(held):g}" if held else "no speedup held")
     print(f"machine load (1-min average) at the end: {os.getloadavg()[0]:.2f} on {os.cpu_count()} CPUs")
