@@ -31,6 +31,7 @@ from sitl_stub.server import SitlServer
 from tests.conftest import free_port
 from tests.mission.mission_helpers import CELL_M, SMALL_AREA
 from tests.mission.udp_relay import UdpRelay
+from tests.mission.udp_router import UdpRouter
 
 SPEEDUP = 4.0  # measured: the whole rig holds 50 Hz with < 100 ms vehicle-time gaps on 2 loaded cores
 WORLD_SEED = 9
@@ -76,8 +77,11 @@ class MissionRig:
         relay: bool = False,
         signing_key: bytes | None = None,
         keys: Path | None = None,
+        gcs_port: int | None = None,
     ) -> None:
-        """keys: a `companion keys init` folder: Zenoh is then mutual TLS + ACL (camera, daemon certs)."""
+        """keys: a `companion keys init` folder: Zenoh is then mutual TLS + ACL (camera, daemon certs).
+        gcs_port: a ground station's udpin port: the vehicle's one link then goes through a router
+        (``UdpRouter``) to the daemon and that port, as with mavlink-router on a vehicle."""
         self.folder = folder
         self.signing_key = signing_key  # MAVLink 2 signing: the stub gets it, run_daemon passes its file
         self.key_path: Path | None = None
@@ -86,7 +90,10 @@ class MissionRig:
             self.key_path.write_text(signing_key.hex())
         self.mav_port = free_port(socket.SOCK_DGRAM)  # the daemon listens here
         self.relay = UdpRelay(self.mav_port) if relay else None
+        self.router = UdpRouter((self.mav_port, gcs_port)) if gcs_port is not None else None
         vehicle_sends_to = self.relay.vehicle_port if self.relay is not None else self.mav_port
+        if self.router is not None:
+            vehicle_sends_to = self.router.vehicle_port
         self.zenoh_port = free_port(socket.SOCK_STREAM)
         self.zenoh_endpoint = f"{'tls' if keys else 'tcp'}/127.0.0.1:{self.zenoh_port}"
         cfg = WorldConfig(rows=12, cols=12, cell_m=CELL_M, origin_n_m=-5.0, origin_e_m=-5.0)
@@ -145,6 +152,8 @@ class MissionRig:
     def __enter__(self) -> MissionRig:
         if self.relay is not None:
             self.relay.start()
+        if self.router is not None:
+            self.router.start()
         self.server.start()
         return self
 
@@ -155,6 +164,8 @@ class MissionRig:
         self.server.stop()
         if self.relay is not None:
             self.relay.stop()
+        if self.router is not None:
+            self.router.stop()
 
     def daemon_cmd(self, *extra: str) -> list[str]:
         return [
