@@ -4,14 +4,14 @@ As on a vehicle with mavlink-router: the SITL stub has one link, to a router (``
 that fans every vehicle frame out to the daemon and to a MAVSDK 4.x ground station and every
 client frame to the vehicle and the other client. The ground station connects mid-search,
 follows the telemetry, downloads the mission and fence lists (the daemon's uploaded fence) and
-heartbeats all along; then it either only watches, commands RTL, or commands a hold:
+heartbeats all along (PX4 and ArduPilot flavours); then it only watches, commands RTL, or a hold:
 
 * watching changes nothing: the mission ends normally (exit 0), one link event (connected), the
   ground station's frames counted as ``foreign`` and never followed;
 * RTL is the autopilot's own return: the daemon stands back (outcome ``taken_over``, exit 1), the
   vehicle lands at home, no setpoint is sent after the switch is seen;
-* a hold (PX4 AUTO.LOITER) is what an offboard-loss failsafe does, and the README's rule is that
-  a hold is taken back: the daemon retakes the vehicle and finishes the mission (exit 0).
+* a hold (PX4 AUTO.LOITER, ArduPilot BRAKE) is what an offboard-loss failsafe does, and the README's
+  rule is that a hold is taken back: the daemon retakes the vehicle and finishes the mission (exit 0).
 """
 
 from __future__ import annotations
@@ -38,6 +38,8 @@ pytestmark = [pytest.mark.integration, pytest.mark.slow]
 GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER: MAVSDK's ground-station component
 FENCE_VERTEX_INCLUSION = 5001  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
+RTL_MODE = {"px4": "AUTO.RTL", "ardupilot": "RTL"}  # what MAVSDK's return_to_launch() switches to
+HOLD_MODE = {"px4": "AUTO.LOITER", "ardupilot": "BRAKE"}  # ... and its hold() (the stub's Copter)
 T = TypeVar("T")
 
 
@@ -130,11 +132,12 @@ class GroundStation:
             self.loop.close()
 
 
-@pytest.fixture
-def rig(tmp_path: Path) -> Iterator[MissionRig]:
+@pytest.fixture(params=["px4", "ardupilot"])
+def rig(tmp_path: Path, request: pytest.FixtureRequest) -> Iterator[MissionRig]:
     gcs_port = free_port(socket.SOCK_DGRAM)
     # budget: enough search after the ground station's downloads for a hold to be taken back and searched on
-    with MissionRig(tmp_path, gcs_port=gcs_port, budget_j=24_000.0) as r:
+    sitl = {"autopilot": request.param}
+    with MissionRig(tmp_path, gcs_port=gcs_port, budget_j=24_000.0, sitl=sitl) as r:
         yield r
 
 
@@ -151,7 +154,9 @@ def _fly_with_gcs(rig: MissionRig, act: str | None) -> tuple[Any, str, dict[str,
         positions = gcs.positions(3)
         assert all(abs(p.relative_altitude_m - 10.0) < 3.0 for p in positions), positions
         mission_items, fence_items = gcs.lists()
-        assert mission_items == []  # the daemon flies offboard: no autopilot mission
+        # the daemon flies offboard: no autopilot mission (ArduPilot always serves home as item 0)
+        home_only = [(0, 16)] if rig.config.autopilot == "ardupilot" else []
+        assert [(m.seq, m.command) for m in mission_items] == home_only
         assert any(f.command == FENCE_VERTEX_INCLUSION for f in fence_items), fence_items
         assert len(fence_items) == len(rig.server.sim.protocol.mission.lists[1])  # MAV_MISSION_TYPE_FENCE
         watcher.wait_for(lambda s: s.state == "searching", 60, "still searching after the downloads")
@@ -171,12 +176,12 @@ def _link_untroubled(rig: MissionRig, report: dict[str, Any]) -> None:
     link = report["link"]
     assert link["foreign"] > 0  # the ground station's heartbeats reached the daemon, counted, not followed
     assert link["vehicle_reboots"] == 0 and link["foreign_address"] == 0
-    assert report["mission"]["autopilot"] == "px4"
+    assert report["mission"]["autopilot"] == rig.config.autopilot
     senders = _tlog_senders(rig.log_dir / "flight.tlog")
     # the ground station spoke as system 255 and the daemon heard it (logged, counted as foreign)
     assert {"HEARTBEAT", "MISSION_REQUEST_LIST"} <= senders[(GCS_SYSTEM_ID, GCS_COMPONENT_ID)]
     assert set(senders) == {(1, 1), (GCS_SYSTEM_ID, GCS_COMPONENT_ID), (245, 191)}, set(senders)
-    print(f"link counters {link}; tlog senders {senders}; router {rig.router.counts if rig.router else None}")
+    print(f"link counters {link}; router {rig.router.counts if rig.router else None}")
 
 
 def _tlog_senders(path: Path) -> dict[tuple[int, int], set[str]]:
@@ -207,7 +212,8 @@ def test_rtl_from_the_ground_station_is_left_alone(rig: MissionRig) -> None:
     proc, out, report, gcs = _fly_with_gcs(rig, "return_to_launch")
     assert proc.returncode == 1, out[-3000:]  # not the daemon's own landing
     assert report["outcome"] == "taken_over", report["reason"]
-    assert "AUTO.RTL" in report["reason"] and "landed the vehicle" in report["reason"]
+    assert f"({RTL_MODE[rig.config.autopilot]})" in report["reason"]
+    assert "landed the vehicle" in report["reason"]
     targets = [t["to"] for t in report["transitions"]]
     i = targets.index("offboard_lost")
     assert targets[i - 1] == "searching" and targets[i + 1 :] == ["disarming", "done"], targets
@@ -230,7 +236,8 @@ def test_a_hold_from_the_ground_station_is_taken_back(rig: MissionRig) -> None:
     i = targets.index("offboard_lost")
     assert targets[i - 1] == "searching"
     assert targets[i + 1 : i + 4] == ["starting_offboard", "transit", "searching"], targets
-    assert "retaking control from AUTO.LOITER" in report["transitions"][i + 1]["reason"]
+    retake = report["transitions"][i + 1]["reason"]
+    assert f"retaking control from {HOLD_MODE[rig.config.autopilot]}" in retake, retake
     assert targets[-3:] == ["landing", "disarming", "done"]
     assert "HOLD" in gcs.modes, gcs.modes
     _link_untroubled(rig, report)
