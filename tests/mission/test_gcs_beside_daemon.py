@@ -9,7 +9,7 @@ heartbeats all along (PX4 and ArduPilot flavours); then it only watches, command
 * watching changes nothing: the mission ends normally (exit 0), one link event (connected), the
   ground station's frames counted as ``foreign`` and never followed;
 * RTL is the autopilot's own return: the daemon stands back (outcome ``taken_over``, exit 1), the
-  vehicle lands at home, no setpoint is sent after the switch is seen;
+  vehicle lands at home, no setpoint is sent after the switch is seen; a land likewise, where it is;
 * a hold (PX4 AUTO.LOITER, ArduPilot BRAKE) is what an offboard-loss failsafe does, and the README's
   rule is that a hold is taken back: the daemon retakes the vehicle and finishes the mission (exit 0).
 """
@@ -39,6 +39,7 @@ GCS_SYSTEM_ID = 255
 GCS_COMPONENT_ID = 190  # MAV_COMP_ID_MISSIONPLANNER: MAVSDK's ground-station component
 FENCE_VERTEX_INCLUSION = 5001  # MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION
 RTL_MODE = {"px4": "AUTO.RTL", "ardupilot": "RTL"}  # what MAVSDK's return_to_launch() switches to
+LAND_MODE = {"px4": "AUTO.LAND", "ardupilot": "LAND"}  # ... its land()
 HOLD_MODE = {"px4": "AUTO.LOITER", "ardupilot": "BRAKE"}  # ... and its hold() (the stub's Copter)
 T = TypeVar("T")
 
@@ -208,24 +209,33 @@ def test_a_watching_ground_station_changes_nothing(rig: MissionRig) -> None:
     assert not status.armed and status.landed_state == 1 and status.failsafe == "none"
 
 
-def test_rtl_from_the_ground_station_is_left_alone(rig: MissionRig) -> None:
-    proc, out, report, gcs = _fly_with_gcs(rig, "return_to_launch")
+def _stood_back(rig: MissionRig, act: str, mode: str, gcs_mode: str) -> np.ndarray:
+    """Fly, let the ground station act, check the daemon stood back; the vehicle's final N, E (m)."""
+    proc, out, report, gcs = _fly_with_gcs(rig, act)
     assert proc.returncode == 1, out[-3000:]  # not the daemon's own landing
     assert report["outcome"] == "taken_over", report["reason"]
-    assert f"({RTL_MODE[rig.config.autopilot]})" in report["reason"]
-    assert "landed the vehicle" in report["reason"]
+    assert f"({mode})" in report["reason"] and "landed the vehicle" in report["reason"], report["reason"]
     targets = [t["to"] for t in report["transitions"]]
     i = targets.index("offboard_lost")
     assert targets[i - 1] == "searching" and targets[i + 1 :] == ["disarming", "done"], targets
-    assert "RETURN_TO_LAUNCH" in gcs.modes, gcs.modes
+    assert gcs_mode in gcs.modes, gcs.modes
     _link_untroubled(rig, report)
     status = rig.server.status()
     assert not status.armed and status.landed_state == 1
-    assert np.hypot(*status.vehicle.pos_ned_m[:2]) < 2.0  # landed at home
     events = read_log(rig.log_dir / "mission.jsonl")
     lost_t = next(e["t_vehicle_s"] for e in events if e["event"] == "offboard_lost")
     arrivals = np.asarray(rig.setpoint_arrivals_s)
     assert not np.any(arrivals > lost_t + 0.5)  # never took the vehicle back
+    return np.asarray(status.vehicle.pos_ned_m[:2])
+
+
+def test_rtl_from_the_ground_station_is_left_alone(rig: MissionRig) -> None:
+    landed_ne = _stood_back(rig, "return_to_launch", RTL_MODE[rig.config.autopilot], "RETURN_TO_LAUNCH")
+    assert np.hypot(*landed_ne) < 2.0  # landed at home
+
+
+def test_land_from_the_ground_station_is_left_alone(rig: MissionRig) -> None:
+    _stood_back(rig, "land", LAND_MODE[rig.config.autopilot], "LAND")
 
 
 def test_a_hold_from_the_ground_station_is_taken_back(rig: MissionRig) -> None:
