@@ -47,8 +47,18 @@ class PlannerWorkerError(RuntimeError):
 
 
 def _worker_main(conn: Connection, config: MissionConfig) -> None:
-    """The worker process: load the mission's static parts once, then answer choose requests."""
+    """The worker process: load the mission's static parts once, then answer choose requests.
+
+    A daemon that is gone (it failed to connect and abandoned the start, or it crashed) closes its
+    end of the pipe: the worker then ends quietly, never with a traceback on the shared stderr."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the daemon owns shutdown; it sends "stop"
+    try:
+        _serve(conn, config)
+    except (BrokenPipeError, EOFError, ConnectionResetError):
+        return
+
+
+def _serve(conn: Connection, config: MissionConfig) -> None:
     try:
         from companion.mission.assets import load_assets, make_planner
 
@@ -75,6 +85,8 @@ def _worker_main(conn: Connection, config: MissionConfig) -> None:
             return
         try:
             conn.send(("ok", int(planner.choose(PlanningContext(**static, **msg[1])))))
+        except (BrokenPipeError, ConnectionResetError):
+            raise
         except Exception as exc:
             conn.send(("error", f"{type(exc).__name__}: {exc}"))
 

@@ -36,3 +36,34 @@ def test_the_worker_gets_the_contexts_reserve(tmp_path: Path) -> None:
         assert worker.choose(ctx) == round(ctx.reserve_j)
     finally:
         worker.close()
+
+
+_ORPHAN = """
+import multiprocessing, sys
+from companion.mission.config import load_mission
+from companion.mission.planner_worker import _worker_main
+
+if __name__ == "__main__":
+    parent, child = multiprocessing.get_context("spawn").Pipe()
+    proc = multiprocessing.get_context("spawn").Process(
+        target=_worker_main, args=(child, load_mission(sys.argv[1])), name="planner")
+    proc.start()
+    child.close()
+    parent.close()  # the daemon gave up (e.g. the link failed) before the planner was ready
+    proc.join(60)
+    print(proc.exitcode)
+"""
+
+
+def test_a_worker_whose_daemon_is_gone_ends_quietly(tmp_path: Path) -> None:
+    """The planner gets ready after the daemon closed its end: no BrokenPipeError traceback."""
+    import subprocess
+    import sys
+
+    mission = write_mission(tmp_path)
+    script = tmp_path / "orphan.py"
+    script.write_text(_ORPHAN)
+    proc = subprocess.run([sys.executable, str(script), str(mission)], capture_output=True, text=True,
+                          timeout=120, cwd=Path(__file__).resolve().parents[2])
+    assert proc.stdout.strip() == "0", proc.stdout + proc.stderr
+    assert "Traceback" not in proc.stderr, proc.stderr
