@@ -76,6 +76,21 @@ def _episode_stats(final_info: dict[str, Any], row: int, episode_return: float) 
                         int(f["steps"][row]), int(f["found"][row]), int(f["n_targets"][row]))
 
 
+@torch.no_grad()
+def truncation_values(model: Any, infos: dict[str, Any], truncated: np.ndarray, state: Tensor) -> Tensor:
+    """(N,) V(final observation) of the rows truncated this step (0 elsewhere); model is the policy
+    network (its ``forward_obs``), state its (N, ...) recurrent state before the step."""
+    values = torch.zeros(len(truncated))
+    rows = np.flatnonzero(truncated)
+    if rows.size == 0:
+        return values
+    finals = [infos["final_obs"][r] for r in rows]
+    obs = {k: np.stack([f[k] for f in finals]) for k in finals[0]}
+    idx = torch.from_numpy(rows)
+    values[idx] = model.forward_obs(obs_to_tensors(obs), state[idx]).value
+    return values
+
+
 class RolloutRunner:
     """A worker's environments and the state carried between its updates (module docstring).
 
@@ -133,7 +148,7 @@ class RolloutRunner:
             energy = infos["step_energy_j"]
             if done.any():  # a finished row's info is already its next episode's
                 energy = np.where(done, infos["final_info"]["step_energy_j"], energy)
-            cols["trunc_value"].append(self._truncation_values(infos, truncated, out.state))
+            cols["trunc_value"].append(truncation_values(self.model, infos, truncated, out.state))
             for row in np.flatnonzero(done):
                 episodes.append(_episode_stats(infos["final_info"], int(row), self.returns[row]))
                 self.returns[row] = 0.0
@@ -160,16 +175,3 @@ class RolloutRunner:
         rollout = _Rollout(stack["logits"], stack["valid"], values, stack["masks"], stack["actions"],
                            stack["rewards"], next_values, ended | cut, stack["energy_j"])
         return rollout, episodes
-
-    @torch.no_grad()
-    def _truncation_values(self, infos: dict[str, Any], truncated: np.ndarray, state: Tensor) -> Tensor:
-        """(N,) V(final observation) of the rows truncated this step (0 elsewhere)."""
-        values = torch.zeros(self.n)
-        rows = np.flatnonzero(truncated)
-        if rows.size == 0:
-            return values
-        finals = [infos["final_obs"][r] for r in rows]
-        obs = {k: np.stack([f[k] for f in finals]) for k in finals[0]}
-        idx = torch.from_numpy(rows)
-        values[idx] = self.model.forward_obs(obs_to_tensors(obs), state[idx]).value
-        return values
