@@ -177,6 +177,17 @@ class Session:
         return TrainResult(self.run_dir, checkpoint, self.counters, summary)
 
 
+def resume_checkpoint(config: TrainConfig, resume: Path | str | bool | None) -> Path | None:
+    """The checkpoint a run resumes from: None (fresh), the run's latest (resume=True; ValueError
+    when it has none) or the path given."""
+    if resume is True:
+        path = latest_checkpoint(config.run_dir)
+        if path is None:
+            raise ValueError(f"nothing to resume: no checkpoint in {Path(config.run_dir) / 'checkpoints'}")
+        return path
+    return Path(str(resume)) if resume else None
+
+
 def train(config: TrainConfig, resume: Path | str | bool | None = None, progress: bool = True) -> TrainResult:
     """Run (or resume) training; resume = a checkpoint path, or True for the run_dir's latest.
 
@@ -184,13 +195,7 @@ def train(config: TrainConfig, resume: Path | str | bool | None = None, progress
     another run; RuntimeError naming the worker if a worker fails. Ctrl-C stops the workers,
     saves a checkpoint and re-raises KeyboardInterrupt.
     """
-    path: Path | None = None
-    if resume is True:
-        path = latest_checkpoint(config.run_dir)
-        if path is None:
-            raise ValueError(f"nothing to resume: no checkpoint in {Path(config.run_dir) / 'checkpoints'}")
-    elif resume:
-        path = Path(str(resume))
+    path = resume_checkpoint(config, resume)
     if config.ray_address is not None:
         from policies.ray_workers import import_ray, run_ray
 

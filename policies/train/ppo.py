@@ -70,11 +70,11 @@ from policies.train.a3c import (
     _stop_on_sigterm,
     budget_reached,
     current_lr,
+    resume_checkpoint,
     worker_seed,
 )
-from policies.train.checkpoint import latest_checkpoint
 from policies.train.config import TrainConfig
-from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats
+from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats, truncation_values
 from policies.train.shared_adam import adam_step
 
 VALIDATION_FIELDS = ("env_steps", "wall_time_s", "search_efficiency_pct", "coverage_pct", "worlds")
@@ -101,13 +101,7 @@ class _Rollout:
 def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
               progress: bool = True) -> TrainResult:
     """Run (or resume) a PPO run; same contract as ``policies.train.a3c.train``."""
-    path: Path | None = None
-    if resume is True:
-        path = latest_checkpoint(config.run_dir)
-        if path is None:
-            raise ValueError(f"nothing to resume: no checkpoint in {Path(config.run_dir) / 'checkpoints'}")
-    elif resume:
-        path = Path(str(resume))
+    path = resume_checkpoint(config, resume)
     session = Session(config, path, progress)
     trainer = PPOTrainer(session)
     previous = _stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
@@ -199,7 +193,7 @@ class PPOTrainer:
             energy = infos["step_energy_j"]
             if done.any():
                 energy = np.where(done, infos["final_info"]["step_energy_j"], energy)
-            cols["trunc_value"].append(self._truncation_values(infos, truncated, out.state))
+            cols["trunc_value"].append(truncation_values(self.model, infos, truncated, out.state))
             for row in np.flatnonzero(done):
                 episodes.append(_episode_stats(infos["final_info"], int(row), float(self.returns[row])))
                 self.returns[row] = 0.0
@@ -233,17 +227,6 @@ class PPOTrainer:
         obs_t = {k: torch.stack([o[k] for o in cols["obs"]]) for k in cols["obs"][0]}
         return _Rollout(obs_t, torch.stack(cols["actions"]), torch.stack(cols["logp"]), values,
                         torch.stack(cols["resets"]), state0, adv, returns), episodes
-
-    def _truncation_values(self, infos: dict[str, Any], truncated: np.ndarray, state: Tensor) -> Tensor:
-        values = torch.zeros(self.n)
-        rows = np.flatnonzero(truncated)
-        if rows.size == 0:
-            return values
-        finals = [infos["final_obs"][r] for r in rows]
-        obs = {k: np.stack([f[k] for f in finals]) for k in finals[0]}
-        idx = torch.from_numpy(rows)
-        values[idx] = self.model.forward_obs(obs_to_tensors(obs), state[idx]).value
-        return values
 
     def learn(self, r: _Rollout, lr: float) -> tuple[float, ...]:
         """ppo.epochs x ppo.minibatches Adam steps on the rollout (module docstring, step 3);
