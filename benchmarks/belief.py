@@ -21,9 +21,9 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import Timing, report, time_call
-from companion.belief import LOG_ODDS_LIMIT, BeliefMap, apply_readings, entropy_bits, log_odds_from_prob
-from companion.frames import GridSpec
-from companion.sensor import SensorModel, log_odds_delta
+from companion.core.belief import LOG_ODDS_LIMIT, BeliefMap, apply_readings, entropy_bits, log_odds_from_prob
+from companion.core.frames import GridSpec
+from companion.core.sensor import SensorModel, log_odds_delta
 
 GRID = GridSpec((30, 30))
 

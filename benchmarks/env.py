@@ -10,7 +10,7 @@ flown with sensing, belief update, reward, valid-action mask, observation and in
 ``step`` per call (auto-resets included); its rate is counted per env-step (N per call). Both
 run the paper's setting (30 x 30 worlds, the shipped paper lattice, the default budget) with
 uniformly random valid actions chosen by one vectorized argmax (negligible next to a step), and
-both take their worlds from one ``companion.worlds.WorldPool`` of ``--pool`` worlds, generated
+both take their worlds from one ``companion.worlds.world.WorldPool`` of ``--pool`` worlds, generated
 once before the timings (its time is printed; ``--pool 0`` generates a world per episode
 instead, as without a pool). Every case runs ``--warmup`` seconds untimed first, so that the
 memo of valid primitives per lattice node (``policies.env_core.ClearMemo``) is filled as it is

@@ -40,12 +40,12 @@ from typing import Any
 
 import numpy as np
 
-from companion.belief import BeliefMap
-from companion.detections import DetectionMessage, ObjectDetection, encode
-from companion.frames import GridSpec
-from companion.mission.config import DetectionsConfig
-from companion.mission.detections_intake import DetectionIntake
-from companion.sensor import SensorConfig, SensorModel
+from companion.core.belief import BeliefMap
+from companion.core.detections import DetectionMessage, ObjectDetection, encode
+from companion.core.frames import GridSpec
+from companion.core.sensor import SensorConfig, SensorModel
+from companion.mission.config.mission_config import DetectionsConfig
+from companion.mission.core.detections_intake import DetectionIntake
 
 KINDS = (
     "valid", "random", "bitflip", "truncated", "extended", "extreme", "type_confusion", "wrong_id", "splice",
@@ -75,7 +75,7 @@ class Field:
 
 
 def layout(msg: DetectionMessage) -> list[Field]:
-    """Every numeric field of encode(msg), with its offset (the wire format of companion.detections)."""
+    """Every numeric field of encode(msg), with its offset (the wire format of companion.core.detections)."""
     out: list[Field] = [Field("version", 4, "H"), Field("flags", 6, "H")]
     pos = 8 + 1 + len(msg.vehicle_id.encode()) + 1 + len(msg.camera_id.encode())
     out.append(Field("vehicle_id.len", 8, "B"))

@@ -17,7 +17,7 @@ it must stay up, keep its state finite and still answer a command afterwards; (2
 ``MavlinkLink`` on ``udpin``, locked onto a vehicle socket from which the cases are sent (so
 that every case is parsed and handled): no handler may raise, the link stays open and its
 vehicle snapshot finite. The tests run the same code with fewer cases
-(``tests/sitl/test_fuzz_mavlink.py``).
+(``tests/sitl_stub/test_fuzz_mavlink.py``).
 """
 
 from __future__ import annotations
@@ -248,7 +248,7 @@ class _ErrorCount(logging.Handler):
 
 async def fuzz_link(seed: int, n: int) -> FuzzResult:
     """The daemon's MavlinkLink on udpin, locked onto a vehicle socket that then sends every case."""
-    from companion.mission.link import MavlinkLink
+    from companion.mavlink.link import MavlinkLink
 
     result = FuzzResult("daemon link (udpin, locked sender)")
     errors = _ErrorCount()

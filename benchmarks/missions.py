@@ -14,10 +14,10 @@ made of the real parts:
   by the shared power model) and the autopilot's own takeoff and landing setpoints
   (``sitl_stub.pilot_tasks``); the battery is read as the daemon reads it: BATTERY_STATUS at
   ``BATTERY_HZ`` with the energy in hJ;
-* the companion: the daemon's :class:`~companion.mission.energy_monitor.EnergyMonitor` and
-  :class:`~companion.mission.search_loop.SearchSession` (the same valid-action rule with the
+* the companion: the daemon's :class:`~companion.mission.core.energy_monitor.EnergyMonitor` and
+  :class:`~companion.mission.core.search_loop.SearchSession` (the same valid-action rule with the
   return + landing + reserve, commits planned ``planning_lead_s`` ahead on the reading of that
-  moment), the :class:`~companion.mission.streamer.SetpointStreamer` and its segments, and the
+  moment), the :class:`~companion.mission.flight.streamer.SetpointStreamer` and its segments, and the
   flight's sequence: arm, take off, ``monitor.sync()``, transit, search until no primitive is
   valid, brake, line home, settle, land, disarm.
 
@@ -49,21 +49,21 @@ from typing import Any
 
 import numpy as np
 
-from companion.belief import BeliefMap
-from companion.energy import PowerModel
-from companion.frames import GridSpec
-from companion.mission.assets import (
+from companion.core.belief import BeliefMap
+from companion.core.energy import PowerModel
+from companion.core.frames import GridSpec
+from companion.mission.config.mission_config import mission_from_mapping
+from companion.mission.core.assets import (
     MissionAssets,
     feasibility_problems,
     load_assets,
     make_planner,
     start_node_ne_m,
 )
-from companion.mission.config import mission_from_mapping
-from companion.mission.energy_monitor import EnergyMonitor
-from companion.mission.search_loop import SearchSession, StaleDecisionError
-from companion.mission.streamer import Geofence, SetpointStreamer
-from companion.mission.trajectory import EdgeSegment, HoldSegment, LineSegment, State3, line_energy_j
+from companion.mission.core.energy_monitor import EnergyMonitor
+from companion.mission.core.search_loop import SearchSession, StaleDecisionError
+from companion.mission.core.trajectory import EdgeSegment, HoldSegment, LineSegment, State3, line_energy_j
+from companion.mission.flight.streamer import Geofence, SetpointStreamer
 from sitl_stub import battery as battery_mod
 from sitl_stub import dynamics
 from sitl_stub.autopilot_types import AutopilotConfig

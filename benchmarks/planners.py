@@ -20,15 +20,15 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks._common import Timing, report, time_call
-from companion.belief import cell_entropy_bits
+from companion.core.belief import cell_entropy_bits
+from companion.core.search import build_edge_table, sample_cells, valid_actions
+from companion.core.sensor import SensorModel
+from companion.core.simulate import SearchBatch
 from companion.planners.base import PlanningContext
 from companion.planners.config import CMAESParams, DPParams, GreedyParams
 from companion.planners.context import batch_context
 from companion.planners.lookahead import reading_gain_bits
 from companion.planners.registry import make_planner
-from companion.search import build_edge_table, sample_cells, valid_actions
-from companion.sensor import SensorModel
-from companion.simulate import SearchBatch
 from companion.worlds import generate_world
 from primitives.lattice import Lattice
 

@@ -37,13 +37,13 @@ import numpy as np
 import torch
 
 from benchmarks._common import Timing, report, time_call
-from companion.observation import observation_from_context
+from companion.core.observation import observation_from_context
+from companion.core.sensor import SensorModel
+from companion.core.simulate import SearchBatch
 from companion.planners.base import Planner
 from companion.planners.context import batch_context
 from companion.planners.learned import LearnedPlanner, load_policy, resolve_policy_path
 from companion.planners.registry import make_planner
-from companion.sensor import SensorModel
-from companion.simulate import SearchBatch
 from companion.worlds import generate_world
 from policies.batched_env import BatchedSearchEnv
 from policies.train.config import TrainConfig, shipped_config

@@ -43,8 +43,8 @@ from pathlib import Path
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from benchmarks._common import Timing, report, time_call
+from companion.net.zenoh_session import open_session, wait_for_peers
 from companion.worlds import generate_world, save_world
-from companion.zenoh_session import open_session, wait_for_peers
 from sitl_stub.config import SitlConfig
 from sitl_stub.simulation import Simulation
 

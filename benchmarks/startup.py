@@ -7,8 +7,8 @@ venvs of ``pip install .`` and ``pip install '.[learned]'`` and one of an older 
 runs in a fresh process started in a scratch folder (so the install's own code is imported, not
 the checkout's):
 
-* ``import``: ``import companion.run_cli`` (what ``companion run`` imports before it parses flags);
-* ``import_daemon``: that and ``companion.mission.daemon`` (what ``companion run`` imports to fly);
+* ``import``: ``import companion.cli.run`` (what ``companion run`` imports before it parses flags);
+* ``import_daemon``: that and ``companion.mission.runtime.daemon`` (what ``companion run`` imports to fly);
 * ``help``: ``companion run --help``;
 * ``validate``: ``companion validate`` of the shipped mission with the ``greedy`` baseline;
 * ``daemon_load``: what the daemon's process loads before it connects for the shipped mission
@@ -32,12 +32,12 @@ _MISSION = "from companion.configs import default_config_path; p = default_confi
 _GREEDY = (_MISSION + "; import re, sys; t = p.read_text(); "
            "open(sys.argv[1], 'w').write(re.sub(r'(?m)^  name: .*$', '  name: greedy', t, count=1))")
 _CASES: dict[str, str] = {
-    "import": "import sys, companion.run_cli",
-    "import_daemon": "import sys, companion.run_cli, companion.mission.daemon",
+    "import": "import sys, companion.cli.run",
+    "import_daemon": "import sys, companion.cli.run, companion.mission.runtime.daemon",
     "help": ("import sys; from companion.cli import main\ntry:\n    main(['run', '--help'])\n"
              "except SystemExit:\n    pass"),
     "validate": "import sys; from companion.cli import main; assert main(['validate', 'greedy.yaml']) == 0",
-    "daemon_load": (_MISSION + "\nimport inspect, sys; from companion.run_cli import load\n"
+    "daemon_load": (_MISSION + "\nimport inspect, sys; from companion.cli.run import load\n"
                     "kw = {'for_flight': True} if 'for_flight' in inspect.signature(load).parameters"
                     " else {}\n"
                     "load(p, **kw)"),

@@ -6,7 +6,7 @@ Setup: the SITL stub in a subprocess at real time (PX4 flavour), and in this pro
 ``MavlinkLink`` streaming a chain of agile-lattice primitives at ``--rate-hz``, with
 ``sys.setswitchinterval(0.001)`` as the daemon sets it (``--switch-interval-ms``). Two
 implementations, measured in the same run, phases interleaved: "thread" is the daemon's stream
-(``companion.mission.stream_task``: its own sender thread with absolute deadlines); "loop" is the
+(``companion.mission.flight.stream_task``: its own sender thread with absolute deadlines); "loop" is the
 stream as it was before, a task on the event loop sleeping with ``sleep_vehicle`` (kept here,
 verbatim, as the reference). Measured per
 phase, the same way for both: the wall-clock period between consecutive sends (perf_counter taken
@@ -43,11 +43,11 @@ from typing import Any
 
 import numpy as np
 
-from companion.mission.config import SHIPPED_LATTICES
-from companion.mission.link import MavlinkLink
-from companion.mission.stream_task import stream_setpoints
-from companion.mission.streamer import GapStats, Geofence, Setpoint, SetpointStreamer
-from companion.mission.trajectory import EdgeSegment
+from companion.mavlink.link import MavlinkLink
+from companion.mission.config.mission_config import SHIPPED_LATTICES
+from companion.mission.core.trajectory import EdgeSegment
+from companion.mission.flight.stream_task import stream_setpoints
+from companion.mission.flight.streamer import GapStats, Geofence, Setpoint, SetpointStreamer
 from primitives.lattice import Lattice
 
 

@@ -5,7 +5,7 @@
 Setup per phase: the SITL stub in this process (its simulation thread at realtime priority where
 the machine allows it: the autopilot has its own CPU) records the simulated time at which every
 setpoint it accepts arrives; the daemon's own link and stream task (``MavlinkLink`` on
-``udpin`` + ``companion.mission.stream_task``, 50 Hz) run in a child process exactly as in
+``udpin`` + ``companion.mission.flight.stream_task``, 50 Hz) run in a child process exactly as in
 ``companion run``; a second child floods the daemon's port from its own socket at ``--rate``
 datagrams/s (random bytes, bad-CRC frames, and frames claiming to be the vehicle: system 1
 component 1 heartbeats of another autopilot, SYSTEM_TIME going back). The flood starts once the
@@ -51,9 +51,9 @@ def _free_udp_port() -> int:
 # ---------------------------------------------------------------------- children
 async def _daemon(port: int, seconds: float, key: str | None) -> dict[str, Any]:
     from benchmarks.stream import _streamer
-    from companion.mission.link import MavlinkLink
-    from companion.mission.stream_task import stream_setpoints
-    from companion.mission.streamer import GapStats
+    from companion.mavlink.link import MavlinkLink
+    from companion.mission.flight.stream_task import stream_setpoints
+    from companion.mission.flight.streamer import GapStats
 
     sys.setswitchinterval(0.001)  # as the daemon does
     link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", signing_key_path=Path(key) if key else None)
@@ -73,8 +73,8 @@ async def _daemon(port: int, seconds: float, key: str | None) -> dict[str, Any]:
 
 
 def _flood(port: int, rate: float, seconds: float) -> dict[str, Any]:
-    from companion.mission.mav_codec import MavlinkCodec, mavlink2
-    from companion.mission.mav_types import LinkCounters
+    from companion.mavlink.codec import MavlinkCodec, mavlink2
+    from companion.mavlink.values import LinkCounters
 
     rng = random.Random(5)
     spoof = MavlinkCodec(1, 1, LinkCounters())

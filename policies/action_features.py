@@ -32,8 +32,8 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.frames import GridSpec
-from companion.search import EdgeTable, sample_cells
+from companion.core.frames import GridSpec
+from companion.core.search import EdgeTable, sample_cells
 
 STATIC_FEATURES = ("exists", "disp_n_cells", "disp_e_cells", "end_v_n", "end_v_e", "end_a_n", "end_a_e",
                    "duration", "energy", "sweep_cells")
@@ -58,7 +58,7 @@ class EdgeGeometry:
 
 def _sweeps(table: EdgeTable, w: int, r: int, cell_m: float) -> npt.NDArray[np.float32]:
     """(V, A, w*w) footprint sweeps of every action in the 1x window, by the search core's own
-    sampling rule (``companion.search.sample_cells``) from the centre of the vehicle's cell, on a
+    sampling rule (``companion.core.search.sample_cells``) from the centre of the vehicle's cell, on a
     grid r cells wider than the window on every side so that frames just outside it count."""
     g = w + 2 * r
     grid = GridSpec((g, g), cell_m, (0.0, 0.0))

@@ -1,6 +1,6 @@
 """N search environments stepped at once in numpy, for training: a gymnasium ``VectorEnv``.
 
-All N worlds live in one ``companion.simulate.SearchBatch``; one ``step`` flies N primitives,
+All N worlds live in one ``companion.core.simulate.SearchBatch``; one ``step`` flies N primitives,
 fuses N sets of readings, computes N rewards and builds the N observations with vectorized
 numpy. Each row is exactly a ``policies.env.SearchEnv`` (same engine, ``policies.env_core``):
 
@@ -34,8 +34,8 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
-from companion.observation import observation_layout
-from companion.search import EdgeTable
+from companion.core.observation import observation_layout
+from companion.core.search import EdgeTable
 from companion.worlds import World, WorldPool
 from policies.env import WorldRef, _forced_world, check_int, observation_space, world_source
 from policies.env_config import EnvConfig

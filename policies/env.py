@@ -1,7 +1,7 @@
 """The gymnasium search environment: one UAV searching one world over the motion primitive lattice.
 
-Built on ``companion.simulate.SearchBatch`` (through ``policies.env_core``), the same mechanism
-as the benchmark and the flight daemon's model, and on ``companion.observation``, so a policy
+Built on ``companion.core.simulate.SearchBatch`` (through ``policies.env_core``), the same mechanism
+as the benchmark and the flight daemon's model, and on ``companion.core.observation``, so a policy
 sees in flight what it saw in training.
 
 * **Action**: ``Discrete(A)``, A = the lattice's ``max_edges_per_vertex``: the index of an edge
@@ -17,21 +17,21 @@ sees in flight what it saw in training.
   random agents) run the environment. ``"raise"`` makes it a ValueError that changes nothing,
   for training and evaluation code that wants a masking bug to stop the run.
 * **Observation**: a ``Dict`` of float32 ``Box`` spaces ``{"maps", "position",
-  "previous_action", "vertex", "action_mask"}`` (``companion.observation`` has the layout). A
+  "previous_action", "vertex", "action_mask"}`` (``companion.core.observation`` has the layout). A
   dictionary because the parts have different shapes and feed different parts of the network
   (a map encoder, small MLPs for position and vertex), and because the mask must travel with
   the observation through vector wrappers and rollout buffers to reach the sampling step
   (the reference implementation sampled unmasked actions). float32 throughout so the policy
   takes the arrays as tensors without conversion.
 * **Reward**: ``policies.reward`` (entropy reduction, belief mass seen, target bonus, cost).
-* **Episodes**: ``reset(seed)`` generates a world (``companion.worlds.generate_world`` with a
+* **Episodes**: ``reset(seed)`` generates a world (``companion.worlds.world.generate_world`` with a
   seed drawn from the environment's generator) or cycles through a list of worlds / world
   files; ``options={"world": World | path}`` forces one episode's world. The episode
   *terminates* when no valid primitive remains (the budget is spent), and is *truncated* after
   ``max_steps`` steps if that is set. Stepping a terminated episode raises RuntimeError.
 * **Info** (reset and step): ``action_mask`` (A,) bool, ``found``, ``n_targets``,
   ``search_efficiency_pct`` (targets found, latched at the found threshold, / present),
-  ``coverage_pct`` and ``entropy_reduction_pct`` (``companion.metrics``, against the prior),
+  ``coverage_pct`` and ``entropy_reduction_pct`` (``companion.core.metrics``, against the prior),
   ``budget_left_j``, ``energy_used_j``, ``step_energy_j`` (J, the energy of the step just
   flown), ``steps``, ``world_seed``, ``invalid_action`` and the weighted reward terms
   ``reward_entropy``, ``reward_coverage``, ``reward_cost``, ``reward_target`` (zeros at reset).
@@ -48,8 +48,8 @@ import numpy as np
 import numpy.typing as npt
 from gymnasium import spaces
 
-from companion.observation import ObservationLayout, observation_layout
-from companion.search import EdgeTable
+from companion.core.observation import ObservationLayout, observation_layout
+from companion.core.search import EdgeTable
 from companion.worlds import World, WorldPool, load_world
 from policies.env_config import EnvConfig
 from policies.env_core import ClearMemo, SearchRows, WorldSource, row_info
@@ -82,7 +82,7 @@ def world_source(config: EnvConfig, worlds: Sequence[WorldRef] | None = None,
     if isinstance(refs, str | Path | World):
         raise ValueError("worlds must be a list of Worlds or world-file paths, not a single one")
     if pool is not None and not isinstance(pool, WorldPool):
-        raise ValueError(f"world_pool must be a companion.worlds.WorldPool, got {type(pool).__name__}")
+        raise ValueError(f"world_pool must be a companion.worlds.world.WorldPool, got {type(pool).__name__}")
     listed = tuple(resolve_world(r, f"worlds[{k}]") for k, r in enumerate(refs))
     return WorldSource(config.world, listed, pool)
 
@@ -104,7 +104,7 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
         world_offset: list position of the first episode when the first reset is unseeded.
         world_stride: how far the list position moves per episode (a batch of N uses N).
         world_pool: generated worlds are taken from this pool by their seed
-            (``companion.worlds.WorldPool``, generated under ``config.world``) instead of
+            (``companion.worlds.world.WorldPool``, generated under ``config.world``) instead of
             generated per episode.
     """
 

@@ -1,4 +1,4 @@
-"""The engine under both environments: N episodes on one ``companion.simulate.SearchBatch``.
+"""The engine under both environments: N episodes on one ``companion.core.simulate.SearchBatch``.
 
 ``SearchEnv`` is this engine with N = 1; ``BatchedSearchEnv`` runs N rows and replaces a finished
 row's world in place, so single and batched environments share every line that decides a
@@ -17,7 +17,7 @@ exactly SearchBatch's, bit for bit, tests/policies/test_fast_batch.py):
 * valid-action masks: the mask is a pure function of the vehicles' nodes, budgets and blocked
   cells, and ``SearchBatch.step`` asks for it before and after every step: the last one is kept,
   keyed by that state, so a step computes it once; its geometric part
-  (``companion.search.clear_actions``) is memoised per (vertex, position) in a ``ClearMemo``
+  (``companion.core.search.clear_actions``) is memoised per (vertex, position) in a ``ClearMemo``
   shared by every episode of an environment, for the worlds without blocked cells, so only the
   energy test is computed per step;
 * entropy and belief: per-cell entropies and beliefs are kept and updated only in the cells the
@@ -29,7 +29,7 @@ exactly SearchBatch's, bit for bit, tests/policies/test_fast_batch.py):
   fused with one vectorized pass over all rows.
 
 Worlds: a ``WorldSource`` generates one per episode from the seed it draws, or takes it from a
-``companion.worlds.WorldPool`` by that seed (a fifth of a batched step went into generating
+``companion.worlds.world.WorldPool`` by that seed (a fifth of a batched step went into generating
 worlds), or cycles through a list.
 """
 
@@ -43,13 +43,13 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
-from companion.belief import entropy_bits_from_log_odds
-from companion.frames import GridSpec
-from companion.metrics import coverage_pct
-from companion.observation import build_observation
-from companion.search import EdgeTable, affordable_actions, clear_actions, valid_actions
-from companion.sensor import SensorModel
-from companion.simulate import SearchBatch, SearchConfig, StepResult, _Footprints
+from companion.core.belief import entropy_bits_from_log_odds
+from companion.core.frames import GridSpec
+from companion.core.metrics import coverage_pct
+from companion.core.observation import build_observation
+from companion.core.search import EdgeTable, affordable_actions, clear_actions, valid_actions
+from companion.core.sensor import SensorModel
+from companion.core.simulate import SearchBatch, SearchConfig, StepResult, _Footprints
 from companion.worlds import World, WorldConfig, WorldPool, generate_world
 from policies.env_config import EnvConfig
 from policies.reward import RewardTerms, compute_reward
@@ -66,7 +66,7 @@ _RNG_SEED_HIGH = 2**63 - 1
 
 
 class ClearMemo:
-    """Memo of ``companion.search.clear_actions`` over one edge table and grid, for worlds without
+    """Memo of ``companion.core.search.clear_actions`` over one edge table and grid, for worlds without
     blocked cells: (vertex, position) -> (A,) bool. At most ``max_entries`` entries (then it
     starts again): a search visits few distinct nodes, the paper's lattice ~20 vertices per cell."""
 

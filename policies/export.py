@@ -14,7 +14,7 @@ Writes (read back by ``companion.planners.learned.load_policy``, which documents
   state is non-zero), its mask, state, and the action and next state the module gave; chosen
   where the best action leads the second by a margin, so a faithful load reproduces it exactly.
 * ``manifest.json``: format and version, variant and state size, the observation layout
-  (``companion.observation.observation_layout``), n_actions / n_vertices, the lattice
+  (``companion.core.observation.observation_layout``), n_actions / n_vertices, the lattice
   signature (identity, graph hash, states in tile units, durations: how scaled twins are
   recognised), the cell size trained on, the torch version, the SHA-256 of both files, the
   golden action, the training provenance (run, counters) and the environment config.

@@ -74,8 +74,8 @@ import torch
 from torch import Tensor, nn
 
 from companion.configs import config_from_dict
-from companion.observation import ObservationLayout
-from companion.search import EdgeTable
+from companion.core.observation import ObservationLayout
+from companion.core.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
 CORES = ("ff", "gru", "lstm", "ff_gru")
@@ -434,7 +434,7 @@ class PolicyNet(nn.Module):
     @classmethod
     def for_layout(cls, config: NetworkConfig, layout: ObservationLayout, table: EdgeTable | None = None,
                    radius_cells: int = 2, cell_m: float = 1.0) -> PolicyNet:
-        """The network for observations of ``layout`` (companion.observation); the edge head also
+        """The network for observations of ``layout`` (companion.core.observation); the edge head also
         needs the lattice's edge table, the sensor footprint radius and the cell size."""
         shape = layout.shapes()["maps"]
         geometry, channels = None, None

@@ -38,7 +38,7 @@ import numpy as np
 import numpy.typing as npt
 
 from companion.configs import config_from_dict, load_yaml_mapping
-from companion.simulate import StepResult
+from companion.core.simulate import StepResult
 
 FloatArray = npt.NDArray[np.float64]
 

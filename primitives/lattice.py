@@ -3,7 +3,7 @@
 A lattice is a finite set of vertex states (``vertex_states`` (V, q*dims), ordered
 ``[p.., v.., (a..)]``) repeated with period ``tile_size_m`` on every axis, and directed edges
 ``e: edge_from[e] -> (edge_to[e], edge_tile[e])``. Axis 0 is north, 1 east, (2 down), as in
-:mod:`companion.frames`.
+:mod:`companion.core.frames`.
 
 A *node* is a vertex at a position. Flying edge e from a node of vertex ``edge_from[e]`` at
 position x ends at the node of vertex ``edge_to[e]`` at ``x + displacement_m(e)``, where

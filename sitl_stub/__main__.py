@@ -312,7 +312,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
 
 def _zenoh_tls(args: argparse.Namespace) -> Any:
     """The camera's TlsFiles from --zenoh-ca/--zenoh-cert/--zenoh-key (all or none), or None."""
-    from companion.zenoh_session import TlsFiles
+    from companion.net.zenoh_session import TlsFiles
 
     given = {f: getattr(args, f"zenoh_{f}") for f in ("ca", "cert", "key")}
     if not any(given.values()):
@@ -333,8 +333,8 @@ def _zenoh_tls(args: argparse.Namespace) -> Any:
 
 
 def _server(args: argparse.Namespace) -> Any:
-    from companion.sensor import SensorConfig, SensorModel
-    from companion.signing import load_signing_key
+    from companion.core.sensor import SensorConfig, SensorModel
+    from companion.mavlink.signing import load_signing_key
     from companion.worlds import load_world
     from sitl_stub.server import SitlServer
 

@@ -1,6 +1,6 @@
 """A LiPo battery pack drained by the point-mass power model (pure, time passed in).
 
-The electrical power comes from :class:`companion.energy.PowerModel` (the same model the
+The electrical power comes from :class:`companion.core.energy.PowerModel` (the same model the
 companion's energy monitor predicts with), so predicted and simulated energy agree when the
 vehicle tracks its setpoints. The pack voltage is the open-circuit voltage of the state of
 charge (a typical LiPo discharge curve, per cell) minus the sag over the internal
@@ -17,7 +17,7 @@ import enum
 import math
 from dataclasses import dataclass, field
 
-from companion.energy import PowerModel
+from companion.core.energy import PowerModel
 
 # Normalized open-circuit voltage (0 = empty cell voltage, 1 = full) against state of charge.
 _SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.30, 0.50, 0.70, 0.90, 1.0)

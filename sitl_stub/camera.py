@@ -20,8 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.detections import DetectionMessage, FloatArray, IntArray, ObjectDetection, UInt8Array
-from companion.sensor import SensorModel
+from companion.core.detections import DetectionMessage, FloatArray, IntArray, ObjectDetection, UInt8Array
+from companion.core.sensor import SensorModel
 from companion.worlds import World
 from sitl_stub.dynamics import Vec3, VehicleState
 

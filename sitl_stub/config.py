@@ -23,9 +23,9 @@ from pathlib import Path
 from typing import Any
 
 from companion.configs import config_from_dict, load_yaml_mapping
-from companion.detections import detections_key
-from companion.energy import PowerModel
-from companion.zenoh_session import (
+from companion.core.detections import detections_key
+from companion.core.energy import PowerModel
+from companion.net.zenoh_session import (
     TlsFiles,
     ZenohEndpoints,
     ZenohSecurity,

@@ -2,7 +2,7 @@
 
 Pure and deterministic: ``step(state, setpoint, dt_s, config, wind_ned_m_s)`` returns the next
 state. Vectors are ``(north, east, down)`` tuples of floats (faster than numpy for 3 elements
-in a 250 Hz loop). Frames follow :mod:`companion.frames`: altitude above home is ``-down``,
+in a 250 Hz loop). Frames follow :mod:`companion.core.frames`: altitude above home is ``-down``,
 flat ground at ``down = 0``.
 
 Controller (per axis, NaN = "not commanded", as PX4's trajectory setpoint):
@@ -29,7 +29,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, replace
 
-from companion.frames import FloatArray
+from companion.core.frames import FloatArray
 
 GRAVITY_M_S2 = 9.80665
 NAN = float("nan")

@@ -24,7 +24,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from companion.frames import geodetic_to_ned
+from companion.core.frames import geodetic_to_ned
 
 CMD_RETURN_POINT = 5000
 CMD_POLYGON_INCLUSION, CMD_POLYGON_EXCLUSION = 5001, 5002

@@ -5,7 +5,7 @@ datagram is parsed on its own: garbage, a bad CRC, a truncated frame or a bad si
 counted and dropped, and never disturbs the next datagram. With a signing key, every
 incoming message must carry a valid signature (the only exception is RADIO_STATUS, which
 radios inject unsigned, as ArduPilot allows) and pass MAVLink 2 signing's replay rules
-(:class:`companion.signing.SigningStreams`, shared with the companion's link: a replayed or
+(:class:`companion.mavlink.signing.SigningStreams`, shared with the companion's link: a replayed or
 reflected signed frame is counted by reason and dropped); outgoing messages are signed.
 
 :class:`UdpLink` speaks pymavlink's connection strings: ``udpout:HOST:PORT`` sends to a
@@ -23,7 +23,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.signing import (
+from companion.mavlink.signing import (
     REJECT_REASONS,
     SigningStreams,
     install_signature_check,

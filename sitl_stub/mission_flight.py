@@ -19,7 +19,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from companion.frames import geodetic_to_ned
+from companion.core.frames import geodetic_to_ned
 from sitl_stub.dynamics import NAN, Setpoint, Vec3, VehicleState
 from sitl_stub.mission import GLOBAL_FRAMES, MissionItem
 

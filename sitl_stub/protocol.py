@@ -24,7 +24,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import geodetic_to_ned, ned_to_geodetic
+from companion.core.frames import geodetic_to_ned, ned_to_geodetic
 from sitl_stub import mission as mission_mod
 from sitl_stub import telemetry
 from sitl_stub.autopilot import (

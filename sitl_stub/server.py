@@ -26,10 +26,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
-from companion.detections import DetectionMessage, detections_key, encode
-from companion.sensor import SensorModel
+from companion.core.detections import DetectionMessage, detections_key, encode
+from companion.core.sensor import SensorModel
+from companion.net.zenoh_session import ZenohSecurity
 from companion.worlds import World
-from companion.zenoh_session import ZenohSecurity
 from sitl_stub.battery import BatteryState
 from sitl_stub.config import SitlConfig, camera_security
 from sitl_stub.dynamics import VehicleState
@@ -122,7 +122,7 @@ class DetectionPublisher:
         self, listen: tuple[str, ...], connect: tuple[str, ...], vehicle_id: str,
         security: ZenohSecurity | None = None,
     ) -> None:
-        from companion.zenoh_session import open_session
+        from companion.net.zenoh_session import open_session
 
         self.key = detections_key(vehicle_id)
         self.session = open_session(listen, connect, security=security)

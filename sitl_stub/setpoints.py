@@ -18,7 +18,7 @@ Frames (``coordinate_frame``): MAV_FRAME_LOCAL_NED (1) absolute; MAV_FRAME_LOCAL
 position relative to the vehicle; MAV_FRAME_BODY_NED (8) and MAV_FRAME_BODY_OFFSET_NED (9)
 vectors rotated by the vehicle's heading and position relative to the vehicle (ArduPilot's
 reading). Global setpoints: MAV_FRAME_GLOBAL_INT (5, altitude AMSL) and
-MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6, altitude above home), via :mod:`companion.frames`.
+MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6, altitude above home), via :mod:`companion.core.frames`.
 """
 
 from __future__ import annotations
@@ -26,7 +26,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from companion.frames import geodetic_to_ned
+from companion.core.frames import geodetic_to_ned
 from sitl_stub.dynamics import NAN, Setpoint, Vec3
 
 IGNORE_X, IGNORE_Y, IGNORE_Z = 1, 2, 4

@@ -13,8 +13,8 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from companion.detections import DetectionMessage
-from companion.sensor import SensorModel
+from companion.core.detections import DetectionMessage
+from companion.core.sensor import SensorModel
 from companion.worlds import World
 from sitl_stub import battery as battery_mod
 from sitl_stub import camera, dynamics

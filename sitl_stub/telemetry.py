@@ -17,7 +17,7 @@ from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.frames import ned_to_geodetic
+from companion.core.frames import ned_to_geodetic
 from sitl_stub.autopilot import Autopilot, Failsafe
 from sitl_stub.battery import BatteryConfig, BatteryState, time_remaining_s
 from sitl_stub.dynamics import Vec3, VehicleState

@@ -72,10 +72,10 @@ def test_flight_path_with_a_baseline_imports_no_training_code(tmp_path: Path) ->
     proc = _python(f"""
         import sys
         from pathlib import Path
-        import companion.run_cli, companion.demo, companion.mission.daemon, sitl_stub.__main__
+        import companion.cli.run, companion.cli.demo, companion.mission.runtime.daemon, sitl_stub.__main__
         from companion.cli import main
         assert main(["validate", {str(greedy)!r}]) == 0
-        assets, planner = companion.run_cli.load(Path({str(greedy)!r}), for_flight=True)
+        assets, planner = companion.cli.run.load(Path({str(greedy)!r}), for_flight=True)
         assert planner is not None and planner.name == "greedy", planner
         assert "cma" not in sys.modules  # only the cmaes planner pays for cma's import (seconds)
     """, report=True)
@@ -88,7 +88,7 @@ def test_isolated_learned_policy_is_checked_without_torch_in_the_daemon_process(
     proc = _python(f"""
         import sys
         from pathlib import Path
-        from companion.run_cli import load
+        from companion.cli.run import load
         assets, planner = load(Path({str(lstm)!r}), for_flight=True)
         assert planner is None, planner
     """, report=True)
@@ -116,7 +116,7 @@ def test_isolated_preflight_refuses_a_bad_policy_without_torch(tmp_path: Path) -
         import sys
         from pathlib import Path
         from companion.cli import UsageError
-        from companion.run_cli import load
+        from companion.cli.run import load
         for path in ({str(corrupt)!r}, {str(wrong_cells)!r}, {str(hostile_files)!r}):
             try:
                 load(Path(path), for_flight=True)
@@ -181,8 +181,8 @@ def test_isolated_learned_policy_loads_only_in_the_planner_process(tmp_path: Pat
     proc = _python(f"""
         import sys
         from pathlib import Path
-        from companion.mission.planner_worker import PlannerWorker
-        from companion.run_cli import load
+        from companion.mission.runtime.planner_worker import PlannerWorker
+        from companion.cli.run import load
         assets, planner = load(Path({str(lstm)!r}), for_flight=True)
         worker = PlannerWorker(assets.config)
         try:

@@ -1,4 +1,4 @@
-# The default search mission (companion.mission.config.MissionConfig): the paper's 30 x 30 search
+# The default search mission (companion.mission.config.mission_config.MissionConfig): the paper's 30 x 30 search
 # at the agile lattice's length scale (cells of 10/3 m, a 100 m x 100 m area) flown at 30 m.
 # Check a mission without flying:   companion validate companion/configs/mission.yaml
 # Fly it:   companion run --connection udpin:0.0.0.0:14540 --config companion/configs/mission.yaml
@@ -36,7 +36,7 @@ energy:
   land_hover_s: 5.0              # hover priced into the landing (settling over home, motors on the ground), s
   wind_margin_m_s: 2.0           # headwind priced into the return and landing (drag at this more airspeed), m/s
   battery_critical_pct: 10.0     # at or below: abort, land where the vehicle is
-  power: {hover_w: 200.0, accel_w_per_m_s2: 20.0, drag_w_per_m3_s3: 0.5}   # companion.energy.PowerModel
+  power: {hover_w: 200.0, accel_w_per_m_s2: 20.0, drag_w_per_m3_s3: 0.5}   # companion.core.energy.PowerModel
 zenoh:
   listen: [tcp/127.0.0.1:7447]   # peer mode, scouting off: the camera connects here
   connect: []

@@ -1,4 +1,4 @@
-# Downward camera model (companion.sensor.SensorConfig). At ref_altitude_m with 1 m cells this is
+# Downward camera model (companion.core.sensor.SensorConfig). At ref_altitude_m with 1 m cells this is
 # the paper's 2-D setting exactly: a 5 x 5 footprint, error 0.01 + 0.1 * Chebyshev distance.
 ref_altitude_m: 10.0            # m above ground where the values below hold
 ref_half_width_m: 2.5           # half side of the square ground footprint at ref altitude (m)

@@ -1,4 +1,4 @@
-# World generation (companion.worlds.WorldConfig): the paper's defaults. Lengths in cells.
+# World generation (companion.worlds.world.WorldConfig): the paper's defaults. Lengths in cells.
 rows: 30
 cols: 30
 cell_m: 1.0

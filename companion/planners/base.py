@@ -15,9 +15,9 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 import numpy.typing as npt
 
-from companion.frames import GridSpec
-from companion.search import EdgeTable
-from companion.sensor import SensorModel
+from companion.core.frames import GridSpec
+from companion.core.search import EdgeTable
+from companion.core.sensor import SensorModel
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

@@ -1,4 +1,4 @@
-"""Planning contexts from a simulated search (``companion.simulate.SearchBatch``).
+"""Planning contexts from a simulated search (``companion.core.simulate.SearchBatch``).
 
 The benchmark, tests and tools build a planner's view of world ``k`` of a batch here; every
 array handed out is a read-only copy or view, so a planner that tried to write into the
@@ -10,8 +10,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from companion.core.simulate import SearchBatch
 from companion.planners.base import PlanningContext
-from companion.simulate import SearchBatch
 
 
 def _readonly(a: npt.ArrayLike) -> np.ndarray:

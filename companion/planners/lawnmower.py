@@ -14,7 +14,7 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from companion.frames import GridSpec
+from companion.core.frames import GridSpec
 from companion.planners.base import PlanningContext
 from companion.planners.config import LawnmowerParams
 

@@ -9,7 +9,7 @@ torch-free checks live in ``companion.planners.policy_files``)::
 
 The module's signature: feed-forward ``forward(obs: Dict[str, Tensor], mask) -> action`` and
 recurrent ``forward(obs, mask, state) -> (action, state')``, batched (B, ...): ``obs`` holds
-``maps``, ``position``, ``previous_action``, ``vertex`` as ``companion.observation`` builds
+``maps``, ``position``, ``previous_action``, ``vertex`` as ``companion.core.observation`` builds
 them, ``mask`` (B, A) is 1 where an action is valid, ``state`` (B, state_size).
 
 Loading (``load_policy``) refuses, with a ``PolicyError`` naming the problem: a missing file, a
@@ -40,8 +40,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from companion.frames import GridSpec
-from companion.observation import observation_from_context
+from companion.core.frames import GridSpec
+from companion.core.observation import observation_from_context
 from companion.planners.base import NoValidActionError, PlanningContext
 from companion.planners.policy_files import (
     CELLS_PER_TILE_RTOL,

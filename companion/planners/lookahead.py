@@ -30,8 +30,8 @@ from typing import NamedTuple
 import numpy as np
 import numpy.typing as npt
 
-from companion.belief import cell_entropy_bits
-from companion.frames import GridSpec
+from companion.core.belief import cell_entropy_bits
+from companion.core.frames import GridSpec
 from companion.planners.base import PlanningContext
 from companion.planners.patterns import PatternBank, split_position
 

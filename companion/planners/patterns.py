@@ -2,7 +2,7 @@
 lookahead tables.
 
 Flying edge ``e`` from a node at position ``x`` visits cells ``floor((x - origin) / cell_m +
-offsets_m[e] / cell_m)`` (the sensing rule of ``companion.search``). Writing the node position in
+offsets_m[e] / cell_m)`` (the sensing rule of ``companion.core.search``). Writing the node position in
 cell units as ``cell0 + frac`` (``cell0`` integer, ``frac`` in [0, 1)^2), everything an action
 senses, where it ends and which cells it must keep clear are fixed offsets from ``cell0`` that
 depend only on the vertex and ``frac``. On the paper's lattice (tile 3 m, cells 1 m) the start
@@ -15,7 +15,7 @@ A pattern holds, for every action of the vertex (padded to the lattice's A):
   one primitive appears once) and how many readings each gets per sensor error level;
 * the bounding box of its sensing samples and of every braking edge from its end node, and the
   (consecutively de-duplicated) sample cells of both for the no-fly check: together these give
-  exactly ``companion.search.valid_actions`` for any node of this (vertex, frac);
+  exactly ``companion.core.search.valid_actions`` for any node of this (vertex, frac);
 * its end node (cell offset, frac, vertex) and energy.
 
 Relative cells that do not exist are padded with ``PAD`` (far outside any grid).
@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numpy as np
 import numpy.typing as npt
 
-from companion.frames import GridSpec
-from companion.search import EdgeTable
-from companion.sensor import Footprint
+from companion.core.frames import GridSpec
+from companion.core.search import EdgeTable
+from companion.core.sensor import Footprint
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]

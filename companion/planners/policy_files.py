@@ -20,8 +20,8 @@ from typing import Any
 
 import numpy as np
 
-from companion.frames import GridSpec
-from companion.observation import ObservationConfig, observation_layout
+from companion.core.frames import GridSpec
+from companion.core.observation import ObservationConfig, observation_layout
 from primitives.lattice import Lattice
 
 POLICY_FORMAT = "uav-active-search/policy"

@@ -18,7 +18,7 @@ import importlib
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from companion.frames import GridSpec
+from companion.core.frames import GridSpec
 from companion.planners.base import Planner
 from companion.planners.config import PARAM_TYPES, PlannersConfig
 from companion.planners.policy_files import preflight as policy_preflight

@@ -7,12 +7,12 @@ max_steps: null                 # truncate an episode after this many steps (nul
 invalid_action: noop            # noop: fly nothing, charge reward.invalid_action_penalty; raise: ValueError
 world_files: []                 # world files to cycle through; empty: generate a world per episode
 
-search:                         # companion.simulate.SearchConfig
-  budget_j: 40000.0             # energy budget of one search (J); why 40 kJ: companion/simulate.py
+search:                         # companion.core.simulate.SearchConfig
+  budget_j: 40000.0             # energy budget of one search (J); why 40 kJ: companion/core/simulate.py
   altitude_m: null              # search altitude (m above ground); null: the sensor's reference altitude
   found_threshold: 0.95         # belief at which a target cell counts as found
 
-observation:                    # companion.observation.ObservationConfig
+observation:                    # companion.core.observation.ObservationConfig
   window_cells: 16              # side of every pooled window (cells)
   scales: [1, 2, 4]             # window k covers window_cells * scale cells per side
   channels: [belief, obstacle, coverage]
@@ -30,7 +30,7 @@ reward:                         # policies.reward.RewardConfig
   invalid_action_penalty: 0.0   # per invalid action under invalid_action: noop
   coverage_counts_found: true   # the coverage term counts cells already found (the paper); false: not
 
-world: {}                       # companion.worlds.WorldConfig overrides for generated worlds
+world: {}                       # companion.worlds.world.WorldConfig overrides for generated worlds
                                 # (defaults: companion/configs/worlds.yaml, the paper's 30 x 30 maps)
-sensor: {}                      # companion.sensor.SensorConfig overrides: the model the belief assumes
+sensor: {}                      # companion.core.sensor.SensorConfig overrides: the model the belief assumes
 true_sensor: null               # a SensorConfig mapping for the simulated camera (model mismatch)

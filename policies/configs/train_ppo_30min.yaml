@@ -23,7 +23,7 @@ ppo:                        # policies.train.config.PPOConfig
   validation_every_updates: 25
   validation_worlds: 32
   validation_seed: 900000
-  world_pool_size: 2048     # pre-generated training worlds (companion.worlds.WorldPool)
+  world_pool_size: 2048     # pre-generated training worlds (companion.worlds.world.WorldPool)
 
 env:                        # the paper's setting (policies/configs/env.yaml): the paper suite's
   lattice: paper            # scenario; scenario randomisation stays off (see below)

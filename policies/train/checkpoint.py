@@ -26,9 +26,9 @@ from typing import Any
 
 import torch
 
-from companion.observation import ObservationLayout, observation_layout
+from companion.core.observation import ObservationLayout, observation_layout
+from companion.core.sensor import SensorModel
 from companion.planners.learned import PolicyError, load_policy
-from companion.sensor import SensorModel
 from policies.env_config import EnvConfig
 from policies.networks import PolicyNet
 from policies.train.config import TrainConfig

@@ -127,7 +127,7 @@ class PPOConfig:
         validation_seed: first validation seed (default far from the benchmark's seeds 0..).
         scenario_every_updates: with env.scenario enabled, draw a new scenario this often.
         world_pool_size: > 0: without scenarios or world files, training plays a pool of this
-            many pre-generated worlds (companion.worlds.WorldPool); 0: a new world per episode.
+            many pre-generated worlds (companion.worlds.world.WorldPool); 0: a new world per episode.
     """
 
     num_envs: int = 64

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from companion.search import EdgeTable, build_edge_table
-from companion.simulate import SearchConfig
+from companion.core.search import EdgeTable, build_edge_table
+from companion.core.simulate import SearchConfig
 from policies.env_config import EnvConfig
 from primitives.lattice import Lattice
 

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode, SyncVectorEnv
 
-from companion.search import EdgeTable
-from companion.simulate import SearchConfig
+from companion.core.search import EdgeTable
+from companion.core.simulate import SearchConfig
 from companion.worlds import WorldConfig, generate_world
 from policies.batched_env import BatchedSearchEnv
 from policies.env import ENV_ID, SearchEnv

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
 
-from companion.observation import observation_from_context
+from companion.core.observation import observation_from_context
+from companion.core.search import EdgeTable
+from companion.core.simulate import DEFAULT_BUDGET_J, SearchConfig
 from companion.planners.base import PlanningContext
-from companion.search import EdgeTable
-from companion.simulate import DEFAULT_BUDGET_J, SearchConfig
 from companion.worlds import WorldConfig, generate_world, save_world
 from policies.env import ENV_ID, SearchEnv
 from policies.env_config import EnvConfig

@@ -6,9 +6,9 @@ from pathlib import Path
 
 import pytest
 
-from companion.observation import ObservationConfig
-from companion.sensor import SensorConfig
-from companion.simulate import SearchConfig
+from companion.core.observation import ObservationConfig
+from companion.core.sensor import SensorConfig
+from companion.core.simulate import SearchConfig
 from policies.env_config import DEFAULT_ENV_CONFIG, EnvConfig
 from policies.reward import RewardConfig
 

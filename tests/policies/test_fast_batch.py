@@ -6,9 +6,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from companion.search import EdgeTable, _samples, clear_actions, drop_repeats, sample_cells, valid_actions
-from companion.sensor import SensorConfig, SensorModel
-from companion.simulate import SearchBatch, SearchConfig
+from companion.core.search import (
+    EdgeTable,
+    _samples,
+    clear_actions,
+    drop_repeats,
+    sample_cells,
+    valid_actions,
+)
+from companion.core.sensor import SensorConfig, SensorModel
+from companion.core.simulate import SearchBatch, SearchConfig
 from companion.worlds import WorldConfig, WorldPool, generate_world
 from policies.batched_env import BatchedSearchEnv
 from policies.env import SearchEnv

@@ -9,17 +9,17 @@ import numpy as np
 import numpy.typing as npt
 import pytest
 
-from companion.frames import GridSpec
-from companion.observation import (
+from companion.core.frames import GridSpec
+from companion.core.observation import (
     Float32Array,
     ObservationConfig,
     build_observation,
     observation_from_context,
     observation_layout,
 )
+from companion.core.search import EdgeTable
+from companion.core.sensor import SensorModel
 from companion.planners.base import PlanningContext
-from companion.search import EdgeTable
-from companion.sensor import SensorModel
 
 GRID = GridSpec((30, 30))
 OUTSIDE = {"belief": 0.0, "obstacle": 1.0, "coverage": 0.0}

@@ -8,10 +8,10 @@ from typing import Any
 import numpy as np
 import pytest
 
-from companion.belief import entropy_bits
-from companion.search import EdgeTable, sample_cells
-from companion.sensor import SensorConfig, SensorModel
-from companion.simulate import SearchBatch, StepResult
+from companion.core.belief import entropy_bits
+from companion.core.search import EdgeTable, sample_cells
+from companion.core.sensor import SensorConfig, SensorModel
+from companion.core.simulate import SearchBatch, StepResult
 from companion.worlds import WorldConfig, generate_world
 from policies.reward import RewardConfig, compute_reward
 

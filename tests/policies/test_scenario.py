@@ -7,7 +7,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from companion.sensor import SensorConfig
+from companion.core.sensor import SensorConfig
 from policies.batched_env import BatchedSearchEnv
 from policies.env_config import EnvConfig, ScenarioConfig, draw_scenario, scenario_budget_j, scenario_env
 

@@ -1,0 +1,218 @@
+"""The setpoint stream: one setpoint every 1 / rate_hz of vehicle time, on an absolute schedule, from
+its own thread.
+
+The I/O edge around :class:`~companion.mission.flight.streamer.SetpointStreamer`. A dedicated sender
+thread (:class:`SetpointSender`) reads the vehicle clock, takes the setpoint for that instant,
+sends it on the link's socket (``MavlinkLink.send_setpoint``: encoded, signed, tlogged and sent
+under the link's ``io_lock``) and sleeps to the next slot of the schedule
+(:class:`StreamSchedule`, pure). So the stream keeps its period whatever the event loop is doing
+(a flood on the link, a planner's result being folded in, a report being written): the thread
+needs only the GIL, which a busy loop hands over within ``sys.setswitchinterval`` (the daemon
+sets 1 ms). A slot that is already past (the process was held up) is not caught up with a
+burst: the schedule restarts from now and the overrun is counted in :class:`GapStats`.
+
+The event loop side, :func:`stream_setpoints`, only starts and stops the thread: segments
+reach the thread through the streamer (``push`` / ``clear`` under its lock) and what was sent
+comes back as :class:`SentSetpoint` records, handed over through a deque and applied on the loop
+in order (the streamer's geofence clamp count, ``GapStats`` and the ``on_sent`` callback are
+updated there, as before: on_sent sees the count of its own setpoint). Cancelling the task
+stops the thread and joins it before the task ends -- always, also on an error or a second
+cancellation -- so once ``await``-ing the cancelled task returns no setpoint is sent any more.
+Used by the flight and by ``benchmarks/stream.py`` (the same code is measured as flown).
+"""
+
+from __future__ import annotations
+
+import asyncio
+import collections
+import contextlib
+import logging
+import math
+import threading
+from collections.abc import Callable
+from typing import Any, NamedTuple, Protocol
+
+from companion.mission.flight.streamer import GapStats, Setpoint, SetpointStreamer
+
+log = logging.getLogger(__name__)
+
+MAX_WAIT_SLICE_S = 0.25  # the thread re-reads the clock (and its rate) at least this often (wall s)
+THREAD_NAME = "setpoint-stream"
+
+
+class StreamLink(Protocol):
+    """What the sender needs of a link (``MavlinkLink``); every member callable from any thread."""
+
+    def vehicle_time_s(self) -> float: ...
+
+    @property
+    def vehicle_clock_rate(self) -> float: ...
+
+    def send_setpoint(self, pos_ned_m: Any, vel_ned_m_s: Any, acc_ned_m_s2: Any, yaw_rad: float) -> None:
+        """(3,) m, m/s, m/s^2 local NED and rad, as ``MavlinkLink.send_setpoint``."""
+
+
+class StreamSchedule:
+    """The absolute send schedule in vehicle time (pure: times are passed in).
+
+    Slot k is due at ``start_s + k * period_s``; a send late by more than one period (the slot
+    after it is already past too) restarts the schedule one period after that send and counts
+    an overrun. Never drifts: the next slot is computed from the last slot, not from when the
+    send happened.
+    """
+
+    def __init__(self, period_s: float, start_s: float) -> None:
+        if not (math.isfinite(period_s) and period_s > 0):
+            raise ValueError(f"stream period must be a positive number of seconds, got {period_s!r}")
+        self.period_s = period_s
+        self.next_s = float(start_s)
+        self.overruns = 0
+
+    def wait_s(self, now_s: float) -> float:
+        """Vehicle seconds until the next slot (0: due now)."""
+        return max(self.next_s - now_s, 0.0)
+
+    def wall_wait_s(self, now_s: float, rate: float) -> float:
+        """Wall seconds to sleep before looking again: the wait at rate vehicle s per wall s,
+        at most ``MAX_WAIT_SLICE_S`` (so a changed rate or a clock reset is seen soon)."""
+        wait = self.wait_s(now_s)
+        if wait <= 0.0:
+            return 0.0
+        if not (math.isfinite(rate) and rate > 0):
+            return MAX_WAIT_SLICE_S
+        return min(wait / rate, MAX_WAIT_SLICE_S)
+
+    def sent(self, now_s: float) -> bool:
+        """A setpoint was sent at vehicle time now_s: advance to the next slot; True on an overrun."""
+        self.next_s += self.period_s
+        if self.next_s < now_s:
+            self.overruns += 1
+            self.next_s = now_s + self.period_s
+            return True
+        return False
+
+
+class SentSetpoint(NamedTuple):
+    """One send, as handed back to the loop: vehicle time s, the setpoint, whether it overran."""
+
+    t_s: float
+    setpoint: Setpoint
+    overrun: bool
+
+
+class SetpointSender:
+    """The stream's thread (see the module docstring).
+
+    Args:
+        link: where to send (``StreamLink``). streamer: the segments. period_s: vehicle s between
+            setpoints. notify: called from the thread after each send and on an error (hand it
+            to the loop, e.g. ``loop.call_soon_threadsafe``). wait: sleeps up to the given wall
+            seconds, True when asked to stop (default: the stop event's ``wait``; tests inject a
+            fake clock here).
+    """
+
+    def __init__(self, link: StreamLink, streamer: SetpointStreamer, period_s: float,
+                 notify: Callable[[], None], wait: Callable[[float], bool] | None = None) -> None:
+        StreamSchedule(period_s, 0.0)  # checks the period before a thread exists
+        self.link = link
+        self.streamer = streamer
+        self.period_s = period_s
+        self._notify = notify
+        self._stop = threading.Event()
+        self._wait = wait if wait is not None else self._stop.wait
+        self._sent: collections.deque[SentSetpoint] = collections.deque()
+        self.error: BaseException | None = None
+        self._thread = threading.Thread(target=self._run, name=THREAD_NAME, daemon=True)
+
+    def start(self) -> None:
+        self._thread.start()
+
+    def stop(self) -> None:
+        """Ask the thread to stop and wait until it has (returns at once when it never started)."""
+        self._stop.set()
+        if not self._thread.is_alive():
+            return
+        try:
+            self._thread.join()
+        except BaseException:  # interrupted while joining (KeyboardInterrupt): join, then go on raising
+            self._thread.join()
+            raise
+
+    @property
+    def running(self) -> bool:
+        return self._thread.is_alive()
+
+    def take_sent(self) -> list[SentSetpoint]:
+        """The sends not taken yet, oldest first (safe while the thread runs)."""
+        out = []
+        while self._sent:
+            out.append(self._sent.popleft())
+        return out
+
+    def _run(self) -> None:
+        link, streamer = self.link, self.streamer
+        try:
+            schedule = StreamSchedule(self.period_s, link.vehicle_time_s())
+            while not self._stop.is_set():
+                now = link.vehicle_time_s()
+                pause = schedule.wall_wait_s(now, link.vehicle_clock_rate)
+                if pause > 0.0:
+                    if self._wait(pause):
+                        return
+                    continue
+                sp = streamer.setpoint_at(now, count_clamp=False)  # counted on the loop, in order
+                link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+                self._sent.append(SentSetpoint(now, sp, schedule.sent(now)))
+                self._notify()
+        except BaseException as exc:  # handed to the loop, which raises it from the stream task
+            self.error = exc
+            self._notify()
+
+
+def _call_soon_threadsafe(loop: asyncio.AbstractEventLoop, fn: Callable[[], None]) -> Callable[[], None]:
+    def notify() -> None:
+        with contextlib.suppress(RuntimeError):  # the loop is closing: the task's finally drains
+            loop.call_soon_threadsafe(fn)
+    return notify
+
+
+async def stream_setpoints(link: StreamLink, streamer: SetpointStreamer, gaps: GapStats, rate_hz: float,
+                           on_sent: Callable[[float, Setpoint], None] | None = None) -> None:
+    """Stream until cancelled (see the module docstring). on_sent(t_vehicle_s, setpoint) is called on
+    the loop after every send, in order; an error of the thread (or of on_sent) ends the task with it."""
+    loop = asyncio.get_running_loop()
+    failed: asyncio.Future[None] = loop.create_future()
+    gaps.start_run()
+
+    def apply() -> None:
+        for rec in sender.take_sent():
+            if rec.setpoint.clamped:
+                streamer.count_clamp(rec.t_s, rec.setpoint.pos_ned_m)
+            gaps.sent_at(rec.t_s)
+            if rec.overrun:
+                gaps.overruns += 1
+            if on_sent is not None:
+                on_sent(rec.t_s, rec.setpoint)
+
+    def drain() -> None:
+        if failed.done():
+            return
+        try:
+            apply()
+        except Exception as exc:
+            failed.set_exception(exc)
+            return
+        if sender.error is not None:
+            failed.set_exception(sender.error)
+
+    sender = SetpointSender(link, streamer, 1.0 / rate_hz, _call_soon_threadsafe(loop, drain))
+    sender.start()
+    try:
+        await failed
+    finally:
+        sender.stop()
+        if not failed.done() or failed.cancelled():
+            try:
+                apply()  # the sends made since the last hand-off
+            except Exception:  # the task is ending already (cancelled): log, do not mask that
+                log.exception("setpoint stream: on_sent failed while stopping")
