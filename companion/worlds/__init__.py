@@ -5,7 +5,7 @@ The package is the public face: ``from companion.worlds import World, generate_w
 depends on ``world``, never the other way.
 """
 
-from companion.worlds.files import WorldFileError, check_world, load_world, save_world, world_bytes
+from companion.worlds.files import WorldFileError, load_world, save_world, world_bytes
 from companion.worlds.world import (
     KL_BIN_EDGES,
     KL_TRUTH_MAPS,
@@ -13,6 +13,7 @@ from companion.worlds.world import (
     World,
     WorldConfig,
     WorldPool,
+    check_world,
     generate_suite,
     generate_world,
     gmm_density,

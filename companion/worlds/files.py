@@ -40,50 +40,6 @@ class WorldFileError(ValueError):
     """A world file that cannot be read or fails validation (the message names path and field)."""
 
 
-def check_world(w: World) -> None:
-    """Validate a World's fields against each other; ValueError naming the field."""
-    shape = w.grid.shape
-    if w.grid != w.config.grid:
-        raise ValueError(f"World.grid {w.grid} does not match the grid of its config {w.config.grid}")
-    for name in ("truth_density", "prior", "target_mask", "no_fly"):
-        arr = getattr(w, name)
-        if not isinstance(arr, np.ndarray) or arr.shape != shape:
-            raise ValueError(f"World.{name} must be an array of shape {shape}, got "
-                             f"{getattr(arr, 'shape', type(arr).__name__)}")
-    if w.target_mask.dtype != np.bool_ or w.no_fly.dtype != np.bool_:
-        raise ValueError("World.target_mask and World.no_fly must be bool arrays")
-    d = w.truth_density
-    if d.dtype != np.float64 or not np.all(np.isfinite(d)) or np.any(d < 0) or not math.isclose(
-            float(d.sum()), 1.0, rel_tol=1e-9):
-        raise ValueError("World.truth_density must be float64, finite, >= 0 and sum to 1")
-    p = w.prior
-    if p.dtype != np.float64 or not np.all(np.isfinite(p) & (p > 0) & (p < 1)):
-        raise ValueError("World.prior must be float64 with every value strictly inside (0, 1)")
-    _check_targets(w)
-    i, j = w.start_cell
-    if not (0 <= i < shape[0] and 0 <= j < shape[1]) or w.no_fly[i, j]:
-        raise ValueError(f"World.start_cell {w.start_cell} must be a cell of the grid outside no-fly zones")
-    if not (math.isfinite(w.kl) and w.kl >= 0):
-        raise ValueError(f"World.kl must be finite and >= 0, got {w.kl!r}")
-    if not 0 <= w.tau <= 1:
-        raise ValueError(f"World.tau must be in [0, 1], got {w.tau!r}")
-
-
-def _check_targets(w: World) -> None:
-    t = w.targets
-    if not isinstance(t, np.ndarray) or t.dtype != np.int64 or t.ndim != 2 or t.shape[1] != 2:
-        raise ValueError(f"World.targets must be an int64 array of shape (K, 2), got "
-                         f"{getattr(t, 'shape', None)} {getattr(t, 'dtype', type(t).__name__)}")
-    if not np.all(w.grid.contains_cells(t)):
-        raise ValueError("World.targets has cells outside the grid")
-    mask = np.zeros(w.grid.shape, dtype=bool)
-    mask[t[:, 0], t[:, 1]] = True
-    if int(mask.sum()) != t.shape[0]:
-        raise ValueError("World.targets must be distinct cells")
-    if not np.array_equal(mask, w.target_mask):
-        raise ValueError("World.target_mask does not match World.targets")
-
-
 def _header(world: World) -> dict[str, Any]:
     g = world.grid
     return {
