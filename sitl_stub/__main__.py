@@ -59,7 +59,9 @@ def _add_link_flags(p: argparse.ArgumentParser) -> None:
         default="udpout:127.0.0.1:14540",
         metavar="URL",
         help="udpout:HOST:PORT sends to a client listening there (MAVSDK udpin://HOST:PORT); "
-        "udpin:HOST:PORT binds there and answers the last sender (default: %(default)s)",
+        "udpin:HOST:PORT binds there and answers the last sender (udp:HOST:PORT and udpin::PORT too); "
+        "udpbcast:HOST:PORT broadcasts until answered; the companion's URL grammar, UDP kinds only "
+        "(default: %(default)s)",
     )
     g.add_argument(
         "--autopilot",
@@ -361,7 +363,7 @@ def _status_line(server: Any) -> str:
     return (
         f"sitl_stub: t={st.t_s:.1f}s x{st.achieved_speedup:.2f} slips={st.slips} mode={st.mode} "
         f"armed={st.armed} failsafe={st.failsafe} ned=({p[0]:.1f},{p[1]:.1f},{p[2]:.1f}) "
-        f"battery={st.battery.remaining_pct:.1f}% in={link['messages_in']} rejected={rejected} "
+        f"battery={st.battery.remaining_pct:.1f}% in={link['received']} rejected={rejected} "
         f"detections={st.detections_published}"
     )
 

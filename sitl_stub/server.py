@@ -1,5 +1,10 @@
 """The SITL server: the I/O loop around a Simulation (UDP MAVLink link, Zenoh camera, clock).
 
+The link is the companion's own UDP transport (:mod:`companion.mavlink.transport`, the one URL
+grammar of both ends): ``udpout:HOST:PORT`` sends to a client listening there (replies come back
+to our ephemeral port), ``udpin:HOST:PORT`` binds there and answers whoever spoke last,
+``udpbcast:HOST:PORT`` broadcasts until someone answers, then answers whoever spoke last.
+
 Time: the simulation advances in fixed ``physics_dt_s`` steps so that simulated time runs
 ``speedup`` times faster than the wall clock (1 = real time). Between steps the loop waits in
 ``select`` on the MAVLink socket, so commands are handled as they arrive. If the machine
@@ -28,13 +33,24 @@ from typing import Any
 
 from companion.core.detections import DetectionMessage, detections_key, encode
 from companion.core.sensor import SensorModel
+from companion.mavlink.transport import UdpTransport, parse_url
 from companion.net.zenoh_session import ZenohSecurity
 from companion.worlds import World
 from sitl_stub.battery import BatteryState
 from sitl_stub.config import SitlConfig, camera_security
 from sitl_stub.dynamics import VehicleState
-from sitl_stub.link import UdpLink
 from sitl_stub.simulation import Simulation
+
+STUB_KINDS = "expected udpout:HOST:PORT, udpin:HOST:PORT or udpbcast:HOST:PORT"
+
+
+def open_vehicle_link(url: str) -> UdpTransport:
+    """The vehicle's UDP socket for a connection URL: ValueError naming the URL when it is malformed
+    or not UDP, LinkOpenError (an OSError) when the OS refuses it (port in use...)."""
+    parsed = parse_url(url)
+    if not parsed.datagram:
+        raise ValueError(f"MAVLink connection {url!r}: the SITL stub speaks UDP only; {STUB_KINDS}")
+    return UdpTransport.open_blocking(parsed)
 
 
 @dataclass(frozen=True)
@@ -157,7 +173,7 @@ class SitlServer:
     ) -> None:
         self.config = config
         self.sim = Simulation(config, world, sensor, true_sensor, signing_key)
-        self.link = UdpLink(config.mavlink)
+        self.link = open_vehicle_link(config.mavlink)
         self.publisher: DetectionPublisher | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
@@ -237,17 +253,20 @@ class SitlServer:
                 self._step_once()
             wait_s = self.clock.wall_due(self.sim.t_s + dt) - time.monotonic()
             if wait_s > 0:
-                readable, _, _ = select.select([self.link.sock], [], [], min(wait_s, 0.05))
+                readable, _, _ = select.select([self.link], [], [], min(wait_s, 0.05))
                 if readable:
                     self._poll_input()
 
     def _poll_input(self) -> None:
-        for datagram in self.link.receive():
+        link = self.link
+        for datagram, sender in link.read():
+            if sender is not None:
+                link.set_peer(sender)  # udpin / udpbcast: answer whoever spoke last
             for frame in self.sim.receive(datagram):
                 self._send(frame)
 
     def _send(self, frame: bytes) -> None:
-        if not self.link.send(frame) and self.link.peer is not None:
+        if not self.link.write(frame) and self.link.peer is not None:
             self.sim.codec.counters.send_errors += 1
 
     def _step_once(self) -> None:

@@ -8,6 +8,7 @@ and returns the telemetry frames and camera frames due. The I/O loop in
 
 from __future__ import annotations
 
+import contextlib
 import time
 from typing import Any, NamedTuple
 
@@ -15,13 +16,14 @@ import numpy as np
 
 from companion.core.detections import DetectionMessage
 from companion.core.sensor import SensorModel
+from companion.mavlink.codec import MavlinkCodec
+from companion.mavlink.values import LinkCounters
 from companion.worlds import World
 from sitl_stub import battery as battery_mod
 from sitl_stub import camera, dynamics
 from sitl_stub.autopilot import Autopilot
 from sitl_stub.config import SitlConfig
 from sitl_stub.dynamics import Vec3
-from sitl_stub.link import MavlinkCodec
 from sitl_stub.modes import flavour
 from sitl_stub.protocol import VehicleProtocol
 from sitl_stub.telemetry import Estimate, Snapshot, TelemetryStreams, estimate
@@ -55,7 +57,7 @@ class Simulation:
         self.protocol = VehicleProtocol(
             self.streams, config.autopilot, config.system_id, config.component_id, config.home, m.battery
         )
-        self.codec = MavlinkCodec(config.system_id, config.component_id, signing_key)
+        self.codec = MavlinkCodec(config.system_id, config.component_id, LinkCounters(), signing_key)
         self.world = world
         self.sensor = sensor if sensor is not None else SensorModel()
         self.true_sensor = true_sensor
@@ -111,9 +113,8 @@ class Simulation:
         return out
 
     def _encode_into(self, msg: Any, out: list[bytes]) -> None:
-        frame = self.codec.encode(msg)
-        if frame is not None:
-            out.append(frame)
+        with contextlib.suppress(ValueError):  # a field out of its type's range: counted, not sent
+            out.append(self.codec.encode(msg))
 
     # ----------------------------------------------------------------- the step
     def step(self) -> StepOutput:

@@ -1,23 +1,25 @@
 """MAVLink 2 encode/decode for one link, with optional signing, over bytes in memory (no I/O).
 
-pymavlink's generated ``ardupilotmega`` dialect (a superset of ``common``, so it speaks to
-PX4 and ArduPilot alike) does the framing, CRC and signatures; :class:`MavlinkCodec` adds
-what a link needs around it:
+The one codec of both ends: the companion's link (:mod:`companion.mavlink.link_io`) and the
+SITL stub's vehicle (``sitl_stub.simulation``). pymavlink's generated ``ardupilotmega``
+dialect (a superset of ``common``, so it speaks to PX4 and ArduPilot alike) does the framing,
+CRC and signatures; :class:`MavlinkCodec` adds what a link needs around it:
 
 * datagram mode (UDP): each datagram is parsed on its own, so a truncated or corrupt
   datagram never disturbs the next one; stream mode (TCP, serial): bytes accumulate and
   frames are cut out as they complete;
-* every rejected frame is counted in :class:`~companion.mavlink.values.LinkCounters`
-  (``bad_data``, ``bad_signature``, ``unsigned_rejected``) and dropped, nothing raises;
-* signing (MAVLink 2, 32-byte key): outgoing frames are signed with a timestamp that follows
-  the wall clock (10 us units since 2015-01-01; pymavlink alone only counts up by one per
-  frame, which falls behind real time and gets a long-running link refused by a vehicle that
-  restarted), so it keeps increasing across our restarts and is current after the vehicle's;
+* every rejected input is counted in exactly one counter of
+  :class:`~companion.mavlink.values.LinkCounters` and dropped, nothing raises: ``bad_data``
+  (garbage, bad CRC, bad length), ``truncated`` (a datagram that ends inside a frame),
+  ``unknown_message`` (a valid frame of a message this dialect does not know), and the
+  signing rejections below;
+* signing (MAVLink 2, 32-byte key): outgoing frames carry the timestamp of
+  :func:`companion.mavlink.signing.outgoing_timestamp` (the wall clock, never going back);
   incoming frames must carry a valid signature unless ``accept_unsigned`` (RADIO_STATUS,
   which radios inject unsigned, is always let through, as ArduPilot does), and pass MAVLink 2
-  signing's replay rules (:class:`companion.mavlink.signing.SigningStreams`, the same code as the SITL
-  stub's): rejections counted by reason (``bad_signature``, ``replayed``, ``stale_stream``,
-  ``reflected``).
+  signing's replay rules (:class:`companion.mavlink.signing.SigningStreams`): rejections
+  counted by reason (``bad_signature``, ``replayed``, ``stale_stream``, ``reflected``,
+  ``unsigned_rejected``).
 """
 
 from __future__ import annotations
@@ -30,9 +32,11 @@ os.environ.setdefault("MAVLINK20", "1")
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from companion.mavlink.signing import (
+    REJECT_REASONS,
     SIGNING_EPOCH_UNIX_S,
     SigningStreams,
     install_signature_check,
+    outgoing_timestamp,
     signing_timestamp_now,
 )
 from companion.mavlink.signing import reset_parser as reset_mavlink_parser
@@ -95,8 +99,11 @@ class MavlinkCodec:
 
     def decode(self, data: bytes, datagram: bool = True) -> list[Any]:
         """The messages in data (one UDP datagram, or the next chunk of a stream); rejects counted."""
+        c = self.counters
         if datagram:
             self.reset_parser()
+            c.datagrams_in += 1
+        c.bytes_in += len(data)
         sig = self._mav.signing
         badsig_before, reject_before = sig.badsig_count, sig.reject_count
         rejected_before = dict(self.streams.rejected)
@@ -104,42 +111,41 @@ class MavlinkCodec:
             msgs = self._mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
             msgs = []
-            self.counters.bad_data += 1
+            c.bad_data += 1
             self.reset_parser()
         out = []
         for m in msgs:
             kind = m.get_type()
             if kind == "BAD_DATA":
                 if "signature" not in str(getattr(m, "reason", "")).lower():
-                    self.counters.bad_data += 1
+                    c.bad_data += 1
             elif kind.startswith("UNKNOWN_"):
-                continue  # a valid frame of a message this dialect does not know: not an error
+                c.unknown_message += 1  # a valid frame of a message this dialect does not know
             else:
                 out.append(m)
         if datagram and self._mav.buf_len() > 0:
-            self.counters.bad_data += 1  # datagram ended inside a frame
+            c.truncated += 1  # the datagram ended inside a frame
         badsig = sig.badsig_count - badsig_before
         if badsig:
             rejected = self.streams.rejected
-            c = self.counters
-            c.bad_signature += rejected["bad_signature"] - rejected_before.get("bad_signature", 0)
-            c.replayed += rejected["replayed"] - rejected_before.get("replayed", 0)
-            c.stale_stream += rejected["stale_stream"] - rejected_before.get("stale_stream", 0)
-            c.reflected += rejected["reflected"] - rejected_before.get("reflected", 0)
-        self.counters.unsigned_rejected += max(sig.reject_count - reject_before - badsig, 0)
-        self.counters.received += len(out)
+            for reason in REJECT_REASONS:
+                setattr(c, reason, getattr(c, reason) + rejected[reason] - rejected_before.get(reason, 0))
+        c.unsigned_rejected += max(sig.reject_count - reject_before - badsig, 0)
+        c.received += len(out)
         return out
 
     def encode(self, msg: Any) -> bytes:
         """The (signed, when a key is set) frame of one message; ValueError naming the message if a
-        field does not fit its type."""
+        field does not fit its type (counted in ``encode_errors``)."""
         sig = self._mav.signing
         if sig.sign_outgoing:
-            sig.timestamp = max(sig.timestamp, signing_timestamp_now())
+            sig.timestamp = outgoing_timestamp(sig.timestamp, signing_timestamp_now())
         try:
             buf = msg.pack(self._mav)
         except Exception as exc:
+            self.counters.encode_errors += 1
             raise ValueError(f"cannot encode {msg.get_type()}: {exc}") from None
         self._mav.seq = (self._mav.seq + 1) % 256
         self.counters.sent += 1
+        self.counters.bytes_out += len(buf)
         return bytes(buf)

@@ -195,7 +195,7 @@ class MavlinkLink(LinkIO):
             c = self.counters
             raise DiscoveryTimeoutError(
                 f"no autopilot HEARTBEAT on {self.url} within {timeout_s:g} s (received {c.received} "
-                f"messages, {c.bad_data} bad frames, {c.bad_signature} bad signatures, "
+                f"messages, {c.bad_data + c.truncated} bad frames, {c.bad_signature} bad signatures, "
                 f"{c.unsigned_rejected} unsigned rejected, {self._ignored_heartbeats} heartbeats of "
                 f"non-autopilots)") from None
 

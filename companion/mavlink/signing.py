@@ -66,6 +66,20 @@ def signing_timestamp_now() -> int:
     return signing_timestamp(time.time())
 
 
+def outgoing_timestamp(last: int, now: int) -> int:
+    """The signing timestamp of our next outgoing frame: the wall clock ``now``, never below ``last``.
+
+    The one policy of both ends (the companion and the SITL stub share the codec that calls it).
+    pymavlink alone only counts up by one per frame from its start value, which falls behind real
+    time on a long-running link and gets it refused by a vehicle that restarted (its new streams
+    judge us against its own clock); following the wall clock keeps our timestamps increasing
+    across our own restarts and current after the vehicle's. ``last`` is what pymavlink would use
+    next (our previous timestamp + 1, or the newest timestamp accepted from the other end), so
+    timestamps never repeat even when the wall clock steps back.
+    """
+    return max(last, now)
+
+
 def signature_of(key: bytes, frame_without_signature: bytes | bytearray) -> bytes:
     """The 6-byte MAVLink 2 signature of a frame up to and including its timestamp."""
     h = hashlib.sha256()

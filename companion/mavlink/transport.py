@@ -13,11 +13,22 @@ URLs are written as pymavlink writes them (MAVSDK's ``scheme://`` spelling is ac
                                115200 by default, as in pymavlink
 =============================  ===========================================================
 
-:func:`parse_url` is pure and raises ``ValueError`` naming the URL and what is wrong. The
-transports expose a file descriptor for ``loop.add_reader`` and never block: reads return
-what is waiting, writes that the OS cannot take at once are buffered (streams) or counted as
-failed (datagrams). Serial ports are configured with ``termios`` (raw 8N1, no flow control),
-so no extra dependency is needed. A stream transport raises :class:`TransportClosedError` from
+``udpin`` may leave HOST empty (``udpin::14540``, ``udpin://:14540``): it binds every
+interface. This one grammar serves the companion (``companion run --connection``) and the
+SITL stub (``python -m sitl_stub --mavlink``, which speaks the datagram kinds only).
+
+:func:`parse_url` is pure and raises ``ValueError`` naming the URL and what is wrong, on one
+line. Every transport satisfies :class:`Transport`: a file descriptor for ``loop.add_reader``
+or ``select``, and nothing blocks: reads return what is waiting, writes that the OS cannot take
+at once are buffered (streams) or counted as failed (datagrams). UDP opens either on the event
+loop (:meth:`UdpTransport.open`, the name resolved without blocking the loop) or in a plain
+thread (:meth:`UdpTransport.open_blocking`, the SITL stub's loop). A ``udpout`` to a loopback
+address binds a loopback-only socket: nothing answers from other interfaces.
+
+Serial ports are configured with ``termios`` (raw 8N1, no flow control), so no extra dependency
+is needed; pyserial would add a package for these few lines, and pymavlink's own connection
+layer (``mavutil``) blocks and parses frames itself, so it cannot sit behind the link's
+non-blocking reader and codec. A stream transport raises :class:`TransportClosedError` from
 :meth:`read` when the peer hangs up or the device goes away; the link then reopens it.
 """
 
@@ -28,9 +39,11 @@ import contextlib
 import errno
 import os
 import re
+import select
 import socket
 import termios
 from dataclasses import dataclass
+from typing import Protocol
 
 DEFAULT_BAUD = 115_200
 MAX_DATAGRAM = 65_535
@@ -38,6 +51,7 @@ MAX_STREAM_BUFFER = 256 * 1024  # bytes of unsent stream data before writes are 
 EXPECTED = ("expected udpin:HOST:PORT, udpout:HOST:PORT, udpbcast:HOST:PORT, tcp:HOST:PORT "
             "or a serial device such as /dev/ttyUSB0,57600")
 _UDP_KINDS = ("udpin", "udpout", "udpbcast")
+Address = tuple[str, int]
 
 
 class TransportClosedError(Exception):
@@ -141,38 +155,108 @@ def parse_url(url: str) -> LinkUrl:
     return LinkUrl(url, scheme, host=host, port=port)
 
 
-async def _resolve(url: LinkUrl, kind: socket.SocketKind) -> tuple[str, int]:
+async def _resolve(url: LinkUrl, kind: socket.SocketKind) -> Address:
     loop = asyncio.get_running_loop()
     try:
         infos = await loop.getaddrinfo(url.host, url.port, family=socket.AF_INET, type=kind)
     except OSError as exc:
-        raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot resolve host {url.host!r} "
-                            f"({exc})") from None
+        raise _unresolved(url, exc) from None
     addr = infos[0][4]
     return str(addr[0]), int(addr[1])
 
 
+def _resolve_blocking(url: LinkUrl, kind: socket.SocketKind) -> Address:
+    try:
+        infos = socket.getaddrinfo(url.host, url.port, family=socket.AF_INET, type=kind)
+    except OSError as exc:
+        raise _unresolved(url, exc) from None
+    addr = infos[0][4]
+    return str(addr[0]), int(addr[1])
+
+
+def _unresolved(url: LinkUrl, exc: OSError) -> LinkOpenError:
+    return LinkOpenError(f"MAVLink connection {url.url!r}: cannot resolve host {url.host!r} ({exc})")
+
+
+class Transport(Protocol):
+    """What the link (and the SITL stub's loop) needs of a connection: see the module docstring.
+
+    Attributes:
+        url: the parsed URL it was opened from.
+        datagram: True when each read item is one whole datagram (UDP), False for a byte stream.
+    """
+
+    url: LinkUrl
+
+    @property
+    def datagram(self) -> bool: ...
+
+    def fileno(self) -> int: ...
+
+    def read(self, max_items: int = ..., /) -> list[tuple[bytes, Address | None]]:
+        """(data, sender) pairs waiting now (sender None on streams); never blocks."""
+        ...
+
+    def write(self, data: bytes) -> bool:
+        """Send or queue data; False when it was dropped (no peer yet, OS refused, buffer full)."""
+        ...
+
+    @property
+    def wants_write(self) -> bool:
+        """Whether unsent bytes wait for the descriptor to become writable."""
+        ...
+
+    def flush(self) -> None: ...
+
+    def set_peer(self, addr: Address) -> None:
+        """The vehicle (or the ground station) spoke from addr: answer there where the kind allows."""
+        ...
+
+    def close(self) -> None: ...
+
+
 class UdpTransport:
-    """A non-blocking UDP socket (udpin / udpout / udpbcast); see the module docstring."""
+    """A non-blocking UDP socket (udpin / udpout / udpbcast); see the module docstring.
+
+    Attributes:
+        peer: where write() sends: the udpout / udpbcast address from the start, the sender
+            given to set_peer() for udpin (None until then).
+    """
 
     datagram = True
 
-    def __init__(self, url: LinkUrl, sock: socket.socket, peer: tuple[str, int] | None) -> None:
+    def __init__(self, url: LinkUrl, sock: socket.socket, peer: Address | None) -> None:
         self.url = url
         self.sock = sock
         self.peer = peer
+        # readiness without an exception: the SITL stub reads before every physics step, and an
+        # empty socket's recvfrom raises (3 us) where poll(0) just answers (1 us)
+        self._poll = select.poll()
+        self._poll.register(sock, select.POLLIN)
 
     @classmethod
     async def open(cls, url: LinkUrl) -> UdpTransport:
-        addr = await _resolve(url, socket.SOCK_DGRAM)
+        """Open on the running event loop (the name resolved without blocking it)."""
+        return cls._bind(url, await _resolve(url, socket.SOCK_DGRAM))
+
+    @classmethod
+    def open_blocking(cls, url: LinkUrl) -> UdpTransport:
+        """Open from a plain thread (the name resolved in it); LinkOpenError naming the URL."""
+        if not url.datagram:
+            raise ValueError(f"MAVLink connection {url.url!r}: not a UDP URL")
+        return cls._bind(url, _resolve_blocking(url, socket.SOCK_DGRAM))
+
+    @classmethod
+    def _bind(cls, url: LinkUrl, addr: Address) -> UdpTransport:
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
             if url.kind == "udpin":
                 sock.bind(addr)
-            else:
-                if url.kind == "udpbcast":
-                    sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
+            elif url.kind == "udpbcast":
+                sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
                 sock.bind(("0.0.0.0", 0))
+            else:  # udpout: a loopback peer gets a loopback-only socket
+                sock.bind(("127.0.0.1" if addr[0].startswith("127.") else "0.0.0.0", 0))
         except OSError as exc:
             sock.close()
             raise LinkOpenError(f"MAVLink connection {url.url!r}: cannot bind {addr[0]}:{addr[1]} "
@@ -184,18 +268,20 @@ class UdpTransport:
         return self.sock.fileno()
 
     @property
-    def local_address(self) -> tuple[str, int]:
+    def local_address(self) -> Address:
         host, port = self.sock.getsockname()
         return str(host), int(port)
 
-    def set_peer(self, addr: tuple[str, int]) -> None:
-        """The vehicle spoke from addr: answer there (udpin, and udpbcast once answered)."""
+    def set_peer(self, addr: Address) -> None:
+        """The other end spoke from addr: answer there (udpin, and udpbcast once answered)."""
         if self.url.kind != "udpout":
             self.peer = addr
 
-    def read(self, max_items: int = 256) -> list[tuple[bytes, tuple[str, int] | None]]:
+    def read(self, max_items: int = 256) -> list[tuple[bytes, Address | None]]:
         """(datagram, sender) pairs waiting now; never blocks."""
-        out: list[tuple[bytes, tuple[str, int] | None]] = []
+        out: list[tuple[bytes, Address | None]] = []
+        if not self._poll.poll(0):
+            return out
         for _ in range(max_items):
             try:
                 data, addr = self.sock.recvfrom(MAX_DATAGRAM)
@@ -277,10 +363,10 @@ class StreamTransport:
     def fileno(self) -> int:
         return self._fd
 
-    def set_peer(self, addr: tuple[str, int]) -> None:
+    def set_peer(self, addr: Address) -> None:
         """Streams have one peer: nothing to do."""
 
-    def read(self, max_bytes: int = 65_536) -> list[tuple[bytes, tuple[str, int] | None]]:
+    def read(self, max_bytes: int = 65_536) -> list[tuple[bytes, Address | None]]:
         """The bytes waiting now (one chunk); TransportClosedError on EOF or a fatal error."""
         try:
             data = self.sock.recv(max_bytes) if self.sock is not None else os.read(self._fd, max_bytes)
@@ -332,9 +418,6 @@ class StreamTransport:
         else:
             with contextlib.suppress(OSError):
                 os.close(self._fd)
-
-
-Transport = UdpTransport | StreamTransport
 
 
 def configure_serial(fd: int, baud: int) -> None:

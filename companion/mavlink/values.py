@@ -136,11 +136,18 @@ class VehicleState:
 
 @dataclass
 class LinkCounters:
-    """What the link did; mutable, read at any time (e.g. for the mission's health log).
+    """What the link did; mutable, read at any time (e.g. for the mission's health log, or the SITL
+    stub's status). One class for both ends: the codec counts traffic and every rejected input (each
+    in exactly one counter), the companion's link the rest.
 
     Attributes:
-        sent / received: MAVLink messages written / decoded (any sender).
-        bad_data: frames rejected by the parser (bad CRC, garbage, truncated, bad length).
+        sent / received: MAVLink messages encoded / decoded (any sender).
+        datagrams_in: datagrams handed to the codec (UDP). bytes_in / bytes_out: bytes decoded /
+            encoded.
+        bad_data: frames rejected by the parser (bad CRC, garbage, bad length).
+        truncated: datagrams that ended inside a frame.
+        unknown_message: valid frames of a message id the dialect does not know (dropped).
+        encode_errors: messages that could not be encoded (a field does not fit its type).
         bad_signature: signed frames with a wrong signature.
         replayed: correctly signed frames whose timestamp does not increase on their stream.
         stale_stream: correctly signed frames opening a new stream more than a minute in the past.
@@ -165,7 +172,13 @@ class LinkCounters:
 
     sent: int = 0
     received: int = 0
+    datagrams_in: int = 0
+    bytes_in: int = 0
+    bytes_out: int = 0
     bad_data: int = 0
+    truncated: int = 0
+    unknown_message: int = 0
+    encode_errors: int = 0
     bad_signature: int = 0
     replayed: int = 0
     stale_stream: int = 0

@@ -1,4 +1,7 @@
-"""The link codec: hostile bytes are counted and dropped; signing; connection strings (no sockets)."""
+"""The vehicle's codec (the companion's own): hostile bytes are counted and dropped; signing (no sockets).
+
+The URL grammar both ends share is tested in tests/companion/mavlink/test_url.py.
+"""
 
 from __future__ import annotations
 
@@ -9,8 +12,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from companion.mavlink.signing import load_signing_key
-from sitl_stub.link import MavlinkCodec, parse_mavlink_url
+from companion.mavlink.codec import MavlinkCodec
+from companion.mavlink.signing import load_signing_key, signing_timestamp_now
+from companion.mavlink.values import LinkCounters
 from tests.sitl_stub.helpers import Client, acks, sim
 
 KEY = bytes(range(32))
@@ -75,7 +79,7 @@ def test_fuzzed_datagrams_never_raise(noise: bytes, flip_at: int, flip: int) -> 
 
 def test_signing_rejects_unsigned_and_wrongly_signed_and_accepts_signed() -> None:
     s = sim()
-    s.codec = MavlinkCodec(1, 1, signing_key=KEY)
+    s.codec = MavlinkCodec(1, 1, LinkCounters(), KEY)
     assert s.receive(arm_frame(Client())) == [] and not s.autopilot.armed
     assert s.codec.counters.unsigned_rejected == 1
     now = s.codec._mav.signing.timestamp  # a current timestamp, so only the key can be wrong
@@ -93,10 +97,10 @@ def test_signing_rejects_unsigned_and_wrongly_signed_and_accepts_signed() -> Non
 
 def test_radio_status_may_come_unsigned() -> None:
     s = sim()
-    s.codec = MavlinkCodec(1, 1, signing_key=KEY)
+    s.codec = MavlinkCodec(1, 1, LinkCounters(), KEY)
     c = Client()
     s.receive(c.pack(mavlink2.MAVLink_radio_status_message(200, 190, 50, 20, 10, 0, 0)))
-    assert s.codec.counters.messages_in == 1 and s.codec.counters.unsigned_rejected == 0
+    assert s.codec.counters.received == 1 and s.codec.counters.unsigned_rejected == 0
 
 
 def test_signing_key_files(tmp_path: Path) -> None:
@@ -112,26 +116,23 @@ def test_signing_key_files(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match=r"missing\.key: cannot read"):
         load_signing_key(tmp_path / "missing.key")
     with pytest.raises(ValueError, match="32 bytes"):
-        MavlinkCodec(signing_key=b"short")
+        MavlinkCodec(1, 1, LinkCounters(), b"short")
 
 
-@pytest.mark.parametrize(
-    ("url", "message"),
-    [
-        ("udp:127.0.0.1:1", "expected udpout"),
-        ("udpout:127.0.0.1", "expected udpout"),
-        ("udpin::14540", "empty host"),
-        ("udpout:127.0.0.1:port", "not an integer"),
-        ("udpout:127.0.0.1:70000", "outside"),
-    ],
-)
-def test_bad_connection_strings_name_the_problem(url: str, message: str) -> None:
-    with pytest.raises(ValueError, match=message):
-        parse_mavlink_url(url)
-    assert parse_mavlink_url("udpin:0.0.0.0:14550") == ("udpin", "0.0.0.0", 14550)
+def test_encode_errors_are_counted_and_the_simulation_sends_nothing_for_them() -> None:
+    s = sim()
+    bad = mavlink2.MAVLink_heartbeat_message(2, 12, 999, 0, 3, 3)  # base_mode > uint8
+    with pytest.raises(ValueError, match="cannot encode HEARTBEAT"):
+        s.codec.encode(bad)
+    out: list[bytes] = []
+    s._encode_into(bad, out)
+    assert out == [] and s.codec.counters.encode_errors == 2
 
 
-def test_encode_errors_are_counted_not_raised() -> None:
-    codec = MavlinkCodec()
-    assert codec.encode(mavlink2.MAVLink_heartbeat_message(2, 12, 999, 0, 3, 3)) is None  # base_mode > uint8
-    assert codec.counters.encode_errors == 1
+def test_the_vehicle_signs_with_the_wall_clock_like_the_companion() -> None:
+    s = sim()
+    s.codec = MavlinkCodec(1, 1, LinkCounters(), KEY)
+    s.codec._mav.signing.timestamp -= 360_000_000  # as if an hour of sending had let it fall behind
+    before = signing_timestamp_now()
+    frame = s.codec.encode(mavlink2.MAVLink_heartbeat_message(2, 12, 0, 0, 3, 3))
+    assert int.from_bytes(frame[-12:-6], "little") >= before  # current, not an hour behind

@@ -74,7 +74,7 @@ def test_replayed_signed_frames_reach_nothing_and_fresh_ones_still_do(gcs_port: 
             assert time.monotonic() < deadline, "the stub did not read every replayed datagram"
             time.sleep(0.05)
         after = server.status().link
-        assert after["messages_in"] == before["messages_in"]  # 0 replays accepted
+        assert after["received"] == before["received"]  # 0 replays accepted
         assert not server.status().armed  # the replayed ARM did nothing
         assert after["replayed"] - before["replayed"] == 50 + len(recorded) * 5
         reflected = after["reflected"] - before["reflected"]

@@ -9,6 +9,7 @@ import time
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.mavlink.transport import LinkOpenError
 from sitl_stub.config import SitlConfig
 from sitl_stub.modes import px4_custom_mode
 from sitl_stub.server import SitlServer
@@ -129,5 +130,5 @@ def test_a_port_in_use_is_a_clear_error() -> None:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as taken:
         taken.bind(("127.0.0.1", 0))
         port = taken.getsockname()[1]
-        with pytest.raises(ValueError, match=f"udpin:127.0.0.1:{port}"):
+        with pytest.raises(LinkOpenError, match=f"udpin:127.0.0.1:{port}'.*Address already in use"):
             SitlServer(SitlConfig(mavlink=f"udpin:127.0.0.1:{port}"))

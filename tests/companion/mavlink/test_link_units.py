@@ -1,4 +1,4 @@
-"""The link layer's pure parts: modes, URLs, clock, health, telemetry folding, codec, tlog, commands."""
+"""The link layer's pure parts: modes, clock, health, telemetry folding, codec, tlog, commands."""
 
 from __future__ import annotations
 
@@ -12,7 +12,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from companion.mavlink import Autopilot, CommandError, LinkCounters, LinkEvent, parse_url
+from companion.mavlink import Autopilot, CommandError, LinkCounters, LinkEvent
 from companion.mavlink.clock import VehicleClock, stamp_of
 from companion.mavlink.codec import MavlinkCodec, mavlink2, signing_timestamp_now
 from companion.mavlink.commands import CommandChannel
@@ -53,42 +53,6 @@ def test_ardupilot_modes_and_unknown_values_stay_readable() -> None:
 def test_unknown_mode_names_are_errors_naming_the_mode(autopilot: Autopilot, name: str) -> None:
     with pytest.raises(ValueError, match=name.replace(".", r"\.")):
         mode_params(autopilot, name, armed=False)
-
-
-# ---------------------------------------------------------------------- URLs
-@pytest.mark.parametrize(("url", "kind", "where"), [
-    ("udpin:0.0.0.0:14540", "udpin", ("0.0.0.0", 14540)),
-    ("udpin://:14540", "udpin", ("0.0.0.0", 14540)),
-    ("udp:127.0.0.1:14550", "udpin", ("127.0.0.1", 14550)),
-    ("udpout:localhost:14580", "udpout", ("localhost", 14580)),
-    ("udpbcast:192.168.1.255:14550", "udpbcast", ("192.168.1.255", 14550)),
-    ("tcp:127.0.0.1:5760", "tcp", ("127.0.0.1", 5760)),
-])
-def test_network_urls_parse_as_pymavlink_writes_them(url: str, kind: str, where: tuple[str, int]) -> None:
-    parsed = parse_url(url)
-    assert (parsed.kind, (parsed.host, parsed.port)) == (kind, where)
-    assert parsed.datagram == kind.startswith("udp")
-
-
-@pytest.mark.parametrize(("url", "device", "baud"), [
-    ("/dev/ttyUSB0", "/dev/ttyUSB0", 115200), ("/dev/ttyACM0,57600", "/dev/ttyACM0", 57600),
-    ("serial:///dev/ttyTHS1:921600", "/dev/ttyTHS1", 921600), ("serial:/dev/serial0", "/dev/serial0", 115200),
-])
-def test_serial_urls_parse_with_optional_baud(url: str, device: str, baud: int) -> None:
-    parsed = parse_url(url)
-    assert (parsed.kind, parsed.device, parsed.baud) == ("serial", device, baud)
-
-
-@pytest.mark.parametrize(("url", "reason"), [
-    ("", "empty"), ("udpin:0.0.0.0", "missing :PORT"), ("udpin:0.0.0.0:99999", "outside 1..65535"),
-    ("udpout::14540", "empty host"), ("bogus:1.2.3.4:5", "unknown scheme 'bogus'"),
-    ("udpin:1.2.3.4:x", "port 'x' is not a number"), ("/dev/ttyUSB0,12345", "not a standard serial speed"),
-    ("127.0.0.1:14550", "unknown scheme"), ("tcp:bad host:1", "not a hostname"),
-])
-def test_bad_urls_are_errors_naming_the_url_and_the_problem(url: str, reason: str) -> None:
-    with pytest.raises(ValueError) as info:
-        parse_url(url)
-    assert repr(url) in str(info.value) and reason in str(info.value) and "udpin:HOST:PORT" in str(info.value)
 
 
 # ---------------------------------------------------------------------- clock
@@ -204,8 +168,8 @@ def test_codec_round_trip_counts_garbage_and_truncation() -> None:
     frame = vehicle.encode(_heartbeat())
     msgs = ours.decode(frame + frame)
     assert [m.get_type() for m in msgs] == ["HEARTBEAT", "HEARTBEAT"] and msgs[0].get_srcSystem() == 1
-    assert ours.decode(frame[:-3]) == [] and ours.counters.bad_data == 1
-    assert ours.decode(b"\x00garbage" + bytes(30)) == [] and ours.counters.bad_data >= 2
+    assert ours.decode(frame[:-3]) == [] and (ours.counters.truncated, ours.counters.bad_data) == (1, 0)
+    assert ours.decode(b"\x00garbage" + bytes(30)) == [] and ours.counters.bad_data >= 1
     corrupt = bytearray(frame)
     corrupt[12] ^= 0xFF
     assert ours.decode(bytes(corrupt)) == []
