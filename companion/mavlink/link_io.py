@@ -5,6 +5,9 @@ watched with ``loop.add_reader`` (and ``add_writer`` while a stream has unsent b
 housekeeping task sends our HEARTBEAT at 1 Hz, checks the vehicle's heartbeat timeout and
 flushes the tlog. Decoded messages of the target vehicle feed, in order: the vehicle clock,
 link health, command acknowledgements, the telemetry snapshot, then message listeners.
+STATUSTEXT chunks go through a :class:`~companion.mavlink.statustext.StatusTextAssembler`: the
+pending command, the log and the snapshot see each text once it is whole (or, if chunks were
+lost, when it times out); message listeners still get every STATUSTEXT message as it arrived.
 
 Discovery: the first HEARTBEAT whose ``autopilot`` is PX4 or ArduPilot and whose ``type`` is
 a vehicle (not a ground station, companion computer or peripheral) fixes the target system
@@ -44,6 +47,7 @@ from companion.mavlink.commands import CommandChannel
 from companion.mavlink.events import EventHub
 from companion.mavlink.health import LinkMonitor, LinkStatus
 from companion.mavlink.modes import autopilot_of
+from companion.mavlink.statustext import StatusText, StatusTextAssembler
 from companion.mavlink.telemetry import TelemetryTracker
 from companion.mavlink.tlog import TlogWriter
 from companion.mavlink.transport import (
@@ -84,6 +88,7 @@ class LinkIO:
         self._connect_timeout_s = connect_timeout_s
         self._clock = VehicleClock()
         self._tracker = TelemetryTracker()
+        self._texts = StatusTextAssembler()
         self._events = EventHub()
         self._commands = CommandChannel(self.send, counters, url.url)
         self._pinned = target
@@ -279,9 +284,8 @@ class LinkIO:
             if getattr(msg, "target_system", 0) in (0, self._codec.source_system):
                 self._commands.on_ack(msg)
         elif mtype == "STATUSTEXT":
-            text = msg.text.decode("utf-8", "replace") if isinstance(msg.text, bytes) else str(msg.text)
-            self._commands.on_status_text(text.rstrip("\x00"))
-            log.info("%s: vehicle says [%d] %s", self.url, msg.severity, text)
+            for text in self._texts.feed_message(msg, now):
+                self._on_status_text(text)
         if own and self._tracker.update(msg, now, self._vehicle_time_at(now), stamp):
             self._wake_state_waiters()
         for cb in (*self._listeners.get(mtype, ()), *self._listeners.get("*", ())):
@@ -289,6 +293,15 @@ class LinkIO:
                 cb(msg)
             except Exception:
                 log.exception("%s: message listener %r failed on %s", self.url, cb, mtype)
+
+    def _on_status_text(self, st: StatusText) -> None:
+        """A whole text of the target vehicle (any of its components)."""
+        self._commands.on_status_text(st.text)
+        missing = f" ({st.missing_chunks} of its chunks lost)" if st.missing_chunks else ""
+        log.info("%s: vehicle says [%d] %s%s", self.url, st.severity, st.text, missing)
+        if st.component_id == self.target_component:
+            self._tracker.status_text(st.severity, st.text)
+            self._wake_state_waiters()
 
     def _try_discover(self, msg: Any, src: int, comp: int, addr: tuple[str, int] | None) -> None:
         flavour = autopilot_of(msg.autopilot)
@@ -364,6 +377,8 @@ class LinkIO:
             event = self._monitor.check(now)
             if event is not None:
                 self._emit(event)
+            for text in self._texts.expire(now):
+                self._on_status_text(text)
             await asyncio.sleep(period)
 
     def _spawn_task(self, coro: Coroutine[Any, Any, None], name: str) -> asyncio.Task[None]:

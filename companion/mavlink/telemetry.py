@@ -10,7 +10,10 @@ updates. Messages (duck-typed pymavlink objects) and the fields read:
 * SYS_STATUS and BATTERY_STATUS (battery id 0): voltage, current, remaining charge; energy
   from BATTERY_STATUS.energy_consumed (hJ) when reported (>= 0), else V*I integrated over
   vehicle time (trapezoid, gaps capped at ``MAX_POWER_GAP_S``);
-* HOME_POSITION: home (local NED and altitude AMSL); STATUSTEXT: the latest text.
+* HOME_POSITION: home (local NED and altitude AMSL).
+
+The latest STATUSTEXT is handed over whole (:meth:`TelemetryTracker.status_text`), once the link's
+:class:`~companion.mavlink.statustext.StatusTextAssembler` has put its chunks together.
 
 A position, velocity, yaw or home that is not finite is not folded in (counted in
 ``TelemetryTracker.non_finite``): the snapshot stays finite whatever arrives.
@@ -43,7 +46,7 @@ class TelemetryTracker:
             "HEARTBEAT": self._heartbeat, "LOCAL_POSITION_NED": self._local_position,
             "ATTITUDE": self._attitude, "EXTENDED_SYS_STATE": self._extended_sys_state,
             "SYS_STATUS": self._sys_status, "BATTERY_STATUS": self._battery_status,
-            "HOME_POSITION": self._home_position, "STATUSTEXT": self._status_text,
+            "HOME_POSITION": self._home_position,
         }
 
     @property
@@ -74,6 +77,10 @@ class TelemetryTracker:
             return stamp_s is not None
         handler(msg, wall_s, vehicle_s)
         return True
+
+    def status_text(self, severity: int, text: str) -> None:
+        """A whole STATUSTEXT of the vehicle (reassembled from its chunks): the latest text."""
+        self._changes["last_status_text"] = (int(severity), text)
 
     # ------------------------------------------------------------------ handlers
     def _heartbeat(self, msg: Any, wall_s: float, _v: float) -> None:
@@ -156,9 +163,3 @@ class TelemetryTracker:
         home = (float(msg.x), float(msg.y), float(msg.z))
         if self._finite(*home):
             self._changes.update(home_set=True, home_ned_m=home, home_alt_amsl_m=msg.altitude * 1e-3)
-
-    def _status_text(self, msg: Any, _w: float, _v: float) -> None:
-        text = msg.text
-        if isinstance(text, bytes):
-            text = text.decode("utf-8", errors="replace")
-        self._changes["last_status_text"] = (int(msg.severity), str(text).rstrip("\x00"))

@@ -194,6 +194,28 @@ def test_unsupported_command_raises_command_error_with_the_vehicles_result() -> 
     run(go())
 
 
+def test_a_long_statustext_from_the_stub_arrives_whole() -> None:
+    """The stub sends a refusal longer than 50 bytes as MAVLink 2 chunks; the link puts them together
+    for the command's error and the snapshot."""
+    port = free_port()
+    expected = "cmd 400: param1 must be 0 (disarm) or 1 (arm), got 0.5"  # 54 bytes: two chunks
+    chunks: list[tuple[int, int]] = []
+
+    async def go() -> None:
+        async with opened(f"udpin:127.0.0.1:{port}") as link:
+            link.add_message_listener("STATUSTEXT", lambda m: chunks.append((m.id, m.chunk_seq)))
+            with sitl(f"udpout:127.0.0.1:{port}"):
+                await link.wait_vehicle(timeout_s=5.0)
+                with pytest.raises(CommandError) as info:
+                    await link.command_long(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 0.5)
+                assert info.value.status_text == expected
+                assert link.state.last_status_text == (4, expected)  # MAV_SEVERITY_WARNING
+        text_ids = {i for i, _ in chunks}
+        assert len(text_ids) == 1 and 0 not in text_ids and sorted(k for _, k in chunks) == [0, 1]
+
+    run(go())
+
+
 def test_command_to_a_dead_port_times_out_after_its_retries() -> None:
     dead = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # receives, never answers
     dead.bind(("127.0.0.1", 0))
@@ -380,7 +402,7 @@ def test_bad_urls_and_unopenable_links_are_clear_errors(tmp_path: Path) -> None:
                               ({"signing_key_path": tmp_path / "nokey"}, "signing key file"),
                               ({"source_system": 0}, "source_system")):
             with pytest.raises(ValueError, match=match):
-                await MavlinkLink.open(f"udpin:127.0.0.1:{port}", **kwargs)  # type: ignore[arg-type]
+                await MavlinkLink.open(f"udpin:127.0.0.1:{port}", **kwargs)
         async with opened(f"udpin:127.0.0.1:{port}") as link:  # nothing was left bound by the failures
             with pytest.raises(RuntimeError, match="wait_vehicle"):
                 link.send_setpoint((0, 0, 0), (0, 0, 0), (0, 0, 0), 0.0)
