@@ -1,17 +1,20 @@
-"""The mission daemon that runs on the companion computer (``companion run``).
-
-This package's MAVLink link layer (asyncio, I/O at the edge):
+"""The one MAVLink stack of the project: the companion's link to its autopilot and the SITL stub's
+vehicle side speak through the same URL grammar, transports, codec and counters.
 
 * :mod:`~companion.mavlink.link` -- :class:`MavlinkLink`, the one object the mission talks to:
   discovery, telemetry snapshot, vehicle clock, commands, flight flows, setpoints, events;
-* ``link_*`` -- its parts: I/O core (``link_io``), commands with acks/retries
-  (``link_commands``), heartbeat health (``link_health``), event fan-out (``link_events``);
-* ``mav_*`` -- pure pieces: value types (``mav_types``), mode tables (``mav_modes``), the
-  vehicle clock (``mav_clock``), telemetry folding (``mav_telemetry``), codec and signing
-  (``mav_codec``), URLs and transports (``mav_transport``), the .tlog writer (``mav_tlog``).
+  its parts: the I/O core (``link_io``), commands with acks and retries (``commands``),
+  heartbeat health (``health``), event fan-out (``events``), mission/fence/rally upload
+  (``mission_items``, ``fence``);
+* pure pieces, shared with ``sitl_stub``: connection URLs and the transports behind one
+  ``Transport`` protocol (``transport``: UDP in/out/broadcast, TCP, serial), the codec with
+  signing (``codec``, its replay rules and timestamp policy in ``signing``), value types and
+  :class:`LinkCounters` (``values``);
+* pure pieces of the companion side: mode tables (``modes``), the vehicle clock (``clock``),
+  telemetry folding (``telemetry``), STATUSTEXT reassembly (``statustext``), the .tlog writer
+  (``tlog``).
 
-The names below are importable from ``companion.mission`` directly. MAVLink 2 is selected
-(``MAVLINK20=1``) before pymavlink is first imported.
+MAVLink 2 is selected (``MAVLINK20=1``) before pymavlink is first imported.
 """
 
 from __future__ import annotations

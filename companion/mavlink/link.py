@@ -15,15 +15,15 @@ Typical use (inside a running event loop)::
 What happens inside:
 
 * Receiving: the transport's descriptor is registered with ``loop.add_reader``; each readable
-  event decodes what is waiting (:mod:`mav_codec`), writes it to the tlog, and updates the
+  event decodes what is waiting (:mod:`~companion.mavlink.codec`), writes it to the tlog, and updates the
   clock, link health, command acknowledgements and the :class:`VehicleState` snapshot.
 * Sending: :meth:`send` encodes (and signs) a message and hands it to the non-blocking
   transport; our own HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) goes out once a second.
-* Time: :meth:`vehicle_time_s` follows the vehicle's stamps (:mod:`mav_clock`), so under a
+* Time: :meth:`vehicle_time_s` follows the vehicle's stamps (:mod:`~companion.mavlink.clock`), so under a
   SITL ``--speedup K`` vehicle time runs K times faster than the wall; telemetry rates and
   :meth:`sleep_vehicle` are in vehicle time. Command timeouts, ``wait_*`` timeouts and the
   heartbeat timeout are wall seconds (they bound how long *we* wait).
-* Link loss (:mod:`link_health`): no vehicle HEARTBEAT for ``heartbeat_timeout_s`` -> LOST;
+* Link loss (:mod:`~companion.mavlink.health`): no vehicle HEARTBEAT for ``heartbeat_timeout_s`` -> LOST;
   heartbeats again -> RECONNECTED (telemetry rates requested earlier are requested again).
   UDP needs no reconnecting; a TCP connection or serial device that goes away is reopened
   once a second. What to do meanwhile (stop streaming, re-assess) is the mission's decision.
@@ -101,8 +101,8 @@ class MavlinkLink(LinkIO):
         """Open the connection (nothing is sent before it is up, nothing is left open on error).
 
         Args:
-            url: connection string (``mav_transport``): udpin:HOST:PORT, udpout:HOST:PORT,
-                udpbcast:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0[,BAUD].
+            url: connection string (:func:`~companion.mavlink.transport.parse_url`): udpin:HOST:PORT,
+                udpout:HOST:PORT, udpbcast:HOST:PORT, tcp:HOST:PORT, /dev/ttyUSB0[,BAUD].
             source_system / source_component: our MAVLink ids (default 245 / 191, the onboard
                 computer).
             heartbeat_timeout_s: vehicle HEARTBEAT silence (wall s) that counts as link loss.
