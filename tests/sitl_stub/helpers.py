@@ -30,7 +30,7 @@ class Client:
         return buf
 
     def parse(self, frames: list[bytes]) -> list[Any]:
-        out = []
+        out: list[Any] = []
         for f in frames:
             out.extend(m for m in (self.mav.parse_buffer(f) or []) if m.get_type() != "BAD_DATA")
         return out

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import socket
 import time
+from typing import Any
 
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
@@ -14,7 +15,7 @@ from sitl_stub.config import SitlConfig
 from sitl_stub.modes import px4_custom_mode
 from sitl_stub.server import SitlServer
 from tests.conftest import free_port
-from tests.sitl_stub.helpers import NAN, UdpClient
+from tests.sitl_stub.helpers import NAN, Client, UdpClient
 
 pytestmark = pytest.mark.integration
 KEY = bytes(range(100, 132))
@@ -132,3 +133,26 @@ def test_a_port_in_use_is_a_clear_error() -> None:
         port = taken.getsockname()[1]
         with pytest.raises(LinkOpenError, match=f"udpin:127.0.0.1:{port}'.*Address already in use"):
             SitlServer(SitlConfig(mavlink=f"udpin:127.0.0.1:{port}"))
+
+
+def test_udpbcast_broadcasts_until_answered_then_answers_the_sender() -> None:
+    port = free_port()
+    client = Client()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as gcs:
+        gcs.bind(("0.0.0.0", port))  # a broadcast reaches only a socket bound to every address
+        gcs.settimeout(2.0)
+        server = SitlServer(SitlConfig(mavlink=f"udpbcast:127.255.255.255:{port}", speedup=2.0)).start()
+        try:
+            data, vehicle = gcs.recvfrom(65535)
+            assert client.parse([data]) and server.link.peer == ("127.255.255.255", port)
+            version = mavlink2.MAVLINK_MSG_ID_AUTOPILOT_VERSION
+            request = client.command(mavlink2.MAV_CMD_REQUEST_MESSAGE, version)
+            gcs.sendto(request, vehicle)
+            deadline = time.monotonic() + 3.0
+            acks: list[Any] = []
+            while not acks and time.monotonic() < deadline:
+                acks = [m for m in client.parse([gcs.recvfrom(65535)[0]]) if m.get_type() == "COMMAND_ACK"]
+            assert acks and acks[0].result == mavlink2.MAV_RESULT_ACCEPTED
+            assert server.link.peer == ("127.0.0.1", port)  # unicast to whoever answered
+        finally:
+            server.stop()
