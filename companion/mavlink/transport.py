@@ -156,22 +156,22 @@ def parse_url(url: str) -> LinkUrl:
 
 
 async def _resolve(url: LinkUrl, kind: socket.SocketKind) -> Address:
-    loop = asyncio.get_running_loop()
+    """:func:`_resolve_blocking` without blocking the event loop."""
     try:
-        infos = await loop.getaddrinfo(url.host, url.port, family=socket.AF_INET, type=kind)
+        infos = await asyncio.get_running_loop().getaddrinfo(url.host, url.port, family=socket.AF_INET,
+                                                             type=kind)
     except OSError as exc:
         raise _unresolved(url, exc) from None
-    addr = infos[0][4]
-    return str(addr[0]), int(addr[1])
+    return str(infos[0][4][0]), int(infos[0][4][1])
 
 
 def _resolve_blocking(url: LinkUrl, kind: socket.SocketKind) -> Address:
+    """The first IPv4 address of url's host and port; LinkOpenError naming the URL."""
     try:
         infos = socket.getaddrinfo(url.host, url.port, family=socket.AF_INET, type=kind)
     except OSError as exc:
         raise _unresolved(url, exc) from None
-    addr = infos[0][4]
-    return str(addr[0]), int(addr[1])
+    return str(infos[0][4][0]), int(infos[0][4][1])
 
 
 def _unresolved(url: LinkUrl, exc: OSError) -> LinkOpenError:
