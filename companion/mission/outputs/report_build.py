@@ -1,4 +1,4 @@
-"""Assemble the final report dictionary from a finished daemon (what ``report.json`` holds).
+"""Assemble the final report dictionary of a finished mission (what ``report.json`` holds).
 
 Top-level keys: ``mission`` (what was flown), ``outcome`` / ``reason``, ``vehicle`` (landed,
 armed, mode at the end), ``transitions``, ``search`` (coverage, entropy, found targets:
@@ -14,64 +14,95 @@ checkpoint: decisions and fused frames after it, replayed from the logs; None ot
 
 from __future__ import annotations
 
-import time
-from typing import TYPE_CHECKING, Any
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 
+from companion.mavlink.values import VehicleState
+from companion.mission.core.mission_core import MissionCore
+from companion.mission.flight.stats import FlightStats
+from companion.mission.flight.streamer import GapStats, SetpointStreamer
 from companion.mission.outputs.report import search_metrics
 
-if TYPE_CHECKING:
-    from companion.mission.runtime.daemon_core import DaemonCore
+REPORT_FILES = (
+    "mission.jsonl", "flight.tlog", "detections.rec", "checkpoint.npz", "report.json", "report.png"
+)
 
 
-def _planner_stats(flight: Any) -> dict[str, Any]:
-    if flight is None:
+@dataclass(frozen=True)
+class LinkFacts:
+    """What the report says of the link: the last telemetry, the autopilot's name, the counters."""
+
+    state: VehicleState
+    autopilot: str | None
+    counters: dict[str, Any]
+
+
+@dataclass(frozen=True)
+class RunFacts:
+    """What the daemon knows beyond the core and the flight (see ``build_report``)."""
+
+    connection: str
+    resumed: bool
+    resume_summary: dict[str, Any]
+    link: LinkFacts | None
+    realtime: bool
+    bridge_received: int
+    bridge_dropped: int
+    fused_mission: int  # this mission's fused frames in the belief, all runs
+    t_end_vehicle_s: float
+    wall_s: float
+    log_dir: Path
+
+
+def _planner_stats(stats: FlightStats | None) -> dict[str, Any]:
+    if stats is None:
         return {}
-    wall = np.asarray(flight.planner_wall_s, dtype=np.float64)
+    wall = np.asarray(stats.planner_wall_s, dtype=np.float64)
     return {
-        "late": flight.planner_late,
-        "errors": flight.planner_errors,
+        "late": stats.planner_late,
+        "errors": stats.planner_errors,
         "answers": int(wall.size),
         "plan_ms_mean": float(wall.mean() * 1000) if wall.size else None,
         "plan_ms_max": float(wall.max() * 1000) if wall.size else None,
     }
 
 
-def _energy(d: DaemonCore) -> dict[str, Any]:
+def _energy(core: MissionCore, stats: FlightStats | None) -> dict[str, Any]:
     """The monitor's summary, and the reserve where a pilot reads it: on the ground after the landing.
 
     ``left_on_ground_j``: budget left after touchdown and disarm; ``reserve_held``: whether that is at
     least the reserve (None when the vehicle never landed under the daemon); ``left_at_home_j`` /
     ``reserve_held_over_home``: the same over home before the descent (what ``reserve_held`` meant
     before the landing was priced in); ``reserve_held_at_end``: at the end of the mission."""
-    reserve = d.config.energy.reserve_j
-    out: dict[str, Any] = dict(d.monitor.summary())
+    reserve = core.config.energy.reserve_j
+    out: dict[str, Any] = dict(core.monitor.summary())
     out["model_spent_j"] = out["spent_j"]  # the monitor's figure now (it can fall; see status)
-    out["spent_j"], out["left_j"], out["reserve_margin_j"] = d.energy_figures()
-    left_home = getattr(d.flight, "left_at_home_j", None) if d.flight is not None else None
-    on_ground = getattr(d.flight, "left_on_ground_j", None) if d.flight is not None else None
+    out["spent_j"], out["left_j"], out["reserve_margin_j"] = core.energy_figures()
+    left_home = stats.left_at_home_j if stats is not None else None
+    on_ground = stats.left_on_ground_j if stats is not None else None
     out["left_at_home_j"] = left_home
     out["left_on_ground_j"] = on_ground
     out["reserve_held"] = None if on_ground is None else bool(on_ground >= reserve)
     out["reserve_held_over_home"] = None if left_home is None else bool(left_home >= reserve)
-    out["reserve_held_at_end"] = bool(d.monitor.left_j >= reserve)
+    out["reserve_held_at_end"] = bool(core.monitor.left_j >= reserve)
     return out
 
 
-def build_report(d: DaemonCore) -> dict[str, Any]:
-    """The report of daemon d (see the module docstring)."""
-    c, a = d.config, d.assets
-    cells, times = d.found()
-    st = d.link.state if d.link is not None else None
-    flight = d.flight
-    search_t0 = getattr(flight, "search_t0", None)
+def build_report(core: MissionCore, stats: FlightStats | None, streamer: SetpointStreamer, gaps: GapStats,
+                 run: RunFacts) -> dict[str, Any]:
+    """The report of a mission (see the module docstring); stats is None when it never flew."""
+    c, a = core.config, core.assets
+    cells, times = core.found()
+    st = run.link.state if run.link is not None else None
     return {
         "mission": {
             "source": c.source,
             "vehicle_id": c.vehicle_id,
-            "connection": d.connection,
-            "autopilot": d.link.autopilot.value if d.link is not None and d.link.autopilot else None,
+            "connection": run.connection,
+            "autopilot": run.link.autopilot if run.link is not None else None,
             "planner": c.planner.name,
             "planner_params": dict(c.planner.params),
             "lattice": a.lattice.name,
@@ -83,11 +114,11 @@ def build_report(d: DaemonCore) -> dict[str, Any]:
             },
             "altitude_m": c.altitude_m,
             "world_seed": a.world_seed,
-            "resumed": d.resume,
+            "resumed": run.resumed,
         },
-        "resume": dict(d.resume_summary) if d.resume else None,
-        "outcome": d.sm.outcome.value if d.sm.outcome else None,
-        "reason": d.sm.outcome_reason,
+        "resume": dict(run.resume_summary) if run.resumed else None,
+        "outcome": core.sm.outcome.value if core.sm.outcome else None,
+        "reason": core.sm.outcome_reason,
         "vehicle": {
             "landed": st.landed if st else None,
             "armed": st.armed if st else None,
@@ -95,38 +126,28 @@ def build_report(d: DaemonCore) -> dict[str, Any]:
             "battery_pct": st.battery_remaining_pct if st else None,
             "position_ned_m": list(st.position_ned_m) if st else None,
         },
-        "transitions": [t.as_dict() for t in d.sm.transitions],
-        "search": search_metrics(d.belief, d.belief.prior_prob, cells, times),
-        "decisions": d.session.decisions,
-        "planner": _planner_stats(flight),
-        "energy": _energy(d),
+        "transitions": [t.as_dict() for t in core.sm.transitions],
+        "search": search_metrics(core.belief, core.belief.prior_prob, cells, times),
+        "decisions": core.session.decisions,
+        "planner": _planner_stats(stats),
+        "energy": _energy(core, stats),
         "setpoints": {
-            **d.gaps.summary(),
-            "geofence_clamps": d.streamer.clamps,
-            "starved_s": d.streamer.starved_s,
-            "realtime": d.realtime,
+            **gaps.summary(),
+            "geofence_clamps": streamer.clamps,
+            "starved_s": streamer.starved_s,
+            "realtime": run.realtime,
         },
         "detections": {
-            **d.intake.counters.as_dict(),
-            "bridge_received": d.bridge.received if d.bridge else 0,
-            "bridge_dropped": d.bridge.dropped if d.bridge else 0,
-            "fused_mission": d.record_count,  # this mission's fused frames in the belief, all runs
+            **core.intake.counters.as_dict(),
+            "bridge_received": run.bridge_received,
+            "bridge_dropped": run.bridge_dropped,
+            "fused_mission": run.fused_mission,
         },
-        "link": d.link.counters.as_dict() if d.link is not None else {},
+        "link": dict(run.link.counters) if run.link is not None else {},
         "times": {
-            "t_end_vehicle_s": d.t,
-            "search_start_vehicle_s": search_t0,
-            "wall_s": time.monotonic() - d._wall_start,
+            "t_end_vehicle_s": run.t_end_vehicle_s,
+            "search_start_vehicle_s": stats.search_t0 if stats is not None else None,
+            "wall_s": run.wall_s,
         },
-        "files": {
-            name: d.log_dir / name
-            for name in (
-                "mission.jsonl",
-                "flight.tlog",
-                "detections.rec",
-                "checkpoint.npz",
-                "report.json",
-                "report.png",
-            )
-        },
+        "files": {name: run.log_dir / name for name in REPORT_FILES},
     }

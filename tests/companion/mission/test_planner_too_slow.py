@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from companion.mission.flight.phases import MAX_CONSECUTIVE_LATE
+from companion.mission.flight.phases.search import MAX_CONSECUTIVE_LATE
 from tests.companion.mission.sitl_fixtures import MissionRig
 
 
