@@ -16,6 +16,7 @@ does not interrupt: the search reads it and ends, and the vehicle returns home a
 from __future__ import annotations
 
 import asyncio
+import logging
 from collections.abc import Callable, Coroutine
 from typing import Any
 
@@ -35,6 +36,7 @@ from companion.mission.flight.streamer import GapStats, SetpointStreamer
 from companion.mission.flight.vehicle_link import FenceClient, VehicleLink
 
 S = MissionState
+log = logging.getLogger("companion.mission")
 TELEMETRY_HZ = {
     "LOCAL_POSITION_NED": 20.0,
     "ATTITUDE": 5.0,
@@ -88,8 +90,7 @@ class FlightController:
         await link.request_telemetry(TELEMETRY_HZ)
         st = await self.takeoff.telemetry_ready()
         if st.armed and st.in_air:
-            ctx.core.start_energy(st.battery_consumed_j)
-            ctx.to(S.STARTING_OFFBOARD, "vehicle already flying: taken over where it is")
+            await self.take_over(st)
             mode = AirborneMode.RESUME
         else:
             if not await self._preflight(st):
@@ -97,6 +98,17 @@ class FlightController:
             await self.takeoff.arm_and_climb()
             mode = AirborneMode.SEARCH
         await self._airborne_loop(mode)
+
+    async def take_over(self, st: VehicleState) -> None:
+        """A vehicle already flying (a resumed mission): its energy from now, and the geofence too (a
+        refused upload is logged; the vehicle is flown on, not left to its failsafe)."""
+        ctx = self.ctx
+        ctx.core.start_energy(st.battery_consumed_j)
+        ctx.to(S.STARTING_OFFBOARD, "vehicle already flying: taken over where it is")
+        problem = await self.geofence.run()
+        if problem is not None:
+            log.warning("geofence not set on the autopilot (vehicle already flying): %s", problem)
+            ctx.event("geofence", uploaded=False, error=problem)
 
     async def _preflight(self, st: VehicleState) -> bool:
         """The preflight checks and the geofence; False (mission finished) when it must not take off."""

@@ -16,6 +16,7 @@ from typing import Any
 import numpy as np
 import pytest
 
+from companion.mavlink.mission_items import MissionUploadError
 from companion.mavlink.values import Autopilot, LinkEvent, VehicleState
 from companion.mission.core.assets import MissionAssets, start_node_ne_m
 from companion.mission.core.checkpoint import Checkpoint
@@ -432,3 +433,39 @@ def test_a_resumed_core_has_one_belief_and_continues_the_numbering(assets: Missi
     assert core.session.belief is core.belief and core.intake.belief is core.belief
     assert core.session.decisions == 7 and core.intake.found_at_s == {(2, 3): 7.0}
     assert core.carried_j(consumed_now_j=0.0) == 1234.0  # no battery baseline in it: the checkpoint's spend
+
+
+# ------------------------------------------------------------------ taking over a flying vehicle
+class FakeFence:
+    """The mission-protocol client: home known, uploads and parameter writes recorded (or refused)."""
+
+    def __init__(self, refuse: bool = False) -> None:
+        self.home: tuple[float, float, float, tuple[float, float, float]] | None = (
+            47.0, 8.0, 400.0, (0.0, 0.0, 0.0))
+        self.refuse = refuse
+        self.calls: list[str] = []
+
+    async def set_param(self, name: str, value: int, *, bytewise: bool, param_type: int = 6,
+                        timeout_s: float = 1.0, retries: int = 3) -> None:
+        self.calls.append(f"{name}={value}")
+
+    async def upload_fence(self, items: Sequence[Any], *, item_timeout_s: float = 1.5,
+                           retries: int = 5) -> None:
+        if self.refuse:
+            raise MissionUploadError("fence refused (MAV_MISSION_NO_SPACE)")
+        self.calls.append(f"fence of {len(items)} items")
+
+
+def test_a_vehicle_taken_over_in_the_air_gets_the_geofence_too(assets: MissionAssets) -> None:
+    for refuse in (False, True):
+        rig = Rig(assets, never, state=S.PREFLIGHT)
+        fence = FakeFence(refuse)
+        flight = FlightController(rig.ctx, never, rig.streamer, GapStats(), fence)
+        run(flight.take_over(AIRBORNE))
+        assert rig.core.sm.state is S.STARTING_OFFBOARD and rig.core.sm.outcome is None  # flown on either way
+        (event,) = rig.events.named("geofence")
+        if refuse:
+            assert event["uploaded"] is False and "NO_SPACE" in event["error"]
+        else:
+            assert event["uploaded"] is True and fence.calls[0] == "GF_ACTION=2"
+            assert fence.calls[1].startswith("fence of") and "command 207" in rig.link.commands  # enabled
