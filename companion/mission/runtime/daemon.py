@@ -52,7 +52,7 @@ from companion.mavlink.mission_items import MissionClient
 from companion.mavlink.transport import LinkOpenError
 from companion.mavlink.values import LinkEvent
 from companion.mission.core.assets import MissionAssets
-from companion.mission.core.checkpoint import Checkpoint, check_fits, load_checkpoint, save_checkpoint
+from companion.mission.core.checkpoint import check_fits, load_checkpoint
 from companion.mission.core.interrupts import Interrupt, InterruptChannel, TelemetryWatch, link_interrupt
 from companion.mission.core.mission_core import MissionCore
 from companion.mission.core.resume import decisions_after, read_events, replay_frames
@@ -64,6 +64,7 @@ from companion.mission.outputs.mission_log import MissionLog
 from companion.mission.outputs.report import write_report
 from companion.mission.outputs.report_build import LinkFacts, RunFacts, build_report
 from companion.mission.outputs.status import MissionStatus, progress_line
+from companion.mission.runtime.checkpoints import Checkpointer
 from companion.mission.runtime.lifecycle import Lifecycle
 from companion.mission.runtime.planner_worker import PlannerWorker
 from companion.mission.runtime.record import DetectionRecord
@@ -152,6 +153,7 @@ class MissionDaemon:
         self._planner_starting: asyncio.Future[None] | None = None
         self.executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="planner")
         self.io_executor = ThreadPoolExecutor(max_workers=1, thread_name_prefix="checkpoint")
+        self.checkpoints = Checkpointer(self.log_dir / "checkpoint.npz", self.event, self.io_executor)
         self.path: list[tuple[float, float, float]] = []
         self.last_status: MissionStatus | None = None
         self.realtime = False
@@ -447,56 +449,14 @@ class MissionDaemon:
         self.last_status = status
         self.bridge.publish_status(status.encode())
 
-    def _snapshot(self) -> Checkpoint:
-        r = self.record
-        start, end, count = (r.start_bytes, r.end_bytes, r.count) if r is not None else (0, 0, 0)
-        return self.core.snapshot(self.t, start, end, count)
-
-    def _sync_record(self) -> None:
-        if self.record is not None:
-            self.record.sync()
-
-    def _saved(self, ckpt: Checkpoint, why: str, error: BaseException | None) -> None:
-        if error is not None:
-            log.error("checkpoint failed: %s", error)
-            self.event("checkpoint", ok=False, why=why, error=str(error))
-        else:
-            self.event(
-                "checkpoint",
-                ok=True,
-                why=why,
-                decisions=ckpt.decisions,
-                spent_j=ckpt.spent_j,
-                record_end_bytes=ckpt.record_end_bytes,
-                frames=ckpt.record_count,
-            )
-
     def write_checkpoint(self, why: str) -> None:
         """Atomic checkpoint of belief, budget, node and found targets (after the search began)."""
-        if not self.core.search_started:
-            return
-        ckpt = self._snapshot()
-        try:
-            self._sync_record()
-            save_checkpoint(self.log_dir / "checkpoint.npz", ckpt)
-        except OSError as exc:
-            self._saved(ckpt, why, exc)
-            return
-        self._saved(ckpt, why, None)
+        if self.core.search_started:
+            self.checkpoints.write(self.core, self.record, self.t, why)
 
     async def write_checkpoint_async(self, why: str) -> None:
         """write_checkpoint with the file write (and its fsync) in a worker thread, off the loop."""
-        ckpt = self._snapshot()
-        loop = asyncio.get_running_loop()
-        try:
-            await loop.run_in_executor(self.io_executor, self._sync_record)
-            await loop.run_in_executor(
-                self.io_executor, save_checkpoint, self.log_dir / "checkpoint.npz", ckpt
-            )
-        except OSError as exc:
-            self._saved(ckpt, why, exc)
-            return
-        self._saved(ckpt, why, None)
+        await self.checkpoints.write_async(self.core, self.record, self.t, why)
 
     def _run_facts(self) -> RunFacts:
         link = self.link
