@@ -23,8 +23,8 @@ from typing import Any
 import numpy as np
 import torch
 
-from policies.train.a3c import Session, TrainResult, budget_reached, current_lr
 from policies.train.rollout import UpdateStats
+from policies.train.session import Session, TrainResult, budget_reached, current_lr
 from policies.train.shared_adam import adam_step
 
 

@@ -5,7 +5,11 @@ A checkpoint is a ``torch.save`` of plain data (tensors, lists, numbers, strings
 
     {"format": CHECKPOINT_FORMAT, "version": 1, "torch_version": "2.13.0+cpu",
      "config": TrainConfig.to_dict(), "model": state_dict, "adam": AdamState.state_dict(),
-     "counters": {"env_steps", "updates", "episodes", "wall_time_s", "starts"}}
+     "counters": {"env_steps", "updates", "episodes", "wall_time_s", "starts"},
+     "provenance": {"git_commit", "machine_cores"}}
+
+``provenance`` (where the start that wrote it ran) came later: a checkpoint without it reads as
+``Provenance()``, every field ``"unknown"``.
 
 Files are ``RUN_DIR/checkpoints/ckpt_UPDATES.pt`` (the newest ``keep_checkpoints`` are kept) and
 ``RUN_DIR/checkpoints/latest.pt``, each written to a temporary file and renamed, so a crash
@@ -60,6 +64,37 @@ class Counters:
         return dataclasses.asdict(self)
 
 
+UNKNOWN = "unknown"  # a provenance field nobody recorded
+
+
+@dataclass(frozen=True)
+class Provenance:
+    """Where a run's start ran: ``git_commit`` of the training code (``+dirty`` when tracked files
+    differed from it) and ``machine_cores`` (``os.cpu_count()``); ``"unknown"`` where not recorded."""
+
+    git_commit: str = UNKNOWN
+    machine_cores: int | str = UNKNOWN
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Any, where: str) -> Provenance:
+        """From a checkpoint's mapping (missing keys: unknown); ValueError naming a bad value."""
+        if not isinstance(data, dict):
+            raise ValueError(f"{where}: provenance must be a mapping, got {type(data).__name__}")
+        unknown = sorted(set(data) - {"git_commit", "machine_cores"})
+        if unknown:
+            raise ValueError(f"{where}: unknown provenance keys {unknown}")
+        commit, cores = data.get("git_commit", UNKNOWN), data.get("machine_cores", UNKNOWN)
+        if not isinstance(commit, str) or not commit:
+            raise ValueError(f"{where}: provenance git_commit must be a non-empty string, got {commit!r}")
+        if cores != UNKNOWN and (isinstance(cores, bool) or not isinstance(cores, int) or cores < 1):
+            raise ValueError(f"{where}: provenance machine_cores must be an integer >= 1 or "
+                             f"{UNKNOWN!r}, got {cores!r}")
+        return cls(commit, cores)
+
+
 @dataclass(frozen=True)
 class Checkpoint:
     """A loaded checkpoint (module docstring); ``config`` is the run's TrainConfig."""
@@ -70,6 +105,7 @@ class Checkpoint:
     adam: dict[str, Any]
     counters: Counters
     torch_version: str
+    provenance: Provenance = Provenance()
 
 
 def layout_for(config: TrainConfig) -> ObservationLayout:
@@ -92,14 +128,15 @@ def checkpoint_dir(run_dir: Path | str) -> Path:
 
 
 def save_checkpoint(run_dir: Path | str, config: TrainConfig, model: PolicyNet, adam: AdamState,
-                    counters: Counters, keep: int) -> Path:
+                    counters: Counters, keep: int, provenance: Provenance | None = None) -> Path:
     """Write ``ckpt_UPDATES.pt`` and ``latest.pt`` atomically, prune old ones; returns the path."""
     folder = checkpoint_dir(run_dir)
     folder.mkdir(parents=True, exist_ok=True)
     weights = {k: v.detach().clone() for k, v in model.state_dict().items()}
     data = {"format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION,
             "torch_version": str(torch.__version__), "config": config.to_dict(), "model": weights,
-            "adam": adam.state_dict(), "counters": counters.to_dict()}
+            "adam": adam.state_dict(), "counters": counters.to_dict(),
+            "provenance": (provenance or Provenance()).to_dict()}
     path = folder / f"ckpt_{counters.updates:09d}.pt"
     for target in (path, folder / "latest.pt"):
         tmp = target.with_suffix(".pt.tmp")
@@ -135,9 +172,11 @@ def load_checkpoint(path: Path | str) -> Checkpoint:
     try:
         config = TrainConfig.from_dict(data["config"], where=f"{path}: config")
         counters = Counters(**data["counters"])
+        provenance = Provenance.from_dict(data.get("provenance", {}), f"{path}")
     except (TypeError, ValueError) as exc:
         raise ValueError(f"{path}: bad checkpoint contents: {exc}") from None
-    return Checkpoint(path, config, data["model"], data["adam"], counters, str(data["torch_version"]))
+    return Checkpoint(path, config, data["model"], data["adam"], counters, str(data["torch_version"]),
+                      provenance)
 
 
 def model_from_checkpoint(ckpt: Checkpoint) -> PolicyNet:

@@ -64,17 +64,17 @@ from policies.losses import (
     valid_loss,
 )
 from policies.networks import PolicyNet, obs_to_tensors
-from policies.train.a3c import (
+from policies.train.config import TrainConfig
+from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats, truncation_values
+from policies.train.session import (
     Session,
     TrainResult,
-    _stop_on_sigterm,
     budget_reached,
     current_lr,
     resume_checkpoint,
+    stop_on_sigterm,
     worker_seed,
 )
-from policies.train.config import TrainConfig
-from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats, truncation_values
 from policies.train.shared_adam import adam_step
 
 VALIDATION_FIELDS = ("env_steps", "wall_time_s", "search_efficiency_pct", "coverage_pct", "worlds")
@@ -104,7 +104,7 @@ def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
     path = resume_checkpoint(config, resume)
     session = Session(config, path, progress)
     trainer = PPOTrainer(session)
-    previous = _stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
+    previous = stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
     try:
         trainer.run()
     finally:

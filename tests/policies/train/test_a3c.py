@@ -16,10 +16,11 @@ import yaml
 
 from companion.cli import main
 from companion.planners.learned import load_policy
-from policies.train.a3c import Session, current_lr, train, worker_seed
+from policies.train.a3c import train
 from policies.train.checkpoint import load_checkpoint
 from policies.train.monitor import EPISODE_FIELDS, curves_markdown
 from policies.train.rollout import UpdateStats
+from policies.train.session import Session, current_lr, worker_seed
 from tests.policies.train.conftest import REPO, smoke_config
 
 

@@ -9,7 +9,6 @@ from pathlib import Path
 import pytest
 import torch
 
-from policies.train.a3c import Session
 from policies.train.checkpoint import (
     build_model,
     init_from_checkpoint,
@@ -18,6 +17,7 @@ from policies.train.checkpoint import (
     save_checkpoint,
 )
 from policies.train.config import TrainConfig
+from policies.train.session import Session
 from tests.policies.train.conftest import assert_same_greedy_episode, smoke_config, train_in_process
 
 

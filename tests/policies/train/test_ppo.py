@@ -19,10 +19,10 @@ from companion.cli import main
 from companion.planners.learned import LearnedPlanner, load_policy
 from policies.env_config import ScenarioConfig
 from policies.losses import masked_logits
-from policies.train.a3c import Session
 from policies.train.checkpoint import load_checkpoint
 from policies.train.config import PPOConfig, TrainConfig, shipped_config
 from policies.train.ppo import PPOTrainer, train_ppo, validate
+from policies.train.session import Session
 from tests.policies.train.conftest import PAPER, REPO
 from tests.policies.train.test_learned_planner import _fly
 

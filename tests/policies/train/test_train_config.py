@@ -8,9 +8,9 @@ from pathlib import Path
 import pytest
 import torch
 
-from policies.train.a3c import current_lr, worker_seed
 from policies.train.config import OptimConfig, TrainConfig, shipped_config, shipped_config_names
 from policies.train.schedule import lr_at
+from policies.train.session import current_lr, worker_seed
 from policies.train.shared_adam import AdamState, adam_step
 
 
