@@ -37,6 +37,15 @@ MANIFEST_KEYS = ("format", "version", "variant", "state_size", "n_actions", "n_v
 
 LEARNED_EXTRA_HINT = "pip install '.[learned]'"  # the extra that brings torch
 
+UNKNOWN = "unknown"  # a training record's field an older export did not write
+TRAINERS = ("a3c", "ppo")
+# A learned row is named after the network it flies (the manifest's ``core``), not the planner
+# name that loaded it: the shipped ``ours-lstm`` folder flies an ``ff_gru`` core, row ``ours-gru``.
+CORE_ROW_LABELS: dict[str, str] = {"ff": "ours-nolstm", "lstm": "ours-lstm", "gru": "ours-gru",
+                                   "ff_gru": "ours-gru"}
+LEARNED_ROW_DISPLAY: dict[str, str] = {"ours-nolstm": "Ours-noLSTM", "ours-lstm": "Ours-LSTM",
+                                       "ours-gru": "Ours-GRU"}
+
 
 class TorchMissingError(ValueError):
     """A planner that needs torch was chosen where torch is not installed (names the extra)."""
@@ -101,11 +110,75 @@ def check_lattice(signature: typing.Mapping[str, Any], trained_cell_m: float, la
 
 
 @dataclass(frozen=True)
+class TrainingRecord:
+    """How a policy was trained (the manifest's ``training``); ``"unknown"`` where an older export
+    did not record it.
+
+    Attributes:
+        trainer: "a3c" or "ppo"; config: the run's resolved TrainConfig mapping;
+        git_commit: the training code's commit (``+dirty``: with uncommitted changes);
+        env_steps: environment steps trained; wall_time_s: training wall time of all starts (s);
+        machine_cores: ``os.cpu_count()`` of the machine the last start ran on.
+    """
+
+    trainer: str = UNKNOWN
+    config: dict[str, Any] | str = UNKNOWN
+    git_commit: str = UNKNOWN
+    env_steps: int | str = UNKNOWN
+    wall_time_s: float | str = UNKNOWN
+    machine_cores: int | str = UNKNOWN
+
+
+def training_record(data: typing.Mapping[str, Any], where: str) -> TrainingRecord:
+    """The training record of a manifest mapping; PolicyError naming a field of the wrong type."""
+    raw = data.get("training", {})
+    if not isinstance(raw, dict):
+        raise PolicyError(f"{where}: training must be a mapping, got {type(raw).__name__}")
+
+    def field_(key: str, ok: typing.Callable[[Any], bool], what: str) -> Any:
+        value = raw.get(key, UNKNOWN)
+        if value != UNKNOWN and not ok(value):
+            raise PolicyError(f"{where}: training.{key} must be {what} (or {UNKNOWN!r}), got {value!r}")
+        return value
+
+    def count(low: int) -> typing.Callable[[Any], bool]:
+        return lambda v: isinstance(v, int) and not isinstance(v, bool) and v >= low
+
+    wall = field_("wall_time_s", lambda v: isinstance(v, int | float) and not isinstance(v, bool)
+                  and math.isfinite(v) and v >= 0, "seconds >= 0")
+    return TrainingRecord(
+        trainer=field_("trainer", lambda v: v in TRAINERS, f"one of {TRAINERS}"),
+        config=field_("config", lambda v: isinstance(v, dict), "the training config mapping"),
+        git_commit=field_("git_commit", lambda v: isinstance(v, str) and bool(v), "a commit id"),
+        env_steps=field_("env_steps", count(0), "an integer >= 0"),
+        wall_time_s=wall if wall == UNKNOWN else float(wall),
+        machine_cores=field_("machine_cores", count(1), "an integer >= 1"))
+
+
+@dataclass(frozen=True)
 class PolicyManifest:
     """A policy's manifest.json (see ``policies.export`` for how it is written)."""
 
     path: Path
     data: dict[str, Any]
+
+    @property
+    def core(self) -> str:
+        """The network's core (``policies.networks.CORES``); an older manifest without it: "ff" for
+        a feed-forward policy, "unknown" for a recurrent one."""
+        core = self.data.get("core")
+        if isinstance(core, str):
+            return core
+        return "ff" if self.data["variant"] == "ff" else UNKNOWN
+
+    @property
+    def row_label(self) -> str | None:
+        """The benchmark row this policy is: ``CORE_ROW_LABELS`` of its core (None: unknown core)."""
+        return CORE_ROW_LABELS.get(self.core)
+
+    @property
+    def training(self) -> TrainingRecord:
+        return training_record(self.data, str(self.path))
 
     @property
     def recurrent(self) -> bool:
@@ -139,7 +212,10 @@ def read_manifest(folder: Path) -> PolicyManifest:
         raise PolicyError(f"{path}: manifest lacks {missing}")
     if data["variant"] not in VARIANTS:
         raise PolicyError(f"{path}: variant must be one of {VARIANTS}, got {data['variant']!r}")
+    if "core" in data and not isinstance(data["core"], str):
+        raise PolicyError(f"{path}: core must be a string, got {data['core']!r}")
     manifest = PolicyManifest(path, data)
+    training_record(data, str(path))  # a training record of the wrong shape is refused on load
     check_layout(manifest)
     return manifest
 

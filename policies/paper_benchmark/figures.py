@@ -14,7 +14,7 @@ Maps are drawn north up, east right, in metres (``companion.core.frames`` conven
 from __future__ import annotations
 
 import itertools
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import matplotlib
@@ -49,8 +49,9 @@ def kl_bin_index(kl: float, edges: Sequence[float] = KL_BIN_EDGES) -> int:
     return len(edges) - 1
 
 
-def kl_boxplot(results: Sequence[EpisodeResult], planners: Sequence[str], path: Path) -> None:
-    """Fig. 4: search efficiency (%) per KL bin, one box per planner."""
+def kl_boxplot(results: Sequence[EpisodeResult], planners: Sequence[str], path: Path,
+               names: Callable[[str], str] = display_name) -> None:
+    """Fig. 4: search efficiency (%) per KL bin, one box per planner (labelled ``names(planner)``)."""
     labels = kl_bin_labels()
     n_bins, n_pl = len(labels), max(1, len(planners))
     fig, ax = plt.subplots(figsize=(max(8.0, 0.25 * n_bins * n_pl + 2.0), 4.8))
@@ -71,7 +72,7 @@ def kl_boxplot(results: Sequence[EpisodeResult], planners: Sequence[str], path: 
         bp = ax.boxplot(data, positions=pos, widths=width * 0.9, patch_artist=True, manage_ticks=False)
         for box in bp["boxes"]:
             box.set(facecolor=colors(i % 10), alpha=0.6)
-        ax.plot([], [], color=colors(i % 10), lw=6, alpha=0.6, label=display_name(name))
+        ax.plot([], [], color=colors(i % 10), lw=6, alpha=0.6, label=names(name))
     ax.set_xticks(range(n_bins), [f"{lab}\nn={c}" for lab, c in zip(labels, counts, strict=True)])
     ax.set_xlim(-0.6, n_bins - 0.4)
     ax.set_ylim(-2, 102)
@@ -106,14 +107,17 @@ def _show(ax: plt.Axes, world: World, img: FloatArray, title: str, vmax: float |
     ax.set_yticks([])
 
 
-def trajectory_figure(results: Sequence[EpisodeResult], world: World, table: EdgeTable, path: Path) -> None:
-    """Fig. 3 for one world, written to ``path``: one row per result that holds belief snapshots."""
-    fig = draw_trajectories(results, world, table)
+def trajectory_figure(results: Sequence[EpisodeResult], world: World, table: EdgeTable, path: Path,
+                      names: Callable[[str], str] = display_name) -> None:
+    """Fig. 3 for one world, written to ``path``: one row per result that holds belief snapshots
+    (labelled ``names(planner)``)."""
+    fig = draw_trajectories(results, world, table, names)
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
 
-def draw_trajectories(results: Sequence[EpisodeResult], world: World, table: EdgeTable) -> Figure:
+def draw_trajectories(results: Sequence[EpisodeResult], world: World, table: EdgeTable,
+                      names: Callable[[str], str] = display_name) -> Figure:
     """The figure of ``trajectory_figure`` (open: the caller saves and closes it)."""
     rows = [r for r in results if r.snapshots and r.map_seed == world.seed]
     if not rows:
@@ -130,7 +134,7 @@ def draw_trajectories(results: Sequence[EpisodeResult], world: World, table: Edg
               float(world.truth_density.max()))
         ax[0].scatter(te, tn, s=8, c="red", marker="x", linewidths=0.8)
         _show(ax[1], world, world.prior, f"prior (KL {world.kl:.2f})", 1.0)
-        ax[0].set_ylabel(display_name(r.planner), fontsize=9)
+        ax[0].set_ylabel(names(r.planner), fontsize=9)
         for j, frac in enumerate(SNAPSHOT_FRACTIONS):
             steps, belief = r.snapshots[frac]
             _show(ax[2 + j], world, belief, f"{frac:.0%} budget left (step {steps})", 1.0)

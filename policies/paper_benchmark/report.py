@@ -12,14 +12,14 @@ from __future__ import annotations
 import csv
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from companion.planners.registry import LEARNED_PLANNERS, display_name, is_reference
+from companion.planners.registry import LEARNED_PLANNERS, is_reference
 from policies.paper_benchmark.run import EDGE_BAND_CELLS, BenchmarkSpec, EpisodeResult
 
 # The paper's Table 1 (coverage, entropy reduction, search efficiency; mean, std over its maps).
@@ -36,8 +36,9 @@ PAPER_TABLE1: dict[str, tuple[tuple[float, float], tuple[float, float], tuple[fl
 
 
 def paper_row(name: str) -> tuple[tuple[float, float], ...] | None:
-    """The paper's Table 1 row of a planner (a plug-in or a shipped policy by its factory's
-    name), if it has one."""
+    """The paper's Table 1 row of a planner's row label (a plug-in or a shipped policy by its
+    factory's name), if it has one: a learned row labelled ``ours-gru`` has none (the paper's
+    row is an LSTM's)."""
     factory = LEARNED_PLANNERS.get(name, name)
     return PAPER_TABLE1.get(name) or PAPER_TABLE1.get(factory.rpartition(":")[2])
 
@@ -107,10 +108,12 @@ def _pm(mean: float, std: float) -> str:
 
 
 def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: float | None = None) -> str:
-    """Table 1 as markdown, with the paper's figures beside ours where the paper has the row."""
+    """Table 1 as markdown, with the paper's figures beside ours where the paper has the row (on the
+    paper's suite, or worlds of no named suite: its figures are of its setting)."""
     seeds = spec.world_seeds
+    suite = f" (suite {spec.suite})" if spec.suite else ""
     lines = [
-        f"# Planner benchmark: {len(seeds)} worlds (seeds {seeds[0]}..{seeds[-1]}), "
+        f"# Planner benchmark{suite}: {len(seeds)} worlds (seeds {seeds[0]}..{seeds[-1]}), "
         f"budget {spec.search.budget_j / 1e3:g} kJ",
         "",
         "Mean ± std over the worlds; planning time per decision over all decisions of all worlds.",
@@ -121,20 +124,21 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
     ]
     for r in rows:
         lines.append(
-            f"| {display_name(r.planner)} | {_pm(r.coverage_mean, r.coverage_std)} "
+            f"| {spec.row_display(r.planner)} | {_pm(r.coverage_mean, r.coverage_std)} "
             f"| {_pm(r.entropy_reduction_mean, r.entropy_reduction_std)} "
             f"| {_pm(r.search_efficiency_mean, r.search_efficiency_std)} | {r.plan_p50_ms:.2f} "
             f"| {r.plan_p99_ms:.1f} | {r.decisions_mean:.1f} | {r.energy_used_mean_kj:.1f} |")
-    lines += _reference_note(rows)
-    paper = [r for r in rows if paper_row(r.planner) is not None]
+    lines += _reference_note(rows, spec)
+    on_paper = spec.suite in ("", "paper")  # the paper's figures are of its setting only
+    paper = [r for r in rows if on_paper and paper_row(spec.row_label(r.planner)) is not None]
     if paper:
         lines += ["", "## Beside the paper's Table 1 (ours / paper, difference in points)", "",
                   "| Planner | Coverage | Entropy reduction | Search efficiency |", "|---|---|---|---|"]
         for r in paper:
             ours = (r.coverage_mean, r.entropy_reduction_mean, r.search_efficiency_mean)
-            ref = paper_row(r.planner) or ()
+            ref = paper_row(spec.row_label(r.planner)) or ()
             cells = [f"{o:.1f} / {p[0]:.1f} ({o - p[0]:+.1f})" for o, p in zip(ours, ref, strict=True)]
-            lines.append(f"| {display_name(r.planner)} | " + " | ".join(cells) + " |")
+            lines.append(f"| {spec.row_display(r.planner)} | " + " | ".join(cells) + " |")
     missed = [r for r in rows if not math.isnan(r.missed_unseen_pct)]
     if missed:
         lines += ["", "## Where the targets were missed (pooled over every target of every world)", "",
@@ -143,7 +147,7 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
                   "|---|---|---|---|---|---|"]
         for r in missed:
             found = 100.0 - r.missed_unseen_pct - r.missed_unconfirmed_pct
-            lines.append(f"| {display_name(r.planner)} | {found:.1f} | {r.missed_unseen_pct:.1f} "
+            lines.append(f"| {spec.row_display(r.planner)} | {found:.1f} | {r.missed_unseen_pct:.1f} "
                          f"| {r.missed_unconfirmed_pct:.1f} | {r.edge_band_found_pct:.1f} "
                          f"| {r.inner_found_pct:.1f} |")
     if wall_s is not None:
@@ -151,39 +155,45 @@ def markdown_table(rows: Sequence[PlannerRow], spec: BenchmarkSpec, wall_s: floa
     return "\n".join(lines) + "\n"
 
 
-def _reference_note(rows: Sequence[PlannerRow]) -> list[str]:
+def _reference_note(rows: Sequence[PlannerRow], spec: BenchmarkSpec) -> list[str]:
     """Below the table: what the reference rows are, and the headroom above the best real planner."""
     refs = [r for r in rows if is_reference(r.planner)]
     if not refs:
         return []
-    out = ["", f"{', '.join(display_name(r.planner) for r in refs)}: plans on the ground truth (it is told "
+    names = ", ".join(spec.row_display(r.planner) for r in refs)
+    out = ["", f"{names}: plans on the ground truth (it is told "
            "where the targets are). An upper reference of what this budget and sensor allow, not a "
            "competitor."]
     real = [r for r in rows if not is_reference(r.planner)]
     if real:
         best = max(real, key=lambda r: r.search_efficiency_mean)
         for ref in refs:
-            out.append(f"Headroom: {display_name(ref.planner)} {ref.search_efficiency_mean:.1f} % search "
-                       f"efficiency against the best planner, {display_name(best.planner)}, "
+            out.append(f"Headroom: {spec.row_display(ref.planner)} {ref.search_efficiency_mean:.1f} % search "
+                       f"efficiency against the best planner, {spec.row_display(best.planner)}, "
                        f"{best.search_efficiency_mean:.1f} % "
                        f"({ref.search_efficiency_mean - best.search_efficiency_mean:+.1f} points).")
     return out
 
 
-def write_csv(rows: Sequence[PlannerRow], path: Path) -> None:
-    """The table as CSV, one row per planner (field names of PlannerRow)."""
+def write_csv(rows: Sequence[PlannerRow], path: Path, labels: Mapping[str, str] | None = None) -> None:
+    """The table as CSV, one row per planner: the field names of PlannerRow, then ``row`` (the
+    row's label, ``BenchmarkSpec.row_label``)."""
+    labels = labels or {}
     with path.open("w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(PlannerRow.__dataclass_fields__))
+        writer = csv.DictWriter(fh, fieldnames=[*PlannerRow.__dataclass_fields__, "row"])
         writer.writeheader()
         for r in rows:
-            writer.writerow({k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(r).items()})
+            cells = {k: (round(v, 4) if isinstance(v, float) else v) for k, v in asdict(r).items()}
+            writer.writerow({**cells, "row": labels.get(r.planner, r.planner)})
 
 
 def write_results(results: Sequence[EpisodeResult], rows: Sequence[PlannerRow], spec: BenchmarkSpec,
                   path: Path, extra: dict[str, Any] | None = None) -> None:
     """Every per-map result plus the run's settings and the summary rows, as JSON."""
     doc = {
-        "planners": list(spec.planners), "world_seeds": list(spec.world_seeds),
+        "suite": spec.suite, "planners": list(spec.planners),
+        "row_labels": {name: spec.row_label(name) for name in spec.planners},
+        "world_seeds": list(spec.world_seeds),
         "planner_config": spec.planner_config.to_dict(), "world_config": spec.world_config.to_dict(),
         "sensor_config": spec.sensor_config.to_dict(), "search": asdict(spec.search),
         "lattice": spec.lattice_path, "summary": [asdict(r) for r in rows],

@@ -35,7 +35,8 @@ from companion.planners.base import Planner
 from companion.planners.config import PlannersConfig
 from companion.planners.context import batch_context
 from companion.planners.oracle import GroundTruthPlanner
-from companion.planners.registry import make_planner
+from companion.planners.policy_files import LEARNED_ROW_DISPLAY
+from companion.planners.registry import display_name, make_planner
 from companion.worlds import World, WorldConfig, generate_world
 from primitives.lattice import Lattice
 
@@ -61,6 +62,10 @@ class BenchmarkSpec:
         lattice_path: the primitive library file.
         snapshot_seed: the world whose belief snapshots (Fig. 3) are kept (None = none).
         learned_params: the ``learned`` row's parameters ({policy: DIR, sample: bool}).
+        suite: the suite the worlds come from (``policies.paper_benchmark.suites``; "" = none named).
+        row_labels: planner name -> the label its row goes by, where that is not the name: a
+            learned row is named after the network it flies (``companion.planners.policy_files.
+            row_label``: a GRU core flown by ``ours-lstm`` is the row ``ours-gru``).
     """
 
     planners: tuple[str, ...]
@@ -72,6 +77,17 @@ class BenchmarkSpec:
     lattice_path: str = str(DEFAULT_LATTICE)
     snapshot_seed: int | None = None
     learned_params: Mapping[str, Any] | None = None
+    suite: str = ""
+    row_labels: Mapping[str, str] = field(default_factory=dict)
+
+    def row_label(self, name: str) -> str:
+        """The label of planner ``name``'s row (its name unless ``row_labels`` says otherwise)."""
+        return self.row_labels.get(name, name)
+
+    def row_display(self, name: str) -> str:
+        """How tables and figures print planner ``name``'s row."""
+        label = self.row_label(name)
+        return LEARNED_ROW_DISPLAY.get(label) or display_name(label)
 
 
 @dataclass(frozen=True)
