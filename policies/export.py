@@ -17,7 +17,11 @@ Writes (read back by ``companion.planners.learned.load_policy``, which documents
   (``companion.core.observation.observation_layout``), n_actions / n_vertices, the lattice
   signature (identity, graph hash, states in tile units, durations: how scaled twins are
   recognised), the cell size trained on, the torch version, the SHA-256 of both files, the
-  golden action, the training provenance (run, counters) and the environment config.
+  golden action, how it was trained (``training``: run, trainer (a3c / ppo), the resolved
+  training config, the training code's git commit, env steps, updates, episodes, wall time in
+  seconds and the machine's cores, from the checkpoint; ``companion.planners.policy_files.
+  TrainingRecord`` reads them back, "unknown" where an older checkpoint did not record them)
+  and the environment config.
 
 The export loads the folder back through the flight loader before returning, so a folder that
 ``export_policy`` wrote is one the companion accepts.
@@ -177,9 +181,11 @@ def build_manifest(ckpt: Checkpoint, net: PolicyNet, golden: dict[str, Any],
         "exported_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "files": files,
         "golden": {"action": int(golden["action"][0]), "seed": golden["seed"], "step": golden["step"]},
-        "training": {"run": config.name, "checkpoint": str(ckpt.path), "seed": config.seed,
-                     "env_steps": c.env_steps, "updates": c.updates, "episodes": c.episodes,
-                     "wall_time_s": round(c.wall_time_s, 1), "network": net.config.to_dict()},
+        "training": {"run": config.name, "trainer": config.algo, "checkpoint": str(ckpt.path),
+                     "seed": config.seed, "env_steps": c.env_steps, "updates": c.updates,
+                     "episodes": c.episodes, "wall_time_s": round(c.wall_time_s, 1),
+                     "git_commit": ckpt.provenance.git_commit, "machine_cores": ckpt.provenance.machine_cores,
+                     "network": net.config.to_dict(), "config": config.to_dict()},
         "env": config.env.to_dict(),
     }
 

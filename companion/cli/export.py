@@ -3,9 +3,10 @@
     companion export runs/train_lstm/checkpoints/latest.pt -o policies/ours-lstm
     companion export runs/train_lstm -o policies/ours-lstm --force    # a run dir: its latest checkpoint
 
-Writes DIR/policy.pt (TorchScript), DIR/golden.pt and DIR/manifest.json (policies/export.py),
-then loads the folder back with the flight loader's checks. Fly it with a mission's
-``planner: {name: learned, params: {policy: DIR}}``.
+Writes DIR/policy.pt (TorchScript), DIR/golden.pt and DIR/manifest.json (policies/export.py;
+its ``training`` says how the policy was trained: trainer, resolved config, git commit, env
+steps, wall time, machine cores), then loads the folder back with the flight loader's checks.
+Fly it with a mission's ``planner: {name: learned, params: {policy: DIR}}``.
 """
 
 from __future__ import annotations
@@ -37,4 +38,6 @@ def run(args: argparse.Namespace) -> int:
     print(f"exported {manifest['variant']} policy ({manifest['core']}) to {args.out}: lattice "
           f"{manifest['lattice']['name']!r}, cells of {manifest['cell_m']:g} m, "
           f"{t['env_steps']} training steps, golden action {manifest['golden']['action']}")
+    print(f"trained by {t['trainer']} in {t['wall_time_s']:g} s on {t['machine_cores']} cores, "
+          f"commit {t['git_commit']}")
     return 0

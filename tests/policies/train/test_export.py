@@ -12,11 +12,12 @@ import torch
 
 from companion.core.frames import GridSpec
 from companion.planners.learned import PolicyError, load_policy, sha256_file
+from companion.planners.policy_files import PolicyManifest, TrainingRecord, read_manifest, resolve_policy_path
 from policies.env import SearchEnv
 from policies.export import export_policy
 from policies.losses import greedy_actions
 from policies.networks import obs_to_tensors
-from policies.train.checkpoint import load_checkpoint, model_from_checkpoint
+from policies.train.checkpoint import Counters, load_checkpoint, model_from_checkpoint
 from primitives.lattice import Lattice
 from tests.policies.train.conftest import AGILE, PAPER
 
@@ -44,6 +45,30 @@ def test_manifest_records_what_the_brief_asks(gru_policy: Path) -> None:
     assert m["files"]["policy.pt"] == sha256_file(gru_policy / "policy.pt")
     assert m["files"]["golden.pt"] == sha256_file(gru_policy / "golden.pt")
     assert m["training"]["updates"] == 3
+
+
+def test_a_checkpoint_without_provenance_exports_unknown_commit_and_cores(gru_policy: Path) -> None:
+    t = load_policy(gru_policy).manifest.training  # the fixture's checkpoint was saved without one
+    assert (t.git_commit, t.machine_cores) == ("unknown", "unknown")
+    assert t.trainer == "a3c" and t.env_steps == load_checkpoint_counters(gru_policy).env_steps
+    assert isinstance(t.config, dict) and t.config["network"]["core"] == "gru"
+
+
+def load_checkpoint_counters(policy: Path) -> Counters:
+    training = json.loads((policy / "manifest.json").read_text())["training"]
+    return load_checkpoint(training["checkpoint"]).counters
+
+
+@pytest.mark.parametrize("name", ["ours-lstm", "ours-nolstm"])
+def test_older_manifests_stay_readable_with_unknown_training_fields(name: str) -> None:
+    manifest = read_manifest(resolve_policy_path(name))  # exported before the training record grew
+    t = manifest.training
+    assert (t.trainer, t.git_commit, t.machine_cores, t.config) == ("unknown",) * 4
+    assert isinstance(t.env_steps, int) and t.env_steps > 0 and isinstance(t.wall_time_s, float)
+    stripped = PolicyManifest(manifest.path, {k: v for k, v in manifest.data.items()
+                                              if k not in ("training", "core")})
+    assert stripped.training == TrainingRecord()  # no training record at all: every field unknown
+    assert stripped.core == ("ff" if name == "ours-nolstm" else "unknown")
 
 
 @pytest.mark.parametrize("variant", ["gru", "ff", "ff_gru"])
@@ -147,6 +172,12 @@ def test_swapped_module_is_refused_by_the_golden_check(gru_policy: Path, ff_poli
     (lambda m: m.update(variant="transformer"), "variant"),
     (lambda m: m["observation_layout"]["config"].update(window_cells=8), "observation layout differs"),
     (lambda m: m["observation_layout"].update(version=0), "observation layout differs"),
+    (lambda m: m.update(training=[1]), "training must be a mapping, got list"),
+    (lambda m: m["training"].update(trainer="sgd"), r"training.trainer must be one of \('a3c', 'ppo'\)"),
+    (lambda m: m["training"].update(machine_cores=0), "training.machine_cores must be an integer >= 1"),
+    (lambda m: m["training"].update(wall_time_s=-1.0), "training.wall_time_s must be seconds >= 0"),
+    (lambda m: m["training"].update(config="train.yaml"), "training.config must be the training config"),
+    (lambda m: m.update(core=3), "core must be a string"),
 ])
 def test_bad_manifests_are_refused(gru_policy: Path, tmp_path: Path, edit: object, match: str) -> None:
     folder = _copy(gru_policy, tmp_path)

@@ -6,6 +6,8 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import json
+import os
 import signal
 import subprocess
 import sys
@@ -58,6 +60,15 @@ def test_tiny_ppo_run_checkpoints_validates_exports_and_flies(tmp_path: Path) ->
     assert main(["export", str(run), "-o", str(tmp_path / "policy")]) == 0
     policy = load_policy(tmp_path / "policy")
     assert policy.recurrent and policy.manifest.data["training"]["updates"] == ckpt.counters.updates
+    # the manifest says how it was trained (policies.export; read back by policy_files.TrainingRecord)
+    t = policy.manifest.training
+    head = subprocess.run(["git", "-C", str(REPO), "rev-parse", "HEAD"], capture_output=True, text=True,
+                          check=True).stdout.strip()
+    assert t.trainer == "ppo" and t.env_steps == 128 and t.machine_cores == os.cpu_count()
+    assert t.git_commit in (head, f"{head}+dirty") and ckpt.provenance.git_commit == t.git_commit
+    assert t.wall_time_s == round(ckpt.counters.wall_time_s, 1) and ckpt.counters.wall_time_s > 0
+    assert t.config == json.loads(json.dumps(config.to_dict()))  # the resolved config it ran with
+    assert TrainConfig.from_dict(t.config) == config
     actions = _fly(LearnedPlanner(policy), PAPER, 1.0, seed=4, budget_j=8000.0)
     assert len(actions) >= 3
 
