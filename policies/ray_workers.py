@@ -83,6 +83,8 @@ def run_ray(session: Session) -> TrainResult:
         try:
             session.monitor  # noqa: B018 (opens the logs while the actors start up)
             _drive(ray, session, actors)
+            if config.a3c_validation_every_updates > 0:
+                session.validate_and_log(session.model)
         except BaseException:
             session.finish(session.save())
             raise
@@ -114,6 +116,8 @@ def _drive(ray: Any, session: Session, actors: list[Any]) -> None:
                           c.episodes + len(stats.episodes), lr)
         if session.checkpoint_due():
             session.save()
+        if session.validation_due():
+            session.validate_and_log(session.model)  # the driver owns the global network
         if not budget_reached(config, c.env_steps, c.episodes):
             weights = ray.put(_weights(session))
             pending[actors[worker].gradients.remote(weights)] = worker

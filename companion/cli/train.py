@@ -9,10 +9,16 @@ A3C (``a3c``, the paper's, the default) or the synchronous batched PPO (``ppo``,
     companion train CONFIG --ray-address local                    # A3C workers as Ray actors (extra 'ray')
     companion train train_ppo_30min                               # PPO over 64 worlds at once, one process
 
+    companion train train_ppo_30min --dp-level 78.4                # DP's level drawn on the curve
+
 The run directory gets TensorBoard events (``tensorboard --logdir RUN_DIR/tb``), checkpoints,
-``episodes.csv``, ``config.yaml`` and ``summary.yaml`` (PPO adds ``validation.csv``: the greedy policy's
-search efficiency on validation worlds against env steps and wall time). Ctrl-C stops cleanly with a
-checkpoint.
+``episodes.csv``, ``config.yaml`` and ``summary.yaml``. A run that validates (PPO always, A3C with
+``a3c_validation_every_updates``) adds ``validation.csv`` (the greedy policy's search efficiency on
+validation worlds against env steps and wall time) and, when it ends, ``training_curve.png``
+(``policies.train.curves``: that curve against env steps and against wall time, with DP's search
+efficiency as a horizontal line when ``--dp-level`` gives it). Every checkpoint records the git
+commit and the machine's cores, which ``companion export`` writes into the manifest. Ctrl-C stops
+cleanly with a checkpoint.
 """
 
 from __future__ import annotations
@@ -35,6 +41,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=int, default=None, help="override workers")
     parser.add_argument("--seed", type=int, default=None, help="override seed")
     parser.add_argument("--ray-address", default=None, help="override ray_address (local, auto, HOST:PORT)")
+    parser.add_argument("--dp-level", type=float, default=None, metavar="PCT",
+                        help="DP's search efficiency (%%) on worlds like the validation worlds, drawn as a "
+                             "line on training_curve.png")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -57,6 +66,8 @@ def run(args: argparse.Namespace) -> int:
     from policies.train.a3c import train
     from policies.train.ppo import train_ppo
 
+    if args.dp_level is not None and not 0.0 <= args.dp_level <= 100.0:
+        raise UsageError(f"--dp-level must be a search efficiency in [0, 100] %, got {args.dp_level}")
     config = load_config(args.config, {"run_dir": args.run_dir, "total_env_steps": args.total_env_steps,
                                        "workers": args.workers, "seed": args.seed,
                                        "ray_address": args.ray_address})
@@ -72,6 +83,19 @@ def run(args: argparse.Namespace) -> int:
         print(f"last {s['recent_episodes']} episodes: return {s['recent_episode_return']:.2f}, "
               f"search efficiency {s['recent_search_efficiency_pct']:.1f} %, "
               f"coverage {s['recent_coverage_pct']:.1f} %")
+    curve = _write_curve(result.run_dir, config.name, args.dp_level)
+    if curve is not None:
+        print(f"training curve: {curve}")
     print(f"checkpoint: {result.checkpoint}")
     print(f"export it:  companion export {result.checkpoint} -o DIR")
     return 0
+
+
+def _write_curve(run_dir: Path, name: str, dp_level: float | None) -> Path | None:
+    """RUN_DIR/training_curve.png from the run's validation.csv (None when it has none)."""
+    from policies.train.curves import write_training_curve
+
+    try:
+        return write_training_curve(run_dir, name, dp_level)
+    except ValueError as exc:  # a validation.csv of something else
+        raise UsageError(str(exc)) from None

@@ -11,8 +11,10 @@
    compute the gradient of the A3C loss on its own rollout (``policies.train.rollout``), then,
    holding the optimizer lock, apply one Adam step of that gradient to the global network at the
    learning rate the schedule gives for the global step count, and advance the counters.
-4. The main process only logs (``policies.train.monitor``) and checkpoints
-   (``policies.train.checkpoint``) until ``total_env_steps`` (or ``max_episodes``) is reached.
+4. The main process only logs (``policies.train.monitor``), checkpoints
+   (``policies.train.checkpoint``) and, with ``a3c_validation_every_updates`` set, validates a
+   copy of the global network (``policies.train.validation``, into validation.csv) until
+   ``total_env_steps`` (or ``max_episodes``) is reached.
 
 With ``ray_address`` set, the same workers run as Ray actors (``policies.ray_workers``) and the
 driver applies their gradients. The state both drivers (and the PPO trainer) share, ``Session``,
@@ -103,6 +105,8 @@ def _run_processes(session: Session) -> TrainResult:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     _join(procs)
+    if session.config.a3c_validation_every_updates > 0:
+        _validate_snapshot(session, lock)  # the curve's last point: the final network
     return _save_locked(session, lock)
 
 
@@ -140,6 +144,16 @@ def _drain(session: Session, procs: list[Any], messages: Any, lock: Any) -> None
         if session.checkpoint_due():
             with lock:
                 session.save()
+        if session.validation_due():
+            _validate_snapshot(session, lock)
+
+
+def _validate_snapshot(session: Session, lock: Any) -> None:
+    """Validate a copy of the global network taken under the lock (the workers go on training)."""
+    snapshot = build_model(session.config)
+    with lock:
+        snapshot.load_state_dict(session.model.state_dict())
+    session.validate_and_log(snapshot)
 
 
 def _join(procs: list[Any], timeout_s: float = 30.0) -> None:

@@ -14,6 +14,7 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     checkpoint_every_updates: 500
     keep_checkpoints: 3
     log_every_s: 10.0           # TensorBoard scalars of the losses are averaged over this period
+    a3c_validation_every_updates: 0  # A3C: validate the greedy network every this many updates (0: never)
     ray_address: null           # null: torch.multiprocessing; "local", "auto" or an address: Ray actors
     init_weights: null          # optional: a checkpoint (or exported policy folder) starting a new run
     init_widen: false           # true: init_weights may be a narrower network (policies.train.widen)
@@ -23,6 +24,12 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     optim: {...}                # OptimConfig below
     algo: a3c                   # a3c (the paper's, policies.train.a3c) or ppo (policies.train.ppo)
     ppo: {...}                  # PPOConfig below (used with algo: ppo; workers is then ignored)
+
+``a3c_validation_every_updates`` (A3C only; the PPO trainer validates every
+``ppo.validation_every_updates``): the driver validates the greedy global network on
+``ppo.validation_worlds`` worlds from ``ppo.validation_seed`` (``policies.train.validation``)
+every this many global updates and at the end, into ``RUN_DIR/validation.csv``, the training
+curve ``companion train`` draws; 0 (the default) never, as before.
 
 Relative paths inside ``env`` (and an ``env`` path itself) are resolved against the YAML file's
 folder; ``run_dir`` and ``init_weights`` against the working directory, so runs land where the
@@ -177,6 +184,7 @@ class TrainConfig:
     checkpoint_every_updates: int = 500
     keep_checkpoints: int = 3
     log_every_s: float = 10.0
+    a3c_validation_every_updates: int = 0
     ray_address: str | None = None
     init_weights: str | None = None
     init_widen: bool = False
@@ -201,7 +209,8 @@ class TrainConfig:
         if not isinstance(self.run_dir, str) or not self.run_dir:
             raise ValueError(f"TrainConfig.run_dir must be a path, got {self.run_dir!r}")
         for name, low in (("seed", 0), ("workers", 1), ("envs_per_worker", 1), ("rollout_steps", 1),
-                          ("total_env_steps", 1), ("checkpoint_every_updates", 1), ("keep_checkpoints", 1)):
+                          ("total_env_steps", 1), ("checkpoint_every_updates", 1), ("keep_checkpoints", 1),
+                          ("a3c_validation_every_updates", 0)):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < low:
                 raise ValueError(f"TrainConfig.{name} must be an integer >= {low}, got {v!r}")

@@ -23,9 +23,10 @@ forward pass of the network per decision), then learns from that rollout:
    at the schedule's learning rate for the run's environment-step count.
 4. Every ``ppo.validation_every_updates`` updates (and at the end) the greedy policy plays
    ``ppo.validation_worlds`` worlds of seeds from ``ppo.validation_seed`` (seeds the benchmark
-   never uses by default) in the run's environment with the scenario randomisation off; its
-   mean search efficiency is appended to ``RUN_DIR/validation.csv`` (env steps, wall s,
-   search efficiency %, coverage %), beside the A3C's logs (episodes.csv, tb/, checkpoints).
+   never uses, ``policies.paper_benchmark.suites``) in the run's environment with the scenario
+   randomisation off (``policies.train.validation``); its mean search efficiency is appended to
+   ``RUN_DIR/validation.csv`` (env steps, wall s, search efficiency %, coverage %), beside the
+   A3C's logs (episodes.csv, tb/, checkpoints).
 
 Scenario randomisation (``env.scenario.enabled``): all N worlds of one ``BatchedSearchEnv`` share
 an area, so every ``ppo.scenario_every_updates`` updates a new scenario is drawn
@@ -39,10 +40,7 @@ reproducible from its seed (one process, one thread of sampling).
 
 from __future__ import annotations
 
-import csv
-import dataclasses
 import signal
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -52,10 +50,9 @@ from torch import Tensor
 
 from companion.worlds import WorldPool
 from policies.batched_env import BatchedSearchEnv
-from policies.env_config import EnvConfig, draw_scenario, scenario_env
+from policies.env_config import draw_scenario, scenario_env
 from policies.losses import (
     gae,
-    greedy_actions,
     lambda_returns,
     masked_entropy,
     masked_logits,
@@ -76,18 +73,9 @@ from policies.train.session import (
     worker_seed,
 )
 from policies.train.shared_adam import adam_step
+from policies.train.validation import Validation, validate
 
-VALIDATION_FIELDS = ("env_steps", "wall_time_s", "search_efficiency_pct", "coverage_pct", "worlds")
-
-
-@dataclass(frozen=True)
-class Validation:
-    """The greedy policy on the validation worlds: means over the worlds."""
-
-    search_efficiency_pct: float
-    coverage_pct: float
-    worlds: int
-
+__all__ = ["PPOTrainer", "train_ppo", "validate"]
 
 class _Rollout:
     """One rollout of N rows x T steps (module docstring, step 1), tensors (T, N, ...)."""
@@ -133,8 +121,6 @@ class PPOTrainer:
         self.n = self.ppo.num_envs
         self.env = self._make_env()
         self.returns = np.zeros(self.n)
-        self.last_validation_update = -1
-        self.last_validation: Validation | None = None
 
     # -- environment -------------------------------------------------------------------------
     def _make_env(self) -> BatchedSearchEnv:
@@ -285,48 +271,4 @@ class PPOTrainer:
     # -- validation -------------------------------------------------------------------------
     def validate_and_log(self) -> Validation:
         """Validate now (once per update count) and append the row to validation.csv."""
-        c = self.session.counters
-        if self.last_validation is not None and self.last_validation_update == c.updates:
-            return self.last_validation
-        result = validate(self.model, self.config.env, self.ppo.validation_worlds, self.ppo.validation_seed)
-        wall = c.wall_time_s
-        path = Path(self.config.run_dir) / "validation.csv"
-        new = not path.is_file()
-        with path.open("a", newline="") as f:
-            writer = csv.writer(f)
-            if new:
-                writer.writerow(VALIDATION_FIELDS)
-            writer.writerow([c.env_steps, f"{wall:.1f}", f"{result.search_efficiency_pct:.2f}",
-                             f"{result.coverage_pct:.2f}", result.worlds])
-        self.last_validation_update, self.last_validation = c.updates, result
-        return result
-
-
-@torch.no_grad()
-def validate(model: PolicyNet, env_config: EnvConfig, worlds: int, seed: int,
-             max_decisions: int = 100_000) -> Validation:
-    """The greedy policy's first episode on each of ``worlds`` worlds of seeds ``seed, seed + 1, ...``
-    in ``env_config`` with its scenario randomisation off."""
-    cfg = dataclasses.replace(env_config, scenario=dataclasses.replace(env_config.scenario, enabled=False))
-    env = BatchedSearchEnv(worlds, cfg)
-    obs, _ = env.reset(seed=seed)
-    state = model.initial_state(worlds)
-    finished = np.zeros(worlds, dtype=bool)
-    eff, cov = np.zeros(worlds), np.zeros(worlds)
-    for _ in range(max_decisions):
-        x = obs_to_tensors(obs)
-        out = model.forward_obs(x, state)
-        obs, _, terminated, truncated, infos = env.step(greedy_actions(out.logits, x["action_mask"]).numpy())
-        done = terminated | truncated
-        first = done & ~finished
-        if first.any():
-            eff[first] = infos["final_info"]["search_efficiency_pct"][first]
-            cov[first] = infos["final_info"]["coverage_pct"][first]
-            finished |= first
-            if finished.all():
-                break
-        state = out.state * torch.from_numpy((~done).astype(np.float32)).unsqueeze(1)
-    if not finished.all():
-        raise RuntimeError(f"validation: {int((~finished).sum())} episodes did not end in {max_decisions} "
-                           "decisions")
-    return Validation(float(eff.mean()), float(cov.mean()), worlds)
+        return self.session.validate_and_log(self.model)

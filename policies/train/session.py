@@ -45,6 +45,7 @@ from policies.train.monitor import Monitor, curves_markdown
 from policies.train.rollout import UpdateStats
 from policies.train.schedule import lr_at
 from policies.train.shared_adam import AdamState
+from policies.train.validation import Validation, append_validation, validate
 
 REPO_ROOT = Path(__file__).resolve().parents[2]
 
@@ -123,6 +124,8 @@ class Session:
         self._wall0 = self.counters.wall_time_s
         self._last_ckpt = self.counters.updates
         self.lr = current_lr(config, self.counters.env_steps)
+        self._validated: tuple[int, Validation] | None = None
+        self._start_updates = self.counters.updates
 
     def _restore(self, path: Path) -> None:
         ckpt = load_checkpoint(path)
@@ -158,6 +161,27 @@ class Session:
             self.lr = lr
         c.wall_time_s = self._wall0 + (time.monotonic() - self._t0)
         self.monitor.record(worker, stats, c, lr)
+
+    def validate_and_log(self, model: PolicyNet) -> Validation:
+        """The greedy ``model`` on the run's validation worlds (``ppo.validation_worlds`` from
+        ``ppo.validation_seed``), appended to validation.csv with the counters as they are now;
+        once per update count (a second call at the same count returns the first's result)."""
+        c = self.counters
+        if self._validated is not None and self._validated[0] == c.updates:
+            return self._validated[1]
+        p = self.config.ppo
+        result = validate(model, self.config.env, p.validation_worlds, p.validation_seed)
+        c.wall_time_s = self._wall0 + (time.monotonic() - self._t0)
+        append_validation(self.run_dir, c.env_steps, c.wall_time_s, result)
+        self._validated = (c.updates, result)
+        return result
+
+    def validation_due(self) -> bool:
+        """Whether the A3C driver should validate now (``a3c_validation_every_updates`` updates
+        since the last validation of this start; never when it is 0)."""
+        every = self.config.a3c_validation_every_updates
+        last = self._validated[0] if self._validated is not None else self._start_updates
+        return every > 0 and self.counters.updates - last >= every
 
     def checkpoint_due(self) -> bool:
         return self.counters.updates - self._last_ckpt >= self.config.checkpoint_every_updates
