@@ -6,7 +6,9 @@ seeds ``seed, seed + 1, ...`` in the run's environment with its scenario randomi
 
     env_steps, wall_time_s, search_efficiency_pct, coverage_pct, worlds
 
-and ``read_validation`` reads the file back (``policies.train.curves`` draws it). The PPO trainer
+and ``read_validation`` reads the file back (``policies.train.curves`` draws it).
+``validate_planner`` flies a baseline (DP, say) on the same worlds with the same readings, the
+level a training curve is drawn against (``companion train --dp-level auto``). The PPO trainer
 validates every ``ppo.validation_every_updates`` updates, the A3C driver every
 ``a3c_validation_every_updates`` global updates when that is set (both on ``ppo.validation_worlds``
 worlds from ``ppo.validation_seed``: seeds no benchmark suite uses,
@@ -17,12 +19,15 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 import torch
 
+from companion.planners.base import Planner
+from companion.planners.context import batch_context
 from policies.batched_env import BatchedSearchEnv
 from policies.env_config import EnvConfig
 from policies.losses import greedy_actions
@@ -112,3 +117,40 @@ def validate(model: PolicyNet, env_config: EnvConfig, worlds: int, seed: int,
         raise RuntimeError(f"validation: {int((~finished).sum())} episodes did not end in {max_decisions} "
                            "decisions")
     return Validation(float(eff.mean()), float(cov.mean()), worlds)
+
+
+def validate_planner(make: Callable[[], Planner], env_config: EnvConfig, worlds: int, seed: int,
+                     max_decisions: int = 100_000) -> Validation:
+    """What ``validate`` measures, for a planner: the first episode on each of the same worlds
+    (same seeds, same readings), one fresh planner from ``make`` per world (reset with its row)."""
+    cfg = dataclasses.replace(env_config, scenario=dataclasses.replace(env_config.scenario, enabled=False))
+    env = BatchedSearchEnv(worlds, cfg)
+    env.reset(seed=seed)
+    planners = [make() for _ in range(worlds)]
+    for k, planner in enumerate(planners):
+        planner.reset(seed + k)
+    finished = np.zeros(worlds, dtype=bool)
+    eff, cov = np.zeros(worlds), np.zeros(worlds)
+    steps, previous = np.zeros(worlds, dtype=np.int64), np.full(worlds, -1, dtype=np.int64)
+    for _ in range(max_decisions):
+        masks = env.action_masks()
+        actions = np.zeros(worlds, dtype=np.int64)
+        for k in range(worlds):
+            if finished[k]:  # a row after its first episode: any valid action, never scored
+                actions[k] = int(np.flatnonzero(masks[k])[0])
+                continue
+            ctx = batch_context(env.rows.batch, k, masks[k], step=int(steps[k]),
+                                previous_action=int(previous[k]))
+            actions[k] = int(planners[k].choose(ctx))
+        _, _, terminated, truncated, infos = env.step(actions)
+        steps += 1
+        previous = actions
+        first = (terminated | truncated) & ~finished
+        if first.any():
+            eff[first] = infos["final_info"]["search_efficiency_pct"][first]
+            cov[first] = infos["final_info"]["coverage_pct"][first]
+            finished |= first
+            if finished.all():
+                return Validation(float(eff.mean()), float(cov.mean()), worlds)
+    raise RuntimeError(f"validation: {int((~finished).sum())} episodes did not end in {max_decisions} "
+                       "decisions")

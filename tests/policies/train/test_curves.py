@@ -10,9 +10,13 @@ import sys
 from pathlib import Path
 
 import pytest
+import yaml
 
 from companion.cli import main
+from companion.cli.train import DP_FILE, dp_on_validation_worlds
+from companion.planners.registry import make_planner
 from policies.train.a3c import train
+from policies.train.config import TrainConfig, shipped_config
 from policies.train.curves import CURVE_FILE, training_curve_figure, write_training_curve
 from policies.train.validation import (
     VALIDATION_FILE,
@@ -20,6 +24,7 @@ from policies.train.validation import (
     ValidationPoint,
     append_validation,
     read_validation,
+    validate_planner,
 )
 from tests.policies.train.conftest import REPO, smoke_config
 
@@ -61,9 +66,14 @@ def test_no_validation_log_no_figure(tmp_path: Path) -> None:
 def test_companion_train_writes_the_training_curve_of_a_ppo_smoke_run(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
-    assert main(["train", "train_ppo_smoke", "--run-dir", str(run), "--no-progress", "--dp-level", "50"]) == 0
-    assert f"training curve: {run / CURVE_FILE}" in capsys.readouterr().out
+    args = ["train", "train_ppo_smoke", "--run-dir", str(run), "--no-progress", "--dp-level", "auto"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert f"training curve: {run / CURVE_FILE}" in out and "DP on the 4 validation worlds: " in out
     assert (run / CURVE_FILE).read_bytes()[:8] == PNG_MAGIC
+    saved = yaml.safe_load((run / DP_FILE).read_text())
+    assert (saved["validation_seed"], saved["validation_worlds"]) == (900_000, 4)
+    assert f"{saved['search_efficiency_pct']:.1f} %" in out
     points = read_validation(run / VALIDATION_FILE)
     assert [p.env_steps for p in points] == [128, 256]  # every 2 updates of 64 steps
     assert 0 < points[0].wall_time_s < points[1].wall_time_s
@@ -72,8 +82,25 @@ def test_companion_train_writes_the_training_curve_of_a_ppo_smoke_run(
 def test_a_dp_level_outside_0_100_is_a_usage_error(tmp_path: Path,
                                                    capsys: pytest.CaptureFixture[str]) -> None:
     assert main(["train", "train_ppo_smoke", "--run-dir", str(tmp_path), "--dp-level", "140"]) == 2
-    assert "--dp-level must be a search efficiency in [0, 100] %, got 140" in capsys.readouterr().err
+    assert "--dp-level must be a search efficiency in [0, 100] % or auto, got 140" in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # refused before anything is written
+
+
+def test_dp_on_the_validation_worlds_is_flown_once_per_set_of_worlds(tmp_path: Path) -> None:
+    config = TrainConfig.from_yaml(shipped_config("train_ppo_smoke"))
+    config = dataclasses.replace(config, run_dir=str(tmp_path),
+                                 ppo=dataclasses.replace(config.ppo, validation_worlds=2))
+    level = dp_on_validation_worlds(config)
+    dp = validate_planner(lambda: make_planner("dp"), config.env, 2, 900_000)
+    assert level == dp.search_efficiency_pct  # the same worlds and readings, deterministic
+    rand = validate_planner(lambda: make_planner("random"), config.env, 2, 900_000)
+    assert rand.worlds == 2 and 0.0 <= rand.search_efficiency_pct <= 100.0
+    saved = yaml.safe_load((tmp_path / DP_FILE).read_text())
+    (tmp_path / DP_FILE).write_text(yaml.safe_dump({**saved, "search_efficiency_pct": 12.5}))
+    assert dp_on_validation_worlds(config) == 12.5  # kept for these worlds, not flown again
+    other = {**saved, "validation_seed": 1, "search_efficiency_pct": 12.5}
+    (tmp_path / DP_FILE).write_text(yaml.safe_dump(other))
+    assert dp_on_validation_worlds(config) == level  # other worlds: flown again
 
 
 @pytest.mark.slow  # one A3C worker process
