@@ -11,6 +11,7 @@ A3C (``a3c``, the paper's, the default) or the synchronous batched PPO (``ppo``,
 
     companion train train_ppo_30min --dp-level 78.4                # DP's level drawn on the curve
     companion train train_ppo_30min --dp-level auto                # ... DP flown on the validation worlds
+    companion train train_ppo_30min --export policies/mine         # and export the final checkpoint
 
 The run directory gets TensorBoard events (``tensorboard --logdir RUN_DIR/tb``), checkpoints,
 ``episodes.csv``, ``config.yaml`` and ``summary.yaml``. A run that validates (PPO always, A3C with
@@ -21,13 +22,16 @@ efficiency as a horizontal line when ``--dp-level`` gives it: a percentage, or `
 the run's validation worlds when the run ends, ``policies.train.validation.validate_planner``; its
 result is kept in ``RUN_DIR/dp_validation.yaml`` and reused while the validation worlds stay).
 Every checkpoint records the git commit and the machine's cores, which ``companion export`` writes
-into the manifest. Ctrl-C stops cleanly with a checkpoint.
+into the manifest (with the trainer, the resolved config, env steps and wall time). ``--export DIR``
+exports the run's last checkpoint there when it ends (``policies.export``), the training curve
+beside the policy. Ctrl-C stops cleanly with a checkpoint.
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
 from pathlib import Path
 from typing import Any
 
@@ -47,6 +51,9 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--dp-level", default=None, metavar="PCT|auto",
                         help="DP's search efficiency (%%) on worlds like the validation worlds, drawn as a "
                              "line on training_curve.png; auto: fly DP on the validation worlds")
+    parser.add_argument("--export", type=Path, default=None, metavar="DIR",
+                        help="export the final checkpoint as a policy folder (companion export) when "
+                             "the run ends")
     parser.add_argument("--no-progress", action="store_true", help="no progress bar")
 
 
@@ -70,6 +77,8 @@ def run(args: argparse.Namespace) -> int:
     from policies.train.ppo import train_ppo
 
     dp_level = _dp_level(args.dp_level)
+    if args.export is not None and (args.export / "manifest.json").exists():
+        raise UsageError(f"--export {args.export} already holds an exported policy: choose another folder")
     config = load_config(args.config, {"run_dir": args.run_dir, "total_env_steps": args.total_env_steps,
                                        "workers": args.workers, "seed": args.seed,
                                        "ray_address": args.ray_address})
@@ -93,7 +102,21 @@ def run(args: argparse.Namespace) -> int:
     if curve is not None:
         print(f"training curve: {curve}")
     print(f"checkpoint: {result.checkpoint}")
-    print(f"export it:  companion export {result.checkpoint} -o DIR")
+    if args.export is None:
+        print(f"export it:  companion export {result.checkpoint} -o DIR")
+        return 0
+    from policies.export import export_policy
+
+    try:
+        manifest = export_policy(result.checkpoint, args.export)
+    except ValueError as exc:
+        raise UsageError(f"--export: {exc}") from None
+    if curve is not None:
+        shutil.copyfile(curve, args.export / curve.name)
+    t = manifest["training"]
+    print(f"exported to {args.export}: {manifest['core']} core, trained by {t['trainer']} for "
+          f"{t['env_steps']} steps in {t['wall_time_s']:g} s on {t['machine_cores']} cores, "
+          f"commit {t['git_commit']}")
     return 0
 
 

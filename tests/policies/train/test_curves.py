@@ -14,6 +14,7 @@ import yaml
 
 from companion.cli import main
 from companion.cli.train import DP_FILE, dp_on_validation_worlds
+from companion.planners.policy_files import read_manifest
 from companion.planners.registry import make_planner
 from policies.train.a3c import train
 from policies.train.config import TrainConfig, shipped_config
@@ -63,7 +64,7 @@ def test_no_validation_log_no_figure(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow  # a tiny PPO run through the CLI (~15 s)
-def test_companion_train_writes_the_training_curve_of_a_ppo_smoke_run(
+def test_companion_train_writes_the_curve_and_exports_a_ppo_smoke_run(
         tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     run = tmp_path / "run"
     args = ["train", "train_ppo_smoke", "--run-dir", str(run), "--no-progress", "--dp-level", "auto"]
@@ -74,6 +75,17 @@ def test_companion_train_writes_the_training_curve_of_a_ppo_smoke_run(
     saved = yaml.safe_load((run / DP_FILE).read_text())
     assert (saved["validation_seed"], saved["validation_worlds"]) == (900_000, 4)
     assert f"{saved['search_efficiency_pct']:.1f} %" in out
+    # --export: the policy folder, its manifest's training record, the curve beside it
+    policy = tmp_path / "policy"
+    args = ["train", "train_ppo_smoke", "--run-dir", str(tmp_path / "run2"), "--no-progress",
+            "--total-env-steps", "128", "--export", str(policy)]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    t = read_manifest(policy).training
+    assert t.trainer == "ppo" and t.env_steps == 128 and "trained by ppo for 128 steps" in out
+    assert (policy / CURVE_FILE).read_bytes()[:8] == PNG_MAGIC
+    assert main([*args[:4], "--export", str(policy)]) == 2  # refused before training: it holds a policy
+    assert "already holds an exported policy" in capsys.readouterr().err
     points = read_validation(run / VALIDATION_FILE)
     assert [p.env_steps for p in points] == [128, 256]  # every 2 updates of 64 steps
     assert 0 < points[0].wall_time_s < points[1].wall_time_s
