@@ -68,7 +68,7 @@ def test_tiny_ppo_run_checkpoints_validates_exports_and_flies(tmp_path: Path) ->
     assert t.git_commit in (head, f"{head}+dirty") and ckpt.provenance.git_commit == t.git_commit
     assert t.wall_time_s == round(ckpt.counters.wall_time_s, 1) and ckpt.counters.wall_time_s > 0
     assert t.config == json.loads(json.dumps(config.to_dict()))  # the resolved config it ran with
-    assert TrainConfig.from_dict(t.config) == config
+    assert isinstance(t.config, dict) and TrainConfig.from_dict(t.config) == config
     actions = _fly(LearnedPlanner(policy), PAPER, 1.0, seed=4, budget_j=8000.0)
     assert len(actions) >= 3
 
