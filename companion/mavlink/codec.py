@@ -76,6 +76,18 @@ class MavlinkCodec:
             sig.timestamp = signing_timestamp_now()
             sig.allow_unsigned_callback = self._allow_unsigned
             install_signature_check(self._mav, self.streams)
+        self._leader: MavlinkCodec | None = None
+
+    def sibling(self, link_id: int) -> MavlinkCodec:
+        """An encoder of our ids and key on another signing link id, i.e. its own signing stream (for
+        frames put on the wire by another process: their timestamps then stay monotonic on their
+        stream whatever this codec sends meanwhile); its timestamps never fall behind this codec's."""
+        sig = self._mav.signing
+        key = bytes(sig.secret_key) if sig.sign_outgoing else None
+        twin = MavlinkCodec(self._mav.srcSystem, self._mav.srcComponent, self.counters, key,
+                            self.accept_unsigned, link_id)
+        twin._leader = self
+        return twin
 
     @property
     def signing(self) -> bool:
@@ -135,7 +147,8 @@ class MavlinkCodec:
         field does not fit its type."""
         sig = self._mav.signing
         if sig.sign_outgoing:
-            sig.timestamp = max(sig.timestamp, signing_timestamp_now())
+            lead = self._leader._mav.signing.timestamp if self._leader is not None else 0
+            sig.timestamp = max(sig.timestamp, signing_timestamp_now(), lead)
         try:
             buf = msg.pack(self._mav)
         except Exception as exc:

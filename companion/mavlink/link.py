@@ -35,6 +35,7 @@ import asyncio
 import contextlib
 import logging
 import math
+import socket
 import time
 from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
@@ -47,7 +48,7 @@ from companion.mavlink.link_io import LinkIO
 from companion.mavlink.modes import HOLD_MODE, OFFBOARD_MODE, mode_params
 from companion.mavlink.signing import load_signing_key
 from companion.mavlink.tlog import TlogWriter, VehicleTimeStamps
-from companion.mavlink.transport import DiscoveryTimeoutError, open_transport, parse_url
+from companion.mavlink.transport import DiscoveryTimeoutError, UdpTransport, open_transport, parse_url
 from companion.mavlink.values import Autopilot, LinkCounters, LinkEvent, VehicleState
 
 log = logging.getLogger(__name__)
@@ -349,6 +350,12 @@ class MavlinkLink(LinkIO):
             yaw_rad: heading, rad (PX4 only; ArduPilot's type mask 0x0C00 leaves yaw to it).
         Raises ValueError naming a non-finite or mis-shaped field, RuntimeError before a vehicle is known.
         """
+        msg = self._setpoint_message(self.vehicle_time_s(), pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad)
+        self.send(msg)
+        self.counters.setpoints += 1
+
+    def _setpoint_message(self, t_vehicle_s: float, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float],
+                          acc_ned_m_s2: Sequence[float], yaw_rad: float) -> Any:
         p = _vec3("pos_ned_m", pos_ned_m)
         v = _vec3("vel_ned_m_s", vel_ned_m_s)
         a = _vec3("acc_ned_m_s2", acc_ned_m_s2)
@@ -356,10 +363,15 @@ class MavlinkLink(LinkIO):
             raise ValueError(f"yaw_rad must be finite, got {yaw_rad!r}")
         mask = TYPE_MASK_PX4 if self._require_autopilot() is Autopilot.PX4 else TYPE_MASK_ARDUPILOT
         ts, tc = self._require_target()
-        t_ms = int(self.vehicle_time_s() * 1000.0) & 0xFFFFFFFF
-        self.send(mavlink2.MAVLink_set_position_target_local_ned_message(
-            t_ms, ts, tc, MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, yaw_rad, 0.0))
-        self.counters.setpoints += 1
+        t_ms = int(t_vehicle_s * 1000.0) & 0xFFFFFFFF
+        return mavlink2.MAVLink_set_position_target_local_ned_message(
+            t_ms, ts, tc, MAV_FRAME_LOCAL_NED, mask, *p, *v, *a, yaw_rad, 0.0)
+
+    def setpoint_channel(self) -> SetpointChannel | None:
+        """The setpoint stream for a sender in another process (``stream_task``), or None when the
+        transport is not UDP (a byte stream cannot take frames from two writers)."""
+        t = self._transport
+        return SetpointChannel(self, t) if isinstance(t, UdpTransport) else None
 
     # ------------------------------------------------------------------ lifecycle
     def _on_reconnected(self) -> None:
@@ -383,3 +395,49 @@ class MavlinkLink(LinkIO):
 
     async def __aexit__(self, *exc: object) -> None:
         await self.close()
+
+
+SETPOINT_LINK_ID = 1  # the signing link id of setpoints put on the wire by the stream's own process
+
+
+class SetpointChannel:
+    """A link's setpoints for a sender in another process that owns a duplicate of the link's UDP socket.
+
+    :meth:`frame` encodes and signs here, in the link's process, on the signing link id
+    ``SETPOINT_LINK_ID``: that stream's timestamps then stay monotonic in the order its frames are
+    sent, whatever the link sends on its own stream meanwhile. The sender reports each send back
+    through :meth:`sent` (tlog record, counters), so the link's books read as if it had sent it.
+    """
+
+    def __init__(self, link: MavlinkLink, transport: UdpTransport) -> None:
+        self._link = link
+        self._transport = transport
+        self._codec = link._codec.sibling(SETPOINT_LINK_ID)
+
+    @property
+    def socket(self) -> socket.socket:
+        """The link's UDP socket (for the sender to duplicate; never read there)."""
+        return self._transport.sock
+
+    @property
+    def peer(self) -> tuple[str, int] | None:
+        """Where the vehicle listens now (it may move: read it for every frame)."""
+        return self._transport.peer
+
+    def frame(self, t_vehicle_s: float, pos_ned_m: Sequence[float], vel_ned_m_s: Sequence[float],
+              acc_ned_m_s2: Sequence[float], yaw_rad: float) -> bytes:
+        """SET_POSITION_TARGET_LOCAL_NED stamped t_vehicle_s, encoded and signed (as ``send_setpoint``)."""
+        msg = self._link._setpoint_message(t_vehicle_s, pos_ned_m, vel_ned_m_s, acc_ned_m_s2, yaw_rad)
+        with self._link.io_lock:
+            return self._codec.encode(msg)
+
+    def sent(self, frame: bytes, ok: bool) -> None:
+        """The sender put frame on the wire (ok) or the OS refused it: tlog and counters."""
+        link = self._link
+        with link.io_lock:
+            if link._tlog is not None:
+                link._tlog.write(frame)
+                link.counters.tlog_records += 1
+            link.counters.setpoints += 1
+            if not ok:
+                link.counters.send_errors += 1

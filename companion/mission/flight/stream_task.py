@@ -28,16 +28,27 @@ import collections
 import contextlib
 import logging
 import math
+import os
+import select
+import socket
+import subprocess
+import sys
 import threading
+import time
 from collections.abc import Callable
 from typing import Any, NamedTuple, Protocol
 
+from companion.mission.flight import timed_send
 from companion.mission.flight.streamer import GapStats, Setpoint, SetpointStreamer
 
 log = logging.getLogger(__name__)
 
 MAX_WAIT_SLICE_S = 0.25  # the thread re-reads the clock (and its rate) at least this often (wall s)
 THREAD_NAME = "setpoint-stream"
+LEAD_S = 0.04            # ProcessSender: frames are handed to the sender process this long ahead (wall s)
+LEAD_PERIODS = 2         # ... and at most this many periods ahead
+READY_TIMEOUT_S = 10.0   # the sender process must be up by then, else the thread sends on its own
+QUIT_TIMEOUT_S = 2.0     # the sender process must confirm it quit by then, else it is killed
 
 
 class StreamLink(Protocol):
@@ -93,11 +104,29 @@ class StreamSchedule:
 
 
 class SentSetpoint(NamedTuple):
-    """One send, as handed back to the loop: vehicle time s, the setpoint, whether it overran."""
+    """One send, as handed back to the loop: vehicle time s, the setpoint, whether it overran, and the
+    wall time (``time.monotonic``) it went out."""
 
     t_s: float
     setpoint: Setpoint
     overrun: bool
+    wall_s: float = math.nan
+
+
+class SetpointChannel(Protocol):
+    """What :class:`ProcessSender` needs of a link besides :class:`StreamLink`
+    (``MavlinkLink.setpoint_channel()``): encoded frames, the socket and peer, and the books."""
+
+    @property
+    def socket(self) -> socket.socket: ...
+
+    @property
+    def peer(self) -> tuple[str, int] | None: ...
+
+    def frame(self, t_vehicle_s: float, pos_ned_m: Any, vel_ned_m_s: Any, acc_ned_m_s2: Any,
+              yaw_rad: float) -> bytes: ...
+
+    def sent(self, frame: bytes, ok: bool) -> None: ...
 
 
 class SetpointSender:
@@ -162,11 +191,180 @@ class SetpointSender:
                     continue
                 sp = streamer.setpoint_at(now, count_clamp=False)  # counted on the loop, in order
                 link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-                self._sent.append(SentSetpoint(now, sp, schedule.sent(now)))
+                self._sent.append(SentSetpoint(now, sp, schedule.sent(now), time.monotonic()))
                 self._notify()
         except BaseException as exc:  # handed to the loop, which raises it from the stream task
             self.error = exc
             self._notify()
+
+
+class _Child:
+    """The sender process (``timed_send``) seen from the ProcessSender's thread: its pipes and reports."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        fd = sock.fileno()
+        root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)))))
+        path = os.pathsep.join(p for p in (root, os.environ.get("PYTHONPATH")) if p)
+        env = dict(os.environ, PYTHONPATH=path)
+        self.proc = subprocess.Popen([sys.executable, "-m", timed_send.__name__, str(fd)], pass_fds=(fd,),
+                                     stdin=subprocess.PIPE, stdout=subprocess.PIPE, env=env,
+                                     start_new_session=True)  # its own session: its own CPU share
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        self._in = self.proc.stdin.fileno()
+        self._out = self.proc.stdout.fileno()
+        os.set_blocking(self._out, False)
+        self._buf = bytearray()
+        self.ready = False
+        self.ended = False  # it said it quit, or its pipe closed
+
+    def send_at(self, deadline_s: float, slot: int, addr: tuple[str, int], frame: bytes) -> None:
+        os.write(self._in, timed_send.encode_send(deadline_s, slot, addr, frame))
+
+    def reports(self) -> list[tuple[int, float, bool]]:
+        """(slot, monotonic s it went out, ok) of the sends reported since the last call."""
+        while not self.ended:
+            try:
+                data = os.read(self._out, 65_536)
+            except BlockingIOError:
+                break
+            if not data:
+                self.ended = True
+            self._buf += data
+        out = []
+        size = timed_send.REPORT.size
+        while len(self._buf) >= size:
+            kind, slot, wall_s, ok = timed_send.REPORT.unpack_from(self._buf)
+            del self._buf[:size]
+            if kind == b"S":
+                out.append((slot, wall_s, bool(ok)))
+            elif kind == b"R":
+                self.ready = True
+            else:
+                self.ended = True
+        return out
+
+    def close(self, timeout_s: float) -> list[tuple[int, float, bool]]:
+        """Tell it to quit, wait for it (killed after timeout_s); the sends it reported meanwhile."""
+        with contextlib.suppress(OSError):
+            os.write(self._in, timed_send.encode_quit())
+        out = self.reports()
+        end = time.monotonic() + timeout_s
+        while not self.ended and (left := end - time.monotonic()) > 0:
+            select.select([self._out], [], [], left)
+            out += self.reports()
+        try:
+            self.proc.wait(max(end - time.monotonic(), 0.1) if self.ended else 0.0)
+        except subprocess.TimeoutExpired:
+            self.proc.kill()
+            self.proc.wait()
+        for f in (self.proc.stdin, self.proc.stdout):
+            if f is not None:
+                with contextlib.suppress(OSError):
+                    f.close()
+        return out
+
+
+class _InFlight(NamedTuple):
+    t_s: float
+    setpoint: Setpoint
+    overrun: bool
+    frame: bytes
+    deadline_s: float
+
+
+class ProcessSender(SetpointSender):
+    """A :class:`SetpointSender` whose datagrams are put on the wire by a process of their own.
+
+    The thread still reads the clock, keeps the schedule and takes the setpoint of each slot, but
+    ``lead`` wall seconds before the slot (``LEAD_S``, at most ``LEAD_PERIODS`` periods): it encodes
+    and signs the frame through the link's ``channel`` (``MavlinkLink.setpoint_channel()``) and
+    hands it, with the slot's wall deadline, to the sender process (``timed_send``), which sends it
+    at the deadline from its duplicate of the link's socket. So the GIL and the daemon's Python
+    work can delay the thread by up to the lead without moving a send. The process reports every
+    send back; the thread then writes the link's books (``channel.sent``: tlog, counters) and
+    hands the :class:`SentSetpoint` (the vehicle time it actually went out) to the loop.
+
+    Until the process is ready (it starts in tens of ms), and for good when it cannot start or
+    dies, the thread sends by itself at the deadline (as :class:`SetpointSender`), so the stream
+    starts at once and never stops for the process's sake. ``stop`` returns once the process has
+    quit (dropping the frames not due yet) or been killed: nothing is sent after it returns.
+    """
+
+    def __init__(self, link: StreamLink, channel: SetpointChannel, streamer: SetpointStreamer,
+                 period_s: float, notify: Callable[[], None],
+                 wait: Callable[[float], bool] | None = None) -> None:
+        super().__init__(link, streamer, period_s, notify, wait)
+        self.channel = channel
+        self.process_pid: int | None = None
+        self._inflight: dict[int, _InFlight] = {}  # slot -> handed to the process, not reported yet
+
+    def _run(self) -> None:
+        child: _Child | None = None
+        try:
+            try:
+                child = _Child(self.channel.socket)
+                self.process_pid = child.proc.pid
+            except OSError as exc:
+                log.warning("setpoint stream: cannot start its sender process (%s); the thread sends", exc)
+            self._stream(child)
+        except BaseException as exc:  # handed to the loop, which raises it from the stream task
+            self.error = exc
+            self._notify()
+        finally:
+            if child is not None:
+                self._reported(child.close(QUIT_TIMEOUT_S))
+
+    def _stream(self, child: _Child | None) -> None:
+        link, streamer, channel = self.link, self.streamer, self.channel
+        started = time.monotonic()
+        schedule = StreamSchedule(self.period_s, link.vehicle_time_s())
+        slot = 0
+        while not self._stop.is_set():
+            if child is not None:
+                self._reported(child.reports())
+                if child.ended or (not child.ready and time.monotonic() - started > READY_TIMEOUT_S):
+                    log.warning("setpoint stream: its sender process %s; the thread sends from now on",
+                                "ended" if child.ended else "did not start")
+                    self._reported(child.close(QUIT_TIMEOUT_S))
+                    self._inflight.clear()
+                    child = None
+            now, rate = link.vehicle_time_s(), link.vehicle_clock_rate
+            rate = rate if math.isfinite(rate) and rate > 0 else 1.0
+            ahead = child is not None and child.ready
+            lead_s = min(LEAD_S, LEAD_PERIODS * self.period_s / rate) if ahead else 0.0
+            pause = schedule.wall_wait_s(now + lead_s * rate, rate)
+            if pause > 0.0:
+                if self._wait(pause):
+                    return
+                continue
+            t = max(schedule.next_s, now)
+            sp = streamer.setpoint_at(t, count_clamp=False)  # counted on the loop, in order
+            overrun = schedule.sent(t)
+            peer = channel.peer
+            if child is None or not ahead or peer is None:
+                link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+                self._sent.append(SentSetpoint(now, sp, overrun, time.monotonic()))
+                self._notify()
+                continue
+            frame = channel.frame(t, sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+            deadline = time.monotonic() + (t - now) / rate
+            self._inflight[slot] = _InFlight(t, sp, overrun, frame, deadline)
+            child.send_at(deadline, slot, peer, frame)
+            slot += 1
+
+    def _reported(self, reports: list[tuple[int, float, bool]]) -> None:
+        if not reports:
+            return
+        rate = self.link.vehicle_clock_rate
+        rate = rate if math.isfinite(rate) and rate > 0 else 1.0
+        for slot, wall_s, ok in reports:
+            rec = self._inflight.pop(slot, None)
+            if rec is None:
+                continue
+            self.channel.sent(rec.frame, ok)
+            late_s = max(wall_s - rec.deadline_s, 0.0) * rate
+            self._sent.append(SentSetpoint(rec.t_s + late_s, rec.setpoint, rec.overrun, wall_s))
+        self._notify()
 
 
 def _call_soon_threadsafe(loop: asyncio.AbstractEventLoop, fn: Callable[[], None]) -> Callable[[], None]:
@@ -177,9 +375,12 @@ def _call_soon_threadsafe(loop: asyncio.AbstractEventLoop, fn: Callable[[], None
 
 
 async def stream_setpoints(link: StreamLink, streamer: SetpointStreamer, gaps: GapStats, rate_hz: float,
-                           on_sent: Callable[[float, Setpoint], None] | None = None) -> None:
+                           on_sent: Callable[[float, Setpoint], None] | None = None, *,
+                           process: bool = True) -> None:
     """Stream until cancelled (see the module docstring). on_sent(t_vehicle_s, setpoint) is called on
-    the loop after every send, in order; an error of the thread (or of on_sent) ends the task with it."""
+    the loop after every send, in order; an error of the thread (or of on_sent) ends the task with it.
+    process: put the datagrams on the wire from the stream's own process (:class:`ProcessSender`)
+    when the link offers a ``setpoint_channel()`` (UDP); else, or when False, the thread sends."""
     loop = asyncio.get_running_loop()
     failed: asyncio.Future[None] = loop.create_future()
     gaps.start_run()
@@ -205,7 +406,11 @@ async def stream_setpoints(link: StreamLink, streamer: SetpointStreamer, gaps: G
         if sender.error is not None:
             failed.set_exception(sender.error)
 
-    sender = SetpointSender(link, streamer, 1.0 / rate_hz, _call_soon_threadsafe(loop, drain))
+    notify = _call_soon_threadsafe(loop, drain)
+    channel_of = getattr(link, "setpoint_channel", None) if process else None
+    channel: SetpointChannel | None = channel_of() if callable(channel_of) else None
+    sender = (ProcessSender(link, channel, streamer, 1.0 / rate_hz, notify) if channel is not None
+              else SetpointSender(link, streamer, 1.0 / rate_hz, notify))
     sender.start()
     try:
         await failed

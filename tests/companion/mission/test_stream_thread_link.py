@@ -57,7 +57,7 @@ async def _scenario(tlog: Path) -> tuple[MavlinkLink, GapStats, list[bytes]]:
         streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
         streamer.push(LineSegment((0.0, 0.0), (20.0, 0.0), -5.0, 3.0, 2.0), start_s=link.vehicle_time_s())
         gaps = GapStats()
-        task = asyncio.ensure_future(stream_setpoints(link, streamer, gaps, 50.0))
+        task = asyncio.ensure_future(stream_setpoints(link, streamer, gaps, 50.0, process=False))
         for k in range(300):  # meanwhile the loop sends and receives too
             link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
             if k % 3 == 0:

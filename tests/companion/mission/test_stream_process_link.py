@@ -1,0 +1,168 @@
+"""The stream's sender process on one real, signed link beside the event loop (loopback UDP, a tlog):
+every frame arrives whole and passes the vehicle's signing checks, each signing stream keeps its
+own order, the tlog and counters hold every setpoint sent, and nothing is sent once the task ended.
+Also the sender process's own command/report protocol, driven in this process (no subprocess)."""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import os
+import socket
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from companion.mavlink import MavlinkLink
+from companion.mavlink.codec import MavlinkCodec, mavlink2
+from companion.mavlink.link import SETPOINT_LINK_ID
+from companion.mavlink.values import LinkCounters
+from companion.mission.core.trajectory import LineSegment
+from companion.mission.flight import timed_send
+from companion.mission.flight.stream_task import stream_setpoints
+from companion.mission.flight.streamer import GapStats, Geofence, SetpointStreamer
+from tests.conftest import free_port
+
+PX4_OFFBOARD = 6 << 16
+
+
+def _sock() -> socket.socket:
+    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    s.bind(("127.0.0.1", 0))
+    s.setblocking(False)
+    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
+    return s
+
+
+def _frames(sock: socket.socket) -> list[bytes]:
+    out = []
+    with contextlib.suppress(BlockingIOError):
+        while True:
+            out.append(sock.recvfrom(65535)[0])
+    return out
+
+
+# ---------------------------------------------------------------------- the protocol, in this process
+def test_commands_round_trip_in_pieces() -> None:
+    wire = (timed_send.encode_send(12.5, 7, ("127.0.0.1", 14550), b"\xfd" * 40)
+            + timed_send.encode_send(12.52, 8, ("::1", 1), b"") + timed_send.encode_quit())
+    buf, got = bytearray(), []
+    for k in range(0, len(wire), 5):  # a pipe may deliver any split
+        buf += wire[k:k + 5]
+        got += timed_send.decode_commands(buf)
+    assert got == [timed_send.Send(12.5, 7, ("127.0.0.1", 14550), b"\xfd" * 40),
+                   timed_send.Send(12.52, 8, ("::1", 1), b""), None]
+    assert buf == bytearray()
+
+
+def test_serve_sends_each_frame_in_deadline_order_and_drops_the_rest_on_quit() -> None:
+    out, into = _sock(), _sock()
+    cmd_r, cmd_w = os.pipe()
+    rep_r, rep_w = os.pipe()
+    result: list[int] = []
+    server = threading.Thread(target=lambda: result.append(timed_send.serve(out, cmd_r, rep_w)))
+    server.start()
+    now = time.monotonic()
+    dest = into.getsockname()
+    for slot in range(5):
+        os.write(cmd_w, timed_send.encode_send(now + 0.01 * slot, slot, dest, bytes([slot]) * 3))
+    os.write(cmd_w, timed_send.encode_send(now + 3600.0, 99, dest, b"never"))
+    deadline = time.monotonic() + 10.0
+    got: list[bytes] = []
+    while len(got) < 5 and time.monotonic() < deadline:
+        time.sleep(0.01)
+        got += _frames(into)
+    os.write(cmd_w, timed_send.encode_quit())
+    server.join(10.0)
+    assert not server.is_alive() and result == [1]  # the far-off frame was dropped, not sent
+    assert got == [bytes([k]) * 3 for k in range(5)] and _frames(into) == []
+    os.close(rep_w)
+    reports = b""
+    while chunk := os.read(rep_r, 4096):
+        reports += chunk
+    recs = [timed_send.REPORT.unpack_from(reports, k) for k in range(0, len(reports), timed_send.REPORT.size)]
+    assert recs[0][0] == b"R" and [r[1] for r in recs[1:]] == [0, 1, 2, 3, 4]
+    assert all(r[3] == 1 for r in recs[1:]) and np.all(np.diff([r[2] for r in recs[1:]]) >= 0)
+    for fd in (cmd_r, cmd_w, rep_r):
+        os.close(fd)
+    out.close()
+    into.close()
+
+
+# ---------------------------------------------------------------------- a real signed link
+async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink, GapStats, list[bytes],
+                                                                      list[bytes]]:
+    port = free_port()
+    link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", tlog_path=tlog, heartbeat_timeout_s=5.0,
+                                  signing_key_path=key_path)
+    vehicle_sock = _sock()
+    vehicle = MavlinkCodec(1, 1, LinkCounters(), key)
+    t0 = time.monotonic()
+
+    def tell(msg: object) -> None:
+        vehicle_sock.sendto(vehicle.encode(msg), ("127.0.0.1", port))
+
+    def stamp_ms() -> int:
+        return 100_000 + int((time.monotonic() - t0) * 1e3)
+
+    try:
+        tell(mavlink2.MAVLink_heartbeat_message(2, 12, 129, PX4_OFFBOARD, 4, 3))
+        await link.wait_vehicle(3.0)
+        for _ in range(20):
+            tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
+            await asyncio.sleep(0.02)
+        streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
+        streamer.push(LineSegment((0.0, 0.0), (20.0, 0.0), -5.0, 3.0, 2.0), start_s=link.vehicle_time_s())
+        gaps = GapStats()
+        task = asyncio.ensure_future(stream_setpoints(link, streamer, gaps, 50.0))
+        for k in range(600):  # meanwhile the loop sends (its own signing stream) and receives
+            link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
+            if k % 3 == 0:
+                tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
+            await asyncio.sleep(0.002 if k % 2 else 0)
+        while gaps.sent < 40:
+            await asyncio.sleep(0.01)
+        task.cancel()
+        with contextlib.suppress(asyncio.CancelledError):
+            await task
+        frames = _frames(vehicle_sock)
+        await asyncio.sleep(0.1)
+        return link, gaps, frames, _frames(vehicle_sock)
+    finally:
+        await link.close()
+        vehicle_sock.close()
+
+
+@pytest.mark.integration
+def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> None:
+    key = os.urandom(32)
+    key_path = tmp_path / "mavlink.key"
+    key_path.write_text(key.hex())
+    tlog = tmp_path / "flight.tlog"
+    link, gaps, frames, after = asyncio.run(_scenario(tlog, key_path, key))
+    decoder = MavlinkCodec(1, 1, LinkCounters(), key)
+    msgs = [(f[-13], m) for f in frames for m in decoder.decode(f)]  # (signing link id, message)
+    dc = decoder.counters
+    assert (dc.bad_data, dc.bad_signature, dc.replayed, dc.stale_stream, dc.unsigned_rejected) == (0, 0, 0, 0, 0)
+    assert len(msgs) == len(frames)
+    setpoints = [(lid, m) for lid, m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert len(setpoints) == link.counters.setpoints == gaps.sent
+    from_process = [m for lid, m in setpoints if lid == SETPOINT_LINK_ID]
+    assert len(from_process) > 20  # the thread sends only until the process is up
+    for lid in {lid for lid, _ in msgs}:  # every signing stream in its own encoder's order
+        seqs = np.array([m.get_seq() for i, m in msgs if i == lid])
+        assert np.all(np.diff(seqs) % 256 == 1), lid
+    stamps = np.array([m.time_boot_ms for _, m in setpoints])
+    assert np.all(np.diff(stamps) > 0)  # one setpoint per slot, in vehicle-time order
+    assert [m for f in after for m in decoder.decode(f) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"] == []
+
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(tlog))
+    logged = 0
+    while (m := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
+        logged += m.get_srcSystem() == 245
+    assert logged == len(setpoints)  # each setpoint sent is in the tlog once; none that was dropped
