@@ -1,24 +1,33 @@
-"""The setpoint stream: one setpoint every 1 / rate_hz of vehicle time, on an absolute schedule, from
-its own thread.
+"""The setpoint stream: one setpoint every 1 / rate_hz of vehicle time, on an absolute schedule, sent
+from a process of its own.
 
-The I/O edge around :class:`~companion.mission.flight.streamer.SetpointStreamer`. A dedicated sender
-thread (:class:`SetpointSender`) reads the vehicle clock, takes the setpoint for that instant,
-sends it on the link's socket (``MavlinkLink.send_setpoint``: encoded, signed, tlogged and sent
-under the link's ``io_lock``) and sleeps to the next slot of the schedule
-(:class:`StreamSchedule`, pure). So the stream keeps its period whatever the event loop is doing
-(a flood on the link, a planner's result being folded in, a report being written): the thread
-needs only the GIL, which a busy loop hands over within ``sys.setswitchinterval`` (the daemon
-sets 1 ms). A slot that is already past (the process was held up) is not caught up with a
-burst: the schedule restarts from now and the overrun is counted in :class:`GapStats`.
+The I/O edge around :class:`~companion.mission.flight.streamer.SetpointStreamer`. A dedicated thread
+reads the vehicle clock, keeps the schedule (:class:`StreamSchedule`, pure) and takes the setpoint of
+each slot; who puts it on the wire depends on the link:
 
-The event loop side, :func:`stream_setpoints`, only starts and stops the thread: segments
+* :class:`ProcessSender` (UDP links, the default): ``LEAD_S`` before each slot the thread encodes and
+  signs the frame (``MavlinkLink.setpoint_channel()``, its own signing link id) and hands it to the
+  sender process (:mod:`~companion.mission.flight.timed_send`), which sends it at the slot's wall
+  deadline from a duplicate of the link's socket. A thread alone cannot keep the period: every send
+  needs the GIL, and while the daemon's main thread runs Python (belief updates, planning, the
+  loop) the GIL comes back only when its holder is scheduled and drops it (``sys.setswitchinterval``,
+  which the daemon sets to 1 ms, bounds only the second part; ``benchmarks/stream.py`` measures
+  both). The process needs no GIL, runs in its own session and asks for a short time slice.
+* :class:`SetpointSender` (other links, ``process=False``, and while the process starts): the
+  thread sends itself at the deadline (``MavlinkLink.send_setpoint``: encoded, signed, tlogged and
+  sent under the link's ``io_lock``).
+
+A slot that is already past (the process was held up) is not caught up with a burst: the schedule
+restarts from now and the overrun is counted in :class:`GapStats`.
+
+The event loop side, :func:`stream_setpoints`, only starts and stops the sender: segments
 reach the thread through the streamer (``push`` / ``clear`` under its lock) and what was sent
 comes back as :class:`SentSetpoint` records, handed over through a deque and applied on the loop
 in order (the streamer's geofence clamp count, ``GapStats`` and the ``on_sent`` callback are
 updated there, as before: on_sent sees the count of its own setpoint). Cancelling the task
-stops the thread and joins it before the task ends -- always, also on an error or a second
-cancellation -- so once ``await``-ing the cancelled task returns no setpoint is sent any more.
-Used by the flight and by ``benchmarks/stream.py`` (the same code is measured as flown).
+stops the sender (thread joined, process quit) before the task ends -- always, also on an error
+or a second cancellation -- so once ``await``-ing the cancelled task returns no setpoint is sent
+any more. Used by the flight and by ``benchmarks/stream.py`` (the same code is measured as flown).
 """
 
 from __future__ import annotations
@@ -47,6 +56,8 @@ MAX_WAIT_SLICE_S = 0.25  # the thread re-reads the clock (and its rate) at least
 THREAD_NAME = "setpoint-stream"
 LEAD_S = 0.04            # ProcessSender: frames are handed to the sender process this long ahead (wall s)
 LEAD_PERIODS = 2         # ... and at most this many periods ahead
+SLEW = 0.1               # ProcessSender: wall deadlines drawn towards the vehicle clock this much per slot
+RESYNC_S = 0.005         # ... and set from it when they differ by more (wall s)
 READY_TIMEOUT_S = 10.0   # the sender process must be up by then, else the thread sends on its own
 QUIT_TIMEOUT_S = 2.0     # the sender process must confirm it quit by then, else it is killed
 
@@ -284,6 +295,13 @@ class ProcessSender(SetpointSender):
     send back; the thread then writes the link's books (``channel.sent``: tlog, counters) and
     hands the :class:`SentSetpoint` (the vehicle time it actually went out) to the loop.
 
+    Deadlines: the slots are in vehicle time (:class:`StreamSchedule`), but the vehicle clock is an
+    estimate from telemetry stamps that moves by fractions of a millisecond as they arrive. So the
+    wall deadlines go on by whole periods (``period_s / rate``), drawn towards the vehicle clock
+    by ``SLEW`` of their difference per slot, and set from it again when they differ by more than
+    ``RESYNC_S`` (a clock reset, an overrun): the period on the wire is steady and still tracks
+    the vehicle's time.
+
     Until the process is ready (it starts in tens of ms), and for good when it cannot start or
     dies, the thread sends by itself at the deadline (as :class:`SetpointSender`), so the stream
     starts at once and never stops for the process's sake. ``stop`` returns once the process has
@@ -318,6 +336,7 @@ class ProcessSender(SetpointSender):
         link, streamer, channel = self.link, self.streamer, self.channel
         started = time.monotonic()
         schedule = StreamSchedule(self.period_s, link.vehicle_time_s())
+        next_wall: float | None = None  # the next slot's wall deadline (see WallSlots)
         slot = 0
         while not self._stop.is_set():
             if child is not None:
@@ -328,11 +347,27 @@ class ProcessSender(SetpointSender):
                     self._reported(child.close(QUIT_TIMEOUT_S))
                     self._inflight.clear()
                     child = None
+            wall = time.monotonic()
             now, rate = link.vehicle_time_s(), link.vehicle_clock_rate
             rate = rate if math.isfinite(rate) and rate > 0 else 1.0
-            ahead = child is not None and child.ready
-            lead_s = min(LEAD_S, LEAD_PERIODS * self.period_s / rate) if ahead else 0.0
-            pause = schedule.wall_wait_s(now + lead_s * rate, rate)
+            peer = channel.peer
+            if child is None or not child.ready or peer is None:  # the thread sends, at the deadline
+                pause = schedule.wall_wait_s(now, rate)
+                if pause > 0.0:
+                    if self._wait(pause):
+                        return
+                    continue
+                sp = streamer.setpoint_at(now, count_clamp=False)
+                link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+                self._sent.append(SentSetpoint(now, sp, schedule.sent(now), time.monotonic()))
+                self._notify()
+                next_wall = None
+                continue
+            clock_says = wall + (schedule.next_s - now) / rate
+            if next_wall is None or abs(next_wall - clock_says) > RESYNC_S:
+                next_wall = clock_says
+            lead_s = min(LEAD_S, LEAD_PERIODS * self.period_s / rate)
+            pause = min(next_wall - lead_s - wall, MAX_WAIT_SLICE_S)
             if pause > 0.0:
                 if self._wait(pause):
                     return
@@ -340,17 +375,13 @@ class ProcessSender(SetpointSender):
             t = max(schedule.next_s, now)
             sp = streamer.setpoint_at(t, count_clamp=False)  # counted on the loop, in order
             overrun = schedule.sent(t)
-            peer = channel.peer
-            if child is None or not ahead or peer is None:
-                link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-                self._sent.append(SentSetpoint(now, sp, overrun, time.monotonic()))
-                self._notify()
-                continue
             frame = channel.frame(t, sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-            deadline = time.monotonic() + (t - now) / rate
+            deadline = max(next_wall, wall)
             self._inflight[slot] = _InFlight(t, sp, overrun, frame, deadline)
             child.send_at(deadline, slot, peer, frame)
             slot += 1
+            # the wall schedule goes on by whole periods, drawn slowly towards the vehicle clock
+            next_wall = None if overrun else deadline + self.period_s / rate + SLEW * (clock_says - next_wall)
 
     def _reported(self, reports: list[tuple[int, float, bool]]) -> None:
         if not reports:

@@ -10,7 +10,9 @@ starts in tens of milliseconds and never waits for the daemon's GIL: the daemon'
 parent starts it so: on Linux's autogroup scheduling that is its own CPU share, not the daemon's)
 and asks the kernel for a short time slice (``sched_setattr``'s ``sched_runtime`` of a normal
 task, Linux >= 6.12, allowed without privileges: wake-ups preempt sooner; real-time priority is
-not used) and a 1 us timer slack. Between deadlines it sleeps in ``select`` on its command pipe.
+not used) and a 1 us timer slack. Between deadlines it sleeps in ``select`` on its command pipe,
+and through the last ``FINAL_S`` before one in a plain sleep (it wakes closer to the deadline than
+``select`` does; a quit waits that long at most).
 
 Commands (parent -> child), records of ``COMMAND`` + payload:
   ``b"S"``: send ``frame`` to (host, port) at ``deadline_s`` (``time.monotonic``), tagged ``slot``;
@@ -26,6 +28,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import ctypes
+import math
 import os
 import select
 import socket
@@ -37,6 +40,7 @@ from typing import NamedTuple
 COMMAND = struct.Struct("<cdIHHH")  # kind, deadline_s, slot, port, len(host), len(frame); then host, frame
 REPORT = struct.Struct("<cIdB")     # kind, slot (or count), monotonic s, ok
 SLICE_NS = 100_000                  # the shortest time slice the kernel grants a normal task
+FINAL_S = 0.002                     # the last stretch before a deadline is slept through, not listened
 _SYS_SCHED_SETATTR = {"x86_64": 314, "aarch64": 274, "armv7l": 380}
 _PR_SET_TIMERSLACK = 29
 
@@ -98,8 +102,9 @@ def serve(sock: socket.socket, commands_fd: int, reports_fd: int) -> int:
     buf = bytearray()
     os.write(reports_fd, REPORT.pack(b"R", 0, time.monotonic(), 1))
     while True:
-        timeout = None if not pending else pending[0].deadline_s - time.monotonic()
-        if timeout is None or timeout > 0.0:
+        remaining = pending[0].deadline_s - time.monotonic() if pending else math.inf
+        if remaining > FINAL_S:  # listen for commands until shortly before the deadline
+            timeout = None if not pending else remaining - FINAL_S
             readable, _, _ = select.select([commands_fd], [], [], timeout)
             if readable:
                 data = os.read(commands_fd, 65_536)
@@ -111,6 +116,8 @@ def serve(sock: socket.socket, commands_fd: int, reports_fd: int) -> int:
                 if not data:  # the daemon is gone
                     return len(pending)
             continue
+        if remaining > 0.0:  # the last stretch: a plain sleep wakes closer to the deadline than select
+            time.sleep(remaining)
         item = pending.popleft()
         try:
             sock.sendto(item.frame, item.addr)

@@ -146,7 +146,8 @@ def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> N
     decoder = MavlinkCodec(1, 1, LinkCounters(), key)
     msgs = [(f[-13], m) for f in frames for m in decoder.decode(f)]  # (signing link id, message)
     dc = decoder.counters
-    assert (dc.bad_data, dc.bad_signature, dc.replayed, dc.stale_stream, dc.unsigned_rejected) == (0, 0, 0, 0, 0)
+    rejected = (dc.bad_data, dc.bad_signature, dc.replayed, dc.stale_stream, dc.unsigned_rejected)
+    assert rejected == (0, 0, 0, 0, 0)
     assert len(msgs) == len(frames)
     setpoints = [(lid, m) for lid, m in msgs if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     assert len(setpoints) == link.counters.setpoints == gaps.sent
@@ -157,7 +158,8 @@ def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> N
         assert np.all(np.diff(seqs) % 256 == 1), lid
     stamps = np.array([m.time_boot_ms for _, m in setpoints])
     assert np.all(np.diff(stamps) > 0)  # one setpoint per slot, in vehicle-time order
-    assert [m for f in after for m in decoder.decode(f) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"] == []
+    late = [m for f in after for m in decoder.decode(f) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
+    assert late == []  # nothing once the task has ended
 
     from pymavlink import mavutil
 
