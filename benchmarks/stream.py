@@ -21,10 +21,12 @@ between consecutive sends, reported as p50 / p99 / max. The process's first send
 Loads: "idle" adds nothing (the machine as it is: on a shared machine that includes everybody
 else's load, so the 1-minute load average is printed per phase); "daemon busy": a task on this
 process's event loop does what the daemon's main thread does, without pause: numpy belief updates
-of a 200 x 200 map and its entropy, a depth-2 DP planner decision (~70 ms of vectorized numpy) and,
-every fourth round, a per-sequence Python planner (~0.3 s of interpreted Python), awaiting only
-between those (its rounds per second are printed as "work/s": the senders' cost to the daemon);
-"one core busy": another process spins; "one core + daemon busy": both. With ``--repeat N`` every
+of a 200 x 200 map and its entropy, then every candidate primitive of the paper's lattice scored in
+interpreted Python (its footprint cells from the search core, cell by cell), awaiting between the
+pieces (a few ms each, as the daemon's loop does; the planner's own search runs in its worker
+process, ``runtime/planner_worker.py``); its rounds per second are printed as "work/s" (the
+senders' cost to the daemon); "one core busy": another process spins; "one core + daemon busy":
+both. With ``--repeat N`` every
 (load, sender) phase runs N times, interleaved; the table shows the median of each figure over
 the N runs and the p99 of each run.
 """
@@ -35,6 +37,7 @@ import argparse
 import asyncio
 import contextlib
 import json
+import math
 import multiprocessing
 import os
 import socket
@@ -90,40 +93,47 @@ class DaemonWork:
     """What the daemon's main thread computes: belief updates and planning (see the module docstring)."""
 
     def __init__(self) -> None:
-        from benchmarks.planners import PAPER, naive_scores
+        from benchmarks.planners import PAPER, _cells
         from companion.core.belief import BeliefMap, cell_entropy_bits
         from companion.core.frames import GridSpec
         from companion.core.search import build_edge_table
         from companion.core.sensor import SensorModel
         from companion.core.simulate import SearchBatch
-        from companion.planners.config import DPParams
         from companion.planners.context import batch_context
-        from companion.planners.registry import make_planner
         from companion.worlds import generate_world
 
         table = build_edge_table(Lattice.load(PAPER))
         batch = SearchBatch([generate_world(0)], table, SensorModel(), [np.random.default_rng(0)])
         self.ctx = batch_context(batch, 0)
-        self.dp = make_planner("dp", DPParams(depth=2, exhaustive_depth=2))
-        self.dp.choose(self.ctx)  # its per-vertex tables, built once
-        self.naive_scores = naive_scores
+        self.cells = _cells
         self.entropy = cell_entropy_bits
         self.belief = BeliefMap(GridSpec((200, 200)), np.full((200, 200), 0.05))
         self.rng = np.random.default_rng(1)
         self.rounds = 0
 
+    def _score(self, action: int) -> float:
+        """One candidate scored in interpreted Python: its footprint cells, cell by cell."""
+        ctx = self.ctx
+        cells, rates = self.cells(ctx, int(ctx.vertex), np.asarray(ctx.position_ne_m), action)
+        b = np.asarray(ctx.belief).reshape(-1)
+        total = 0.0
+        for c, u in zip(cells.tolist(), rates.tolist(), strict=True):
+            p = min(max(float(b[c]), 1e-9), 1.0 - 1e-9)
+            h = -(p * math.log2(p) + (1.0 - p) * math.log2(1.0 - p))
+            total += h * (1.0 - 2.0 * u) ** 2
+        return total
+
     async def run(self) -> None:
-        """Forever, awaiting only between pieces of work; counts rounds."""
+        """Forever, awaiting between pieces of work (a few ms each, as the daemon does); counts rounds."""
+        actions = np.flatnonzero(self.ctx.valid).tolist()
         while True:
             for _ in range(25):
                 cells = self.rng.integers(0, 200, (25, 2))
                 self.belief.update(cells, self.rng.integers(0, 2, 25), np.full(25, 0.2))
             float(self.entropy(self.belief.prob).sum())
             await asyncio.sleep(0)
-            self.dp.choose(self.ctx)
-            await asyncio.sleep(0)
-            if self.rounds % 4 == 0:
-                self.naive_scores(self.ctx, 1, 0.0)
+            for a in actions:
+                self._score(a)
                 await asyncio.sleep(0)
             self.rounds += 1
 

@@ -5,14 +5,15 @@ The I/O edge around :class:`~companion.mission.flight.streamer.SetpointStreamer`
 reads the vehicle clock, keeps the schedule (:class:`StreamSchedule`, pure) and takes the setpoint of
 each slot; who puts it on the wire depends on the link:
 
-* :class:`ProcessSender` (UDP links, the default): ``LEAD_S`` before each slot the thread encodes and
-  signs the frame (``MavlinkLink.setpoint_channel()``, its own signing link id) and hands it to the
-  sender process (:mod:`~companion.mission.flight.timed_send`), which sends it at the slot's wall
-  deadline from a duplicate of the link's socket. A thread alone cannot keep the period: every send
-  needs the GIL, and while the daemon's main thread runs Python (belief updates, planning, the
-  loop) the GIL comes back only when its holder is scheduled and drops it (``sys.setswitchinterval``,
-  which the daemon sets to 1 ms, bounds only the second part; ``benchmarks/stream.py`` measures
-  both). The process needs no GIL, runs in its own session and asks for a short time slice.
+* :class:`ProcessSender` (UDP links, the default): up to ``HORIZON_S`` ahead the thread computes,
+  encodes and signs the frames of the coming slots (``MavlinkLink.setpoint_channel()``, their own
+  signing link id) and hands them to the sender process (:mod:`.timed_send`), which sends each at
+  its slot's wall deadline from a duplicate of the link's socket. A thread alone cannot keep the
+  period: every send needs the GIL, and while the daemon's main thread runs Python (belief
+  updates, planning, the loop) the GIL comes back only once its holder is scheduled and drops it
+  (``sys.setswitchinterval``, 1 ms in the daemon, bounds only the second part; numpy calls that
+  keep the GIL, and a holder preempted on a busy machine, hold it for tens of ms). The process
+  needs no GIL, runs in its own session and asks for a short time slice.
 * :class:`SetpointSender` (other links, ``process=False``, and while the process starts): the
   thread sends itself at the deadline (``MavlinkLink.send_setpoint``: encoded, signed, tlogged and
   sent under the link's ``io_lock``).
@@ -54,10 +55,12 @@ log = logging.getLogger(__name__)
 
 MAX_WAIT_SLICE_S = 0.25  # the thread re-reads the clock (and its rate) at least this often (wall s)
 THREAD_NAME = "setpoint-stream"
-LEAD_S = 0.04            # ProcessSender: frames are handed to the sender process this long ahead (wall s)
-LEAD_PERIODS = 2         # ... and at most this many periods ahead
-SLEW = 0.1               # ProcessSender: wall deadlines drawn towards the vehicle clock this much per slot
-RESYNC_S = 0.005         # ... and set from it when they differ by more (wall s)
+HORIZON_S = 0.2          # ProcessSender: frames are handed to the sender process this long ahead (wall s)
+HORIZON_PERIODS = 10     # ... and at most this many periods ahead
+REVOKE_MARGIN_S = 0.005  # ... and revoked on a change of the streamer unless due within this (wall s)
+SLEW = 0.1               # ProcessSender: wall deadlines drawn towards the vehicle clock this much per slot,
+SLEW_MAX_S = 0.0002      # ... by at most this (wall s),
+RESYNC_S = 0.05          # ... and set from it when they differ by more (wall s)
 READY_TIMEOUT_S = 10.0   # the sender process must be up by then, else the thread sends on its own
 QUIT_TIMEOUT_S = 2.0     # the sender process must confirm it quit by then, else it is killed
 
@@ -228,11 +231,16 @@ class _Child:
         self.ready = False
         self.ended = False  # it said it quit, or its pipe closed
 
-    def send_at(self, deadline_s: float, slot: int, addr: tuple[str, int], frame: bytes) -> None:
-        os.write(self._in, timed_send.encode_send(deadline_s, slot, addr, frame))
+    def send_at(self, deadline_s: float, expiry_s: float, slot: int, addr: tuple[str, int],
+                frame: bytes) -> None:
+        os.write(self._in, timed_send.encode_send(deadline_s, expiry_s, slot, addr, frame))
 
-    def reports(self) -> list[tuple[int, float, bool]]:
-        """(slot, monotonic s it went out, ok) of the sends reported since the last call."""
+    def revoke(self, from_slot: int) -> None:
+        os.write(self._in, timed_send.encode_revoke(from_slot))
+
+    def reports(self) -> list[tuple[bytes, int, float, bool]]:
+        """(b"S", slot, monotonic s it went out, ok) per send, (b"D", slot, ...) per frame dropped as
+        expired and (b"V", slot, ...) per revoke done, reported since the last call, in order."""
         while not self.ended:
             try:
                 data = os.read(self._out, 65_536)
@@ -246,16 +254,16 @@ class _Child:
         while len(self._buf) >= size:
             kind, slot, wall_s, ok = timed_send.REPORT.unpack_from(self._buf)
             del self._buf[:size]
-            if kind == b"S":
-                out.append((slot, wall_s, bool(ok)))
+            if kind in (b"S", b"V", b"D"):
+                out.append((kind, slot, wall_s, bool(ok)))
             elif kind == b"R":
                 self.ready = True
             else:
                 self.ended = True
         return out
 
-    def close(self, timeout_s: float) -> list[tuple[int, float, bool]]:
-        """Tell it to quit, wait for it (killed after timeout_s); the sends it reported meanwhile."""
+    def close(self, timeout_s: float) -> list[tuple[bytes, int, float, bool]]:
+        """Tell it to quit, wait for it (killed after timeout_s); what it reported meanwhile."""
         with contextlib.suppress(OSError):
             os.write(self._in, timed_send.encode_quit())
         out = self.reports()
@@ -286,21 +294,28 @@ class _InFlight(NamedTuple):
 class ProcessSender(SetpointSender):
     """A :class:`SetpointSender` whose datagrams are put on the wire by a process of their own.
 
-    The thread still reads the clock, keeps the schedule and takes the setpoint of each slot, but
-    ``lead`` wall seconds before the slot (``LEAD_S``, at most ``LEAD_PERIODS`` periods): it encodes
-    and signs the frame through the link's ``channel`` (``MavlinkLink.setpoint_channel()``) and
-    hands it, with the slot's wall deadline, to the sender process (``timed_send``), which sends it
-    at the deadline from its duplicate of the link's socket. So the GIL and the daemon's Python
-    work can delay the thread by up to the lead without moving a send. The process reports every
-    send back; the thread then writes the link's books (``channel.sent``: tlog, counters) and
-    hands the :class:`SentSetpoint` (the vehicle time it actually went out) to the loop.
+    The thread keeps the schedule and computes the setpoints of the coming slots *ahead*, up to
+    ``HORIZON_S`` (at most ``HORIZON_PERIODS`` slots; ``SetpointStreamer.peek``, which changes
+    nothing), encodes and signs each through the link's ``channel``
+    (``MavlinkLink.setpoint_channel()``) and hands it, with its wall deadline, to the sender
+    process (``timed_send``), which sends it at the deadline from its duplicate of the link's
+    socket. It tops the queue up once a period. So the GIL and the daemon's Python work can hold
+    the thread up by nearly the horizon without moving a send. When the streamer changes (a push
+    or a clear: its ``revision``), the frames not due within ``REVOKE_MARGIN_S`` are revoked and
+    computed again: a change reaches the wire as soon as it would have from the thread alone.
+
+    Books: the process reports every send back; only then does the thread write the link's books
+    (``channel.sent``: tlog, counters), advance the streamer to it (``setpoint_at``: segments
+    retired, starvation counted, as for a send from the thread) and hand the :class:`SentSetpoint`
+    (the vehicle time it actually went out) to the loop.
 
     Deadlines: the slots are in vehicle time (:class:`StreamSchedule`), but the vehicle clock is an
     estimate from telemetry stamps that moves by fractions of a millisecond as they arrive. So the
     wall deadlines go on by whole periods (``period_s / rate``), drawn towards the vehicle clock
-    by ``SLEW`` of their difference per slot, and set from it again when they differ by more than
-    ``RESYNC_S`` (a clock reset, an overrun): the period on the wire is steady and still tracks
-    the vehicle's time.
+    by ``SLEW`` of their difference per slot (at most ``SLEW_MAX_S``), and set from it again when
+    they differ by more than ``RESYNC_S`` (a clock reset): the period on the wire is steady and
+    still tracks the vehicle's time (when the loop reads telemetry late, the estimate wobbles by
+    milliseconds).
 
     Until the process is ready (it starts in tens of ms), and for good when it cannot start or
     dies, the thread sends by itself at the deadline (as :class:`SetpointSender`), so the stream
@@ -315,6 +330,7 @@ class ProcessSender(SetpointSender):
         self.channel = channel
         self.process_pid: int | None = None
         self._inflight: dict[int, _InFlight] = {}  # slot -> handed to the process, not reported yet
+        self._revoked: dict[int, _InFlight] = {}   # slot -> revoked, the process has not confirmed yet
 
     def _run(self) -> None:
         child: _Child | None = None
@@ -333,11 +349,10 @@ class ProcessSender(SetpointSender):
                 self._reported(child.close(QUIT_TIMEOUT_S))
 
     def _stream(self, child: _Child | None) -> None:
-        link, streamer, channel = self.link, self.streamer, self.channel
+        link, streamer = self.link, self.streamer
         started = time.monotonic()
         schedule = StreamSchedule(self.period_s, link.vehicle_time_s())
-        next_wall: float | None = None  # the next slot's wall deadline (see WallSlots)
-        slot = 0
+        ahead = _Ahead()
         while not self._stop.is_set():
             if child is not None:
                 self._reported(child.reports())
@@ -345,57 +360,96 @@ class ProcessSender(SetpointSender):
                     log.warning("setpoint stream: its sender process %s; the thread sends from now on",
                                 "ended" if child.ended else "did not start")
                     self._reported(child.close(QUIT_TIMEOUT_S))
+                    if self._inflight:  # not sent: the thread sends those slots
+                        schedule.next_s = min(r.t_s for r in self._inflight.values())
                     self._inflight.clear()
                     child = None
             wall = time.monotonic()
             now, rate = link.vehicle_time_s(), link.vehicle_clock_rate
             rate = rate if math.isfinite(rate) and rate > 0 else 1.0
-            peer = channel.peer
-            if child is None or not child.ready or peer is None:  # the thread sends, at the deadline
+            peer = self.channel.peer
+            if child is not None and child.ready and peer is not None:
+                self._top_up(child, schedule, ahead, wall, now, rate, peer)
+                pause = min(self.period_s / rate, MAX_WAIT_SLICE_S)
+            else:  # the thread sends, at the deadline
+                ahead.next_wall = None
                 pause = schedule.wall_wait_s(now, rate)
-                if pause > 0.0:
-                    if self._wait(pause):
-                        return
+                if pause <= 0.0:
+                    sp = streamer.setpoint_at(now, count_clamp=False)
+                    link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+                    self._sent.append(SentSetpoint(now, sp, schedule.sent(now), time.monotonic()))
+                    self._notify()
                     continue
-                sp = streamer.setpoint_at(now, count_clamp=False)
-                link.send_setpoint(sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-                self._sent.append(SentSetpoint(now, sp, schedule.sent(now), time.monotonic()))
-                self._notify()
-                next_wall = None
-                continue
-            clock_says = wall + (schedule.next_s - now) / rate
-            if next_wall is None or abs(next_wall - clock_says) > RESYNC_S:
-                next_wall = clock_says
-            lead_s = min(LEAD_S, LEAD_PERIODS * self.period_s / rate)
-            pause = min(next_wall - lead_s - wall, MAX_WAIT_SLICE_S)
-            if pause > 0.0:
-                if self._wait(pause):
-                    return
-                continue
-            t = max(schedule.next_s, now)
-            sp = streamer.setpoint_at(t, count_clamp=False)  # counted on the loop, in order
-            overrun = schedule.sent(t)
-            frame = channel.frame(t, sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
-            deadline = max(next_wall, wall)
-            self._inflight[slot] = _InFlight(t, sp, overrun, frame, deadline)
-            child.send_at(deadline, slot, peer, frame)
-            slot += 1
-            # the wall schedule goes on by whole periods, drawn slowly towards the vehicle clock
-            next_wall = None if overrun else deadline + self.period_s / rate + SLEW * (clock_says - next_wall)
+            if self._wait(pause):
+                return
 
-    def _reported(self, reports: list[tuple[int, float, bool]]) -> None:
+    def _top_up(self, child: _Child, schedule: StreamSchedule, ahead: _Ahead, wall: float, now: float,
+                rate: float, peer: tuple[str, int]) -> None:
+        """Revoke what a changed streamer made stale, then hand over the slots up to the horizon."""
+        revision = self.streamer.revision
+        if revision != ahead.revision:
+            ahead.revision = revision
+            stale = [k for k, r in self._inflight.items() if r.deadline_s > wall + REVOKE_MARGIN_S]
+            if stale:
+                child.revoke(stale[0])
+                first = self._inflight[stale[0]]
+                for k in stale:
+                    self._revoked[k] = self._inflight.pop(k)
+                schedule.next_s, ahead.next_wall = first.t_s, first.deadline_s
+                kept = list(self._inflight.values())
+                ahead.yaw_rad = kept[-1].setpoint.yaw_rad if kept else None
+        period_wall = self.period_s / rate
+        horizon = min(HORIZON_S, HORIZON_PERIODS * period_wall)
+        while ahead.next_wall is None or ahead.next_wall < wall + horizon:
+            overrun = False
+            clock_says = wall + (schedule.next_s - now) / rate
+            if ahead.next_wall is None or abs(ahead.next_wall - clock_says) > RESYNC_S:
+                ahead.next_wall = clock_says
+            if ahead.next_wall < wall - period_wall:  # held up a whole period: restart from now, no burst
+                schedule.next_s, ahead.next_wall = now, wall
+                schedule.overruns += 1
+                clock_says, overrun = wall, True
+            t = schedule.next_s
+            sp = self.streamer.peek(t, ahead.yaw_rad)
+            frame = self.channel.frame(t, sp.pos_ned_m, sp.vel_ned_m_s, sp.acc_ned_m_s2, sp.yaw_rad)
+            self._inflight[ahead.slot] = _InFlight(t, sp, overrun, frame, ahead.next_wall)
+            child.send_at(ahead.next_wall, ahead.next_wall + period_wall, ahead.slot, peer, frame)
+            ahead.slot += 1
+            ahead.yaw_rad = sp.yaw_rad
+            schedule.sent(t)
+            # whole periods on the wall, drawn slowly towards the vehicle clock
+            pull = min(max(SLEW * (clock_says - ahead.next_wall), -SLEW_MAX_S), SLEW_MAX_S)
+            ahead.next_wall += period_wall + pull
+
+    def _reported(self, reports: list[tuple[bytes, int, float, bool]]) -> None:
         if not reports:
             return
         rate = self.link.vehicle_clock_rate
         rate = rate if math.isfinite(rate) and rate > 0 else 1.0
-        for slot, wall_s, ok in reports:
-            rec = self._inflight.pop(slot, None)
-            if rec is None:
+        for kind, slot, wall_s, ok in reports:
+            if kind == b"V":  # the revoked slots it had not sent are gone for good
+                for k in [k for k in self._revoked if k >= slot]:
+                    del self._revoked[k]
+                continue
+            rec = self._inflight.pop(slot, None) or self._revoked.pop(slot, None)
+            if rec is None or kind == b"D":  # dropped: never sent
                 continue
             self.channel.sent(rec.frame, ok)
             late_s = max(wall_s - rec.deadline_s, 0.0) * rate
+            self.streamer.setpoint_at(rec.t_s, count_clamp=False)  # its state follows what was sent
             self._sent.append(SentSetpoint(rec.t_s + late_s, rec.setpoint, rec.overrun, wall_s))
         self._notify()
+
+
+class _Ahead:
+    """The ProcessSender's own schedule state: next slot number, its wall deadline, the heading of the
+    last slot handed over (None: the streamer's), the streamer revision those slots were computed at."""
+
+    def __init__(self) -> None:
+        self.slot = 0
+        self.next_wall: float | None = None
+        self.yaw_rad: float | None = None
+        self.revision = -1
 
 
 def _call_soon_threadsafe(loop: asyncio.AbstractEventLoop, fn: Callable[[], None]) -> Callable[[], None]:

@@ -101,6 +101,7 @@ class SetpointStreamer:
         self.starved_s = 0.0
         self._starved_since: float | None = None
         self._lock = threading.RLock()
+        self._revision = 0
 
     # ------------------------------------------------------------------ scheduling
     def push(self, segment: Segment, start_s: float | None = None) -> tuple[int, float]:
@@ -118,6 +119,7 @@ class SetpointStreamer:
                 raise ValueError("cannot schedule after a segment that never ends (give start_s)")
         item = _Scheduled(self._count, float(start_s), segment)
         self._count += 1
+        self._revision += 1
         self._queue.append(item)
         self._tail = item
         return item.number, item.start_s
@@ -127,6 +129,12 @@ class SetpointStreamer:
         with self._lock:
             self._queue.clear()
             self._tail = self._last
+            self._revision += 1
+
+    @property
+    def revision(self) -> int:
+        """Counts pushes and clears: setpoints computed ahead (``peek``) are void once it changed."""
+        return self._revision
 
     @property
     def end_s(self) -> float:
@@ -159,6 +167,26 @@ class SetpointStreamer:
         stream's thread does so, so that they change on the loop, as each send is handed back."""
         with self._lock:
             return self._setpoint_at(t_s, count_clamp)
+
+    def peek(self, t_s: float, yaw_rad: float | None = None) -> Setpoint:
+        """The setpoint ``setpoint_at(t_s)`` would give now, changing nothing (no segment retired, no
+        starvation or clamp counted): for a sender computing ahead. yaw_rad: the heading before t_s
+        (velocity mode keeps it when slow; default: the one of the last ``setpoint_at``)."""
+        with self._lock:
+            item = self._last
+            for queued in self._queue:
+                if t_s < queued.start_s:
+                    break
+                item = queued
+            if item is None:
+                raise ValueError("no segment scheduled yet")
+            starved = t_s > item.end_s + 1e-9
+            pos, vel, acc = item.segment.state_at(t_s - item.start_s)
+            if starved:
+                vel, acc = np.zeros(3), np.zeros(3)
+            pos, vel, acc, clamped = self._clamp(pos, vel, acc)
+            yaw = self._next_yaw(vel, self._yaw if yaw_rad is None else yaw_rad)
+            return Setpoint(pos, vel, acc, yaw, clamped, -1 if starved else item.number)
 
     def count_clamp(self, t_s: float, pos_ned_m: FloatArray) -> None:
         """Count one geofence clamp of the setpoint at t_s (see ``setpoint_at``)."""
@@ -207,9 +235,13 @@ class SetpointStreamer:
         return pos, vel, acc, clamped
 
     def _yaw_for(self, vel: FloatArray) -> float:
-        if self.yaw_mode == "velocity" and math.hypot(vel[0], vel[1]) > YAW_MIN_SPEED_M_S:
-            self._yaw = math.atan2(vel[1], vel[0])
+        self._yaw = self._next_yaw(vel, self._yaw)
         return self._yaw
+
+    def _next_yaw(self, vel: FloatArray, yaw_rad: float) -> float:
+        if self.yaw_mode == "velocity" and math.hypot(vel[0], vel[1]) > YAW_MIN_SPEED_M_S:
+            return math.atan2(vel[1], vel[0])
+        return yaw_rad
 
 
 class GapStats:

@@ -15,11 +15,15 @@ and through the last ``FINAL_S`` before one in a plain sleep (it wakes closer to
 ``select`` does; a quit waits that long at most).
 
 Commands (parent -> child), records of ``COMMAND`` + payload:
-  ``b"S"``: send ``frame`` to (host, port) at ``deadline_s`` (``time.monotonic``), tagged ``slot``;
+  ``b"S"``: send ``frame`` to (host, port) at ``deadline_s`` (``time.monotonic``), tagged ``slot``
+  (dropped instead when this process gets to it only after ``expiry_s``: no burst of late frames);
+  ``b"V"``: revoke every frame of ``slot`` or later not sent yet;
   ``b"Q"``: quit now, dropping what is not sent yet.
 Reports (child -> parent), records of ``REPORT``: ``b"R"`` once ready; ``b"S"`` per send (slot,
-monotonic time it went out, ok: False when the OS refused it); ``b"Q"`` (the number dropped)
-as the last record before exiting. The socket is only written, never read, and its flags are
+monotonic time it went out, ok: False when the OS refused it); ``b"D"`` per frame dropped as
+expired; ``b"V"`` (the slot) once a revoke
+is done (a send of a revoked slot reported before it went out before the revoke); ``b"Q"`` (the
+number dropped) as the last record before exiting. The socket is only written, never read, and its flags are
 left as they are (they are shared with the daemon's descriptor).
 """
 
@@ -37,7 +41,8 @@ import sys
 import time
 from typing import NamedTuple
 
-COMMAND = struct.Struct("<cdIHHH")  # kind, deadline_s, slot, port, len(host), len(frame); then host, frame
+COMMAND = struct.Struct("<cddIHHH")  # kind, deadline_s, expiry_s, slot, port, len(host), len(frame); + host,
+#                                      frame
 REPORT = struct.Struct("<cIdB")     # kind, slot (or count), monotonic s, ok
 SLICE_NS = 100_000                  # the shortest time slice the kernel grants a normal task
 FINAL_S = 0.002                     # the last stretch before a deadline is slept through, not listened
@@ -47,33 +52,44 @@ _PR_SET_TIMERSLACK = 29
 
 class Send(NamedTuple):
     deadline_s: float
+    expiry_s: float
     slot: int
     addr: tuple[str, int]
     frame: bytes
 
 
-def encode_send(deadline_s: float, slot: int, addr: tuple[str, int], frame: bytes) -> bytes:
+def encode_send(deadline_s: float, expiry_s: float, slot: int, addr: tuple[str, int], frame: bytes) -> bytes:
     host = addr[0].encode()
-    return COMMAND.pack(b"S", deadline_s, slot, addr[1], len(host), len(frame)) + host + frame
+    return COMMAND.pack(b"S", deadline_s, expiry_s, slot, addr[1], len(host), len(frame)) + host + frame
+
+
+class Revoke(NamedTuple):
+    from_slot: int
 
 
 def encode_quit() -> bytes:
-    return COMMAND.pack(b"Q", 0.0, 0, 0, 0, 0)
+    return COMMAND.pack(b"Q", 0.0, 0.0, 0, 0, 0, 0)
 
 
-def decode_commands(buf: bytearray) -> list[Send | None]:
+def encode_revoke(from_slot: int) -> bytes:
+    return COMMAND.pack(b"V", 0.0, 0.0, from_slot, 0, 0, 0)
+
+
+def decode_commands(buf: bytearray) -> list[Send | Revoke | None]:
     """Complete commands at the head of buf, removed from it (None: quit)."""
-    out: list[Send | None] = []
+    out: list[Send | Revoke | None] = []
     while len(buf) >= COMMAND.size:
-        kind, deadline, slot, port, n_host, n_frame = COMMAND.unpack_from(buf)
+        kind, deadline, expiry, slot, port, n_host, n_frame = COMMAND.unpack_from(buf)
         end = COMMAND.size + n_host + n_frame
         if len(buf) < end:
             break
         if kind == b"Q":
             out.append(None)
+        elif kind == b"V":
+            out.append(Revoke(slot))
         else:
             host = bytes(buf[COMMAND.size:COMMAND.size + n_host]).decode()
-            out.append(Send(deadline, slot, (host, port), bytes(buf[COMMAND.size + n_host:end])))
+            out.append(Send(deadline, expiry, slot, (host, port), bytes(buf[COMMAND.size + n_host:end])))
         del buf[:end]
     return out
 
@@ -112,13 +128,21 @@ def serve(sock: socket.socket, commands_fd: int, reports_fd: int) -> int:
                 for cmd in decode_commands(buf):
                     if cmd is None:
                         return len(pending)
-                    pending.append(cmd)
+                    if isinstance(cmd, Revoke):
+                        kept = [p for p in pending if p.slot < cmd.from_slot]
+                        pending = collections.deque(kept)
+                        os.write(reports_fd, REPORT.pack(b"V", cmd.from_slot, time.monotonic(), 1))
+                    else:
+                        pending.append(cmd)
                 if not data:  # the daemon is gone
                     return len(pending)
             continue
         if remaining > 0.0:  # the last stretch: a plain sleep wakes closer to the deadline than select
             time.sleep(remaining)
         item = pending.popleft()
+        if time.monotonic() > item.expiry_s:  # this process was held up: no burst of stale frames
+            os.write(reports_fd, REPORT.pack(b"D", item.slot, time.monotonic(), 0))
+            continue
         try:
             sock.sendto(item.frame, item.addr)
             ok = True

@@ -47,18 +47,19 @@ def _frames(sock: socket.socket) -> list[bytes]:
 
 # ---------------------------------------------------------------------- the protocol, in this process
 def test_commands_round_trip_in_pieces() -> None:
-    wire = (timed_send.encode_send(12.5, 7, ("127.0.0.1", 14550), b"\xfd" * 40)
-            + timed_send.encode_send(12.52, 8, ("::1", 1), b"") + timed_send.encode_quit())
+    wire = (timed_send.encode_send(12.5, 12.52, 7, ("127.0.0.1", 14550), b"\xfd" * 40)
+            + timed_send.encode_send(12.52, 12.54, 8, ("::1", 1), b"") + timed_send.encode_revoke(8)
+            + timed_send.encode_quit())
     buf, got = bytearray(), []
     for k in range(0, len(wire), 5):  # a pipe may deliver any split
         buf += wire[k:k + 5]
         got += timed_send.decode_commands(buf)
-    assert got == [timed_send.Send(12.5, 7, ("127.0.0.1", 14550), b"\xfd" * 40),
-                   timed_send.Send(12.52, 8, ("::1", 1), b""), None]
+    assert got == [timed_send.Send(12.5, 12.52, 7, ("127.0.0.1", 14550), b"\xfd" * 40),
+                   timed_send.Send(12.52, 12.54, 8, ("::1", 1), b""), timed_send.Revoke(8), None]
     assert buf == bytearray()
 
 
-def test_serve_sends_each_frame_in_deadline_order_and_drops_the_rest_on_quit() -> None:
+def test_serve_sends_in_deadline_order_drops_expired_and_revoked_and_the_rest_on_quit() -> None:
     out, into = _sock(), _sock()
     cmd_r, cmd_w = os.pipe()
     rep_r, rep_w = os.pipe()
@@ -67,9 +68,12 @@ def test_serve_sends_each_frame_in_deadline_order_and_drops_the_rest_on_quit() -
     server.start()
     now = time.monotonic()
     dest = into.getsockname()
+    os.write(cmd_w, timed_send.encode_send(now - 1.0, now - 0.98, 50, dest, b"expired"))  # dropped, not sent
     for slot in range(5):
-        os.write(cmd_w, timed_send.encode_send(now + 0.01 * slot, slot, dest, bytes([slot]) * 3))
-    os.write(cmd_w, timed_send.encode_send(now + 3600.0, 99, dest, b"never"))
+        os.write(cmd_w, timed_send.encode_send(now + 0.01 * slot, now + 60.0, slot, dest, bytes([slot]) * 3))
+    os.write(cmd_w, timed_send.encode_send(now + 3600.0, now + 3601.0, 99, dest, b"revoked"))
+    os.write(cmd_w, timed_send.encode_revoke(99))
+    os.write(cmd_w, timed_send.encode_send(now + 3600.0, now + 3601.0, 100, dest, b"never"))
     deadline = time.monotonic() + 10.0
     got: list[bytes] = []
     while len(got) < 5 and time.monotonic() < deadline:
@@ -84,8 +88,10 @@ def test_serve_sends_each_frame_in_deadline_order_and_drops_the_rest_on_quit() -
     while chunk := os.read(rep_r, 4096):
         reports += chunk
     recs = [timed_send.REPORT.unpack_from(reports, k) for k in range(0, len(reports), timed_send.REPORT.size)]
-    assert recs[0][0] == b"R" and [r[1] for r in recs[1:]] == [0, 1, 2, 3, 4]
-    assert all(r[3] == 1 for r in recs[1:]) and np.all(np.diff([r[2] for r in recs[1:]]) >= 0)
+    assert recs[0][0] == b"R" and {(b"D", 50), (b"V", 99)} <= {r[:2] for r in recs}
+    sends = [r for r in recs if r[0] == b"S"]
+    assert [r[1] for r in sends] == [0, 1, 2, 3, 4]
+    assert all(r[3] == 1 for r in sends) and np.all(np.diff([r[2] for r in sends]) >= 0)
     for fd in (cmd_r, cmd_w, rep_r):
         os.close(fd)
     out.close()

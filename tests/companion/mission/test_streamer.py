@@ -141,3 +141,26 @@ def test_gap_stats_per_run() -> None:
     out = g.summary()
     assert out["sent"] == 6 and out["max_gap_s"] == pytest.approx(0.16) and out["max_gap_at_vehicle_s"] == 0.2
     assert math.isnan(GapStats().summary()["max_gap_s"])
+
+
+def test_peek_gives_what_setpoint_at_will_and_changes_nothing() -> None:
+    s = SetpointStreamer(Geofence((-5.0, -50.0), (50.0, 50.0)), yaw_mode="velocity", yaw_rad=1.0)
+    s.push(LineSegment((0.0, 0.0), (-20.0, 0.0), -10.0, 4.0, 2.0), start_s=0.0)  # leaves the fence (north -5)
+    s.push(HoldSegment((-20.0, 0.0), -10.0))
+    rev = s.revision
+    times = np.arange(0.0, 12.0, 0.02)  # through the clamp and into the hold
+    yaw = None
+    peeked = []
+    for t in times:
+        sp = s.peek(float(t), yaw)
+        yaw = sp.yaw_rad
+        peeked.append(sp)
+    assert (s.clamps, s.starved_s, s.current, s.pending()) == (0, 0.0, None, 2)  # nothing moved
+    for t, p in zip(times, peeked, strict=True):
+        q = s.setpoint_at(float(t))
+        assert np.array_equal(p.pos_ned_m, q.pos_ned_m) and np.array_equal(p.vel_ned_m_s, q.vel_ned_m_s)
+        assert (p.yaw_rad, p.clamped, p.segment) == (q.yaw_rad, q.clamped, q.segment)
+    assert s.clamps > 0 and s.revision == rev
+    s.push(HoldSegment((0.0, 0.0), -10.0), start_s=20.0)
+    s.clear()
+    assert s.revision == rev + 2
