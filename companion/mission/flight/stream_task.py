@@ -302,7 +302,8 @@ class ProcessSender(SetpointSender):
     socket. It tops the queue up once a period. So the GIL and the daemon's Python work can hold
     the thread up by nearly the horizon without moving a send. When the streamer changes (a push
     or a clear: its ``revision``), the frames not due within ``REVOKE_MARGIN_S`` are revoked and
-    computed again: a change reaches the wire as soon as it would have from the thread alone.
+    computed again: a change reaches the wire as soon as it would have from the thread alone
+    (the revoked frames were encoded: the vehicle sees their sequence numbers skipped).
 
     Books: the process reports every send back; only then does the thread write the link's books
     (``channel.sent``: tlog, counters), advance the streamer to it (``setpoint_at``: segments

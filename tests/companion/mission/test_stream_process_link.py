@@ -1,12 +1,14 @@
 """The stream's sender process on one real, signed link beside the event loop (loopback UDP, a tlog):
 every frame arrives whole and passes the vehicle's signing checks, each signing stream keeps its
-own order, the tlog and counters hold every setpoint sent, and nothing is sent once the task ended.
+own order, a new plan replaces the frames computed ahead, the tlog and counters hold every
+setpoint sent, and nothing is sent once the task ended.
 Also the sender process's own command/report protocol, driven in this process (no subprocess)."""
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import math
 import os
 import socket
 import threading
@@ -20,9 +22,9 @@ from companion.mavlink import MavlinkLink
 from companion.mavlink.codec import MavlinkCodec, mavlink2
 from companion.mavlink.link import SETPOINT_LINK_ID
 from companion.mavlink.values import LinkCounters
-from companion.mission.core.trajectory import LineSegment
+from companion.mission.core.trajectory import HoldSegment, LineSegment
 from companion.mission.flight import timed_send
-from companion.mission.flight.stream_task import stream_setpoints
+from companion.mission.flight.stream_task import HORIZON_PERIODS, stream_setpoints
 from companion.mission.flight.streamer import GapStats, Geofence, SetpointStreamer
 from tests.conftest import free_port
 
@@ -100,7 +102,7 @@ def test_serve_sends_in_deadline_order_drops_expired_and_revoked_and_the_rest_on
 
 # ---------------------------------------------------------------------- a real signed link
 async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink, GapStats, list[bytes],
-                                                                      list[bytes]]:
+                                                                      list[bytes], float]:
     port = free_port()
     link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", tlog_path=tlog, heartbeat_timeout_s=5.0,
                                   signing_key_path=key_path)
@@ -124,7 +126,12 @@ async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink
         streamer.push(LineSegment((0.0, 0.0), (20.0, 0.0), -5.0, 3.0, 2.0), start_s=link.vehicle_time_s())
         gaps = GapStats()
         task = asyncio.ensure_future(stream_setpoints(link, streamer, gaps, 50.0))
+        hold_from = math.nan
         for k in range(600):  # meanwhile the loop sends (its own signing stream) and receives
+            if k == 300:  # a new plan: hold at (5, 5) 0.15 s from now, within the frames computed ahead
+                hold_from = link.vehicle_time_s() + 0.15
+                streamer.clear()
+                streamer.push(HoldSegment((5.0, 5.0), -5.0), start_s=hold_from)
             link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
             if k % 3 == 0:
                 tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
@@ -136,7 +143,7 @@ async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink
             await task
         frames = _frames(vehicle_sock)
         await asyncio.sleep(0.1)
-        return link, gaps, frames, _frames(vehicle_sock)
+        return link, gaps, frames, _frames(vehicle_sock), hold_from
     finally:
         await link.close()
         vehicle_sock.close()
@@ -148,7 +155,7 @@ def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> N
     key_path = tmp_path / "mavlink.key"
     key_path.write_text(key.hex())
     tlog = tmp_path / "flight.tlog"
-    link, gaps, frames, after = asyncio.run(_scenario(tlog, key_path, key))
+    link, gaps, frames, after, hold_from = asyncio.run(_scenario(tlog, key_path, key))
     decoder = MavlinkCodec(1, 1, LinkCounters(), key)
     msgs = [(f[-13], m) for f in frames for m in decoder.decode(f)]  # (signing link id, message)
     dc = decoder.counters
@@ -160,10 +167,17 @@ def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> N
     from_process = [m for lid, m in setpoints if lid == SETPOINT_LINK_ID]
     assert len(from_process) > 20  # the thread sends only until the process is up
     for lid in {lid for lid, _ in msgs}:  # every signing stream in its own encoder's order
-        seqs = np.array([m.get_seq() for i, m in msgs if i == lid])
-        assert np.all(np.diff(seqs) % 256 == 1), lid
+        steps = np.diff([m.get_seq() for i, m in msgs if i == lid]) % 256
+        if lid == SETPOINT_LINK_ID:  # frames revoked for the new plan were encoded, never sent
+            assert np.all((steps >= 1) & (steps <= HORIZON_PERIODS + 1)) and (steps > 1).sum() <= 1
+        else:
+            assert np.all(steps == 1), lid
     stamps = np.array([m.time_boot_ms for _, m in setpoints])
     assert np.all(np.diff(stamps) > 0)  # one setpoint per slot, in vehicle-time order
+    at_hold = np.array([(m.x, m.y) == (5.0, 5.0) for _, m in setpoints])
+    held = stamps >= int(hold_from * 1000.0) + 1
+    assert held.sum() > 10 and at_hold[held].all()  # the new plan replaced the frames computed ahead
+    assert held[~at_hold].sum() == 0 and (~held).sum() > 10 and not at_hold[~held].any()
     late = [m for f in after for m in decoder.decode(f) if m.get_type() == "SET_POSITION_TARGET_LOCAL_NED"]
     assert late == []  # nothing once the task has ended
 
