@@ -188,3 +188,62 @@ def test_process_sends_signed_setpoints_on_their_own_stream(tmp_path: Path) -> N
     while (m := log.recv_match(type="SET_POSITION_TARGET_LOCAL_NED")) is not None:
         logged += m.get_srcSystem() == 245
     assert logged == len(setpoints)  # each setpoint sent is in the tlog once; none that was dropped
+
+
+# ---------------------------------------------------------------------- the process dies: the thread goes on
+class _WallLink:
+    """Vehicle time = wall time; send_setpoint records what the thread sent by itself."""
+
+    vehicle_clock_rate = 1.0
+
+    def __init__(self) -> None:
+        self.direct: list[float] = []
+
+    def vehicle_time_s(self) -> float:
+        return time.monotonic()
+
+    def send_setpoint(self, pos: object, vel: object, acc: object, yaw_rad: float) -> None:
+        self.direct.append(time.monotonic())
+
+
+class _Channel:
+    """A socket and peer of its own; frames are the slot's vehicle time; books what was reported sent."""
+
+    def __init__(self, peer: tuple[str, int]) -> None:
+        self.socket = _sock()
+        self.peer = peer
+        self.booked: list[bytes] = []
+
+    def frame(self, t_vehicle_s: float, pos: object, vel: object, acc: object, yaw_rad: float) -> bytes:
+        return repr(t_vehicle_s).encode()
+
+    def sent(self, frame: bytes, ok: bool) -> None:
+        self.booked.append(frame)
+
+
+@pytest.mark.integration
+def test_when_the_process_dies_the_thread_sends_on() -> None:
+    from companion.mission.flight.stream_task import ProcessSender
+
+    vehicle = _sock()
+    link, channel = _WallLink(), _Channel(vehicle.getsockname())
+    streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
+    streamer.push(HoldSegment((0.0, 0.0), -5.0), start_s=time.monotonic())
+    sender = ProcessSender(link, channel, streamer, 0.02, lambda: None)
+    sender.start()
+    try:
+        deadline = time.monotonic() + 20.0
+        while len(_frames(vehicle)) == 0 and time.monotonic() < deadline:  # the process is sending
+            time.sleep(0.02)
+        assert sender.process_pid is not None
+        os.kill(sender.process_pid, 9)
+        direct_before = len(link.direct)
+        while len(link.direct) < direct_before + 10 and time.monotonic() < deadline:
+            time.sleep(0.02)
+    finally:
+        sender.stop()
+    assert sender.error is None and len(link.direct) >= direct_before + 10  # the stream did not stop
+    records = sender.take_sent()
+    assert len(channel.booked) == len(records) - len(link.direct)  # every send booked once
+    vehicle.close()
+    channel.socket.close()
