@@ -209,7 +209,7 @@ def test_core_install_holds_no_training_or_test_code() -> None:
     assert "uav-active-search[learned]" in extras["train"]
     assert {"gymnasium", "tensorboard"} <= {d.split(">")[0] for d in extras["train"]}
     assert "uav-active-search[train]" in extras["ray"] and any(d.startswith("ray") for d in extras["ray"])
-    assert "uav-active-search[train]" in extras["dev"]
+    assert "uav-active-search[ray]" in extras["dev"]  # every test runs, the Ray trainer's included
     assert {"mavsdk", "pytest"} <= {d.split(">")[0] for d in extras["dev"]}
     include = _pyproject()["tool"]["setuptools"]["packages"]["find"]["include"]
     assert not any(p.startswith("tests") for p in include), include
