@@ -34,7 +34,7 @@ import subprocess
 import sys
 import time
 from collections import Counter
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -227,7 +227,10 @@ def _stub_answers(gcs: socket.socket, vehicle: tuple[str, int]) -> bool:
 
 def vehicle_state_finite(state: Any) -> bool:
     """Whether every number in a daemon VehicleState (or a stub status) is finite."""
-    values = asdict(state).values() if hasattr(state, "__dataclass_fields__") else vars(state).values()
+    if hasattr(state, "__dataclass_fields__"):
+        values: Iterable[Any] = asdict(state).values()
+    else:  # the stub's states are NamedTuples
+        values = state if isinstance(state, tuple) else vars(state).values()
     for value in values:
         items = value if isinstance(value, tuple | list) else (value,)
         for v in items:

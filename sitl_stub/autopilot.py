@@ -257,9 +257,9 @@ class Autopilot:
         if not self._fence_on or not self.armed or self._landed:
             self._fence_outside = False
             return
-        if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
+        if now_s < self._fence_next_check_s:  # most steps: not yet time to check
             return
-        if now_s < self._fence_next_check_s:
+        if self.mode.behaviour in (Behaviour.RETURN, Behaviour.LAND) or self.tasks.landing:
             return
         self._fence_next_check_s = now_s + FENCE_CHECK_S
         p, v = vehicle.pos_ned_m, vehicle.vel_ned_m_s
@@ -560,8 +560,8 @@ class Autopilot:
 
     def _check_battery(self, now_s: float, vehicle: VehicleState, battery: BatteryState) -> None:
         level = battery.level
-        if level.value <= self._battery_handled.value:
-            return
+        if level is self._battery_handled or level.value <= self._battery_handled.value:
+            return  # (the identity first: an enum's .value is a slow property, read every step)
         self._battery_handled = level
         action = {
             BatteryLevel.LOW: self.config.battery_low_action,

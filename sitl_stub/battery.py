@@ -14,8 +14,10 @@ from __future__ import annotations
 
 import bisect
 import enum
+import functools
 import math
 from dataclasses import dataclass, field
+from typing import NamedTuple
 
 from companion.energy import PowerModel
 
@@ -90,9 +92,15 @@ class BatteryConfig:
                 f"got {self.emergency_pct!r}, {self.critical_pct!r}, {self.low_pct!r}"
             )
 
-    @property
+    @functools.cached_property
     def capacity_j(self) -> float:
+        """Usable energy of a full pack, J (cached: read every physics step)."""
         return self.capacity_wh * 3600.0
+
+    @functools.cached_property
+    def start_soc(self) -> float:
+        """State of charge at power-on, [0, 1]."""
+        return self.start_pct / 100.0
 
     def ocv_v(self, soc: float) -> float:
         """Open-circuit pack voltage, V, at a state of charge in [0, 1]."""
@@ -113,9 +121,8 @@ class BatteryConfig:
         return BatteryLevel.OK
 
 
-@dataclass(frozen=True, slots=True)
-class BatteryState:
-    """Pack state.
+class BatteryState(NamedTuple):
+    """Pack state (a NamedTuple: one is built every physics step).
 
     Attributes:
         energy_used_j: energy drawn since power-on, J (from start_pct).
@@ -163,21 +170,15 @@ def step(state: BatteryState, power_w: float, dt_s: float, config: BatteryConfig
         raise ValueError(f"power_w must be finite and >= 0, got {power_w!r}")
     if not dt_s >= 0:
         raise ValueError(f"dt_s must be >= 0, got {dt_s!r}")
-    soc_start = config.start_pct / 100.0
     used = state.energy_used_j + power_w * dt_s
-    soc = max(soc_start - used / config.capacity_j, 0.0)
-    ocv = config.ocv_v(soc)
-    volts = terminal_voltage_v(ocv, power_w, config.internal_resistance_ohm)
+    soc = config.start_soc - used / config.capacity_j
+    if soc < 0.0:
+        soc = 0.0
+    volts = terminal_voltage_v(config.ocv_v(soc), power_w, config.internal_resistance_ohm)
     amps = power_w / volts if volts > 0 else 0.0
     pct = 100.0 * soc
-    return BatteryState(  # every field: the constructor, not dataclasses.replace (per physics step)
-        energy_used_j=used,
-        charge_used_mah=state.charge_used_mah + amps * dt_s / 3.6,
-        remaining_pct=pct,
-        voltage_v=volts,
-        current_a=amps,
-        power_w=power_w,
-        level=config.level_of(pct),
+    return BatteryState(
+        used, state.charge_used_mah + amps * dt_s / 3.6, pct, volts, amps, power_w, config.level_of(pct)
     )
 
 

@@ -26,8 +26,10 @@ Attitude (roll, pitch) is the tilt of the thrust vector at the current yaw.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
+from typing import NamedTuple
 
 from companion.frames import FloatArray
 
@@ -118,9 +120,8 @@ class Setpoint:
     max_speed_h_m_s: float = NAN
 
 
-@dataclass(frozen=True, slots=True)
-class VehicleState:
-    """Kinematic state of the point mass (all NED, SI units).
+class VehicleState(NamedTuple):
+    """Kinematic state of the point mass (all NED, SI units); a NamedTuple, built every physics step.
 
     Attributes:
         t_s: simulation time, s.
@@ -169,66 +170,6 @@ def wrap_pi(angle_rad: float) -> float:
     return a - math.pi
 
 
-def _velocity_command(state: VehicleState, sp: Setpoint, cfg: DynamicsConfig) -> list[float]:
-    """Per-axis velocity command (NaN where the axis has no position or velocity target)."""
-    out = [NAN, NAN, NAN]
-    for i in range(3):
-        p_sp, v_sp = sp.pos_ned_m[i], sp.vel_ned_m_s[i]
-        kp = cfg.pos_gain_h_per_s if i < 2 else cfg.pos_gain_v_per_s
-        if math.isfinite(p_sp):
-            out[i] = kp * (p_sp - state.pos_ned_m[i]) + (v_sp if math.isfinite(v_sp) else 0.0)
-        elif math.isfinite(v_sp):
-            out[i] = v_sp
-    limit = sp.max_speed_h_m_s if math.isfinite(sp.max_speed_h_m_s) else cfg.max_speed_h_m_s
-    limit = min(limit, cfg.max_speed_h_m_s)
-    if math.isfinite(out[0]) and math.isfinite(out[1]):
-        speed = math.hypot(out[0], out[1])
-        if speed > limit:
-            out[0] *= limit / speed
-            out[1] *= limit / speed
-    if math.isfinite(out[2]):
-        out[2] = min(max(out[2], -cfg.max_climb_m_s), cfg.max_descent_m_s)
-    return out
-
-
-def _accel_command(state: VehicleState, sp: Setpoint, cfg: DynamicsConfig) -> list[float]:
-    """Acceleration command (3,), m/s^2, horizontal part clipped to max_accel_h_m_s2."""
-    v_cmd = _velocity_command(state, sp, cfg)
-    acc = [0.0, 0.0, 0.0]
-    for i in range(3):
-        a_ff = sp.acc_ned_m_s2[i]
-        acc[i] = a_ff if math.isfinite(a_ff) else 0.0
-        if math.isfinite(v_cmd[i]):
-            kv = cfg.vel_gain_h_per_s if i < 2 else cfg.vel_gain_v_per_s
-            acc[i] += kv * (v_cmd[i] - state.vel_ned_m_s[i])
-    a_h = math.hypot(acc[0], acc[1])
-    if a_h > cfg.max_accel_h_m_s2:
-        acc[0] *= cfg.max_accel_h_m_s2 / a_h
-        acc[1] *= cfg.max_accel_h_m_s2 / a_h
-    return acc
-
-
-def _saturate_thrust(f: list[float], cfg: DynamicsConfig) -> Vec3:
-    """Vertical thrust first, then horizontal by tilt and total thrust (multirotor priority)."""
-    f_max = cfg.thrust_to_weight * GRAVITY_M_S2
-    f_d = min(max(f[2], -f_max), -cfg.min_thrust_frac * GRAVITY_M_S2)
-    h_max = min(math.tan(math.radians(cfg.max_tilt_deg)) * -f_d, math.sqrt(max(f_max**2 - f_d**2, 0.0)))
-    f_h = math.hypot(f[0], f[1])
-    scale = h_max / f_h if f_h > h_max else 1.0
-    return (f[0] * scale, f[1] * scale, f_d)
-
-
-def _yaw_rate_command(state: VehicleState, sp: Setpoint, cfg: DynamicsConfig) -> float:
-    max_rate = math.radians(cfg.max_yaw_rate_deg_s)
-    if math.isfinite(sp.yaw_rad):
-        rate = cfg.yaw_gain_per_s * wrap_pi(sp.yaw_rad - state.yaw_rad)
-    elif math.isfinite(sp.yaw_rate_rad_s):
-        rate = sp.yaw_rate_rad_s
-    else:
-        rate = 0.0
-    return min(max(rate, -max_rate), max_rate)
-
-
 def tilt_from_thrust(thrust_ned_m_s2: Vec3, yaw_rad: float) -> tuple[float, float]:
     """(roll, pitch) in rad of a thrust vector at a heading (ZYX Euler, body z opposite thrust)."""
     fn, fe, fd = thrust_ned_m_s2
@@ -243,48 +184,181 @@ def tilt_from_thrust(thrust_ned_m_s2: Vec3, yaw_rad: float) -> tuple[float, floa
     return roll, pitch
 
 
-def _thrust_and_yaw_rate(state: VehicleState, sp: Setpoint | None, cfg: DynamicsConfig) -> tuple[Vec3, float]:
-    """Commanded specific thrust (NED, m/s^2) and yaw rate (rad/s); zero thrust when disarmed."""
-    if sp is None:
-        return ZERO3, 0.0
-    g, k = GRAVITY_M_S2, cfg.drag_per_s
-    v, d_hat = state.vel_ned_m_s, state.disturbance_ned_m_s2
-    a = _accel_command(state, sp, cfg)
-    f = [a[0] + k * v[0] - d_hat[0], a[1] + k * v[1] - d_hat[1], a[2] - g + k * v[2] - d_hat[2]]
-    return _saturate_thrust(f, cfg), _yaw_rate_command(state, sp, cfg)
+class Dynamics:
+    """The controller and the point mass of one DynamicsConfig at one time step dt_s.
 
+    The constants (lag factors, thrust and tilt limits) are computed once; :meth:`step` is the
+    whole physics step in scalar arithmetic with no helper calls, lists or numpy (it runs 250x
+    per simulated second). Vectors are (north, east, down) tuples.
+    """
 
-def _observe_disturbance(
-    state: VehicleState, f: Vec3, acc: list[float], dt_s: float, cfg: DynamicsConfig
-) -> Vec3:
-    """Disturbance observer: the measured acceleration minus what the model explains, low-passed."""
-    k, v, d_hat = cfg.drag_per_s, state.vel_ned_m_s, state.disturbance_ned_m_s2
-    beta = 1.0 - math.exp(-dt_s / cfg.disturbance_tau_s)
-    lim = cfg.disturbance_limit_m_s2
-    model = (f[0] - k * v[0], f[1] - k * v[1], f[2] + GRAVITY_M_S2 - k * v[2])
-    return (
-        min(max(d_hat[0] + beta * (acc[0] - model[0] - d_hat[0]), -lim), lim),
-        min(max(d_hat[1] + beta * (acc[1] - model[1] - d_hat[1]), -lim), lim),
-        min(max(d_hat[2] + beta * (acc[2] - model[2] - d_hat[2]), -lim), lim),
-    )
+    def __init__(self, config: DynamicsConfig, dt_s: float) -> None:
+        if not dt_s > 0:
+            raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
+        c = config
+        self.config, self.dt_s = c, dt_s
+        self._gains = (c.pos_gain_h_per_s, c.pos_gain_v_per_s, c.vel_gain_h_per_s, c.vel_gain_v_per_s)
+        self._speed = (c.max_speed_h_m_s, -c.max_climb_m_s, c.max_descent_m_s, c.max_accel_h_m_s2)
+        f_max = c.thrust_to_weight * GRAVITY_M_S2
+        # vertical thrust limits [-f_max, -min_thrust g], tilt slope, f_max^2 (the horizontal limit)
+        tilt_slope = math.tan(math.radians(c.max_tilt_deg))
+        self._thrust = (f_max, -c.min_thrust_frac * GRAVITY_M_S2, tilt_slope, f_max**2)
+        self._yaw = (c.yaw_gain_per_s, math.radians(c.max_yaw_rate_deg_s))
+        self._alpha = 1.0 - math.exp(-dt_s / c.thrust_tau_s)  # the thrust lag over one step
+        self._beta = 1.0 - math.exp(-dt_s / c.disturbance_tau_s)  # the observer's low pass over one step
 
-
-def _ground_contact(
-    state: VehicleState, pos: list[float], vel: list[float], acc: list[float]
-) -> tuple[bool, float]:
-    """Apply flat ground at down = 0 in place; (resting on it, touchdown speed m/s)."""
-    touchdown = state.touchdown_speed_m_s
-    if pos[2] < 0.0:
-        return False, touchdown
-    if vel[2] > 0.0 and state.pos_ned_m[2] < 0.0:  # arriving from the air
-        touchdown = vel[2]
-    pos[2], vel[2] = 0.0, min(vel[2], 0.0)  # the ground pushes back
-    if acc[2] < 0.0:  # thrust above weight: lifting off
-        return False, touchdown
-    pos[0], pos[1] = state.pos_ned_m[0], state.pos_ned_m[1]  # resting: the skids hold
-    vel[:] = [0.0, 0.0, 0.0]
-    acc[:] = [0.0, 0.0, 0.0]
-    return True, touchdown
+    def step(
+        self, state: VehicleState, setpoint: Setpoint | None, wind_ned_m_s: Vec3 = ZERO3
+    ) -> VehicleState:
+        """The state dt_s later (setpoint None: motors off); see the module docstring."""
+        isfinite = math.isfinite
+        dt = self.dt_s
+        k = self.config.drag_per_s
+        g = GRAVITY_M_S2
+        (t0, (pn, pe, pd), (vn, ve, vd), _, (f0n, f0e, f0d), (dn, de, dd), yaw0,
+         _, roll0, pitch0, _, _, _, touchdown) = state
+        if setpoint is None:
+            fcn = fce = fcd = 0.0
+            yaw_rate = 0.0
+        else:
+            # velocity command per axis (NaN: the axis has neither position nor velocity target)
+            (spn, spe, spd), (svn, sve, svd), (san, sae, sad) = (
+                setpoint.pos_ned_m, setpoint.vel_ned_m_s, setpoint.acc_ned_m_s2
+            )
+            kp_h, kp_v, kv_h, kv_v = self._gains
+            max_h, min_v, max_v, max_acc_h = self._speed
+            if isfinite(spn):
+                cn = kp_h * (spn - pn) + (svn if isfinite(svn) else 0.0)
+            elif isfinite(svn):
+                cn = svn
+            else:
+                cn = NAN
+            if isfinite(spe):
+                ce = kp_h * (spe - pe) + (sve if isfinite(sve) else 0.0)
+            elif isfinite(sve):
+                ce = sve
+            else:
+                ce = NAN
+            if isfinite(spd):
+                cd = kp_v * (spd - pd) + (svd if isfinite(svd) else 0.0)
+            elif isfinite(svd):
+                cd = svd
+            else:
+                cd = NAN
+            limit = setpoint.max_speed_h_m_s
+            if not isfinite(limit) or max_h < limit:
+                limit = max_h
+            if isfinite(cn) and isfinite(ce):
+                speed = math.hypot(cn, ce)
+                if speed > limit:
+                    cn *= limit / speed
+                    ce *= limit / speed
+            if isfinite(cd):
+                if min_v > cd:
+                    cd = min_v
+                if max_v < cd:
+                    cd = max_v
+            # acceleration command: feed-forward plus velocity feedback, horizontal part clipped
+            an = san if isfinite(san) else 0.0
+            ae = sae if isfinite(sae) else 0.0
+            ad = sad if isfinite(sad) else 0.0
+            if isfinite(cn):
+                an += kv_h * (cn - vn)
+            if isfinite(ce):
+                ae += kv_h * (ce - ve)
+            if isfinite(cd):
+                ad += kv_v * (cd - vd)
+            a_h = math.hypot(an, ae)
+            if a_h > max_acc_h:
+                an *= max_acc_h / a_h
+                ae *= max_acc_h / a_h
+            # specific thrust with drag feed-forward and the disturbance estimate removed,
+            # saturated vertical first, then horizontal by the tilt and total thrust limits
+            fn = an + k * vn - dn
+            fe = ae + k * ve - de
+            fcd = ad - g + k * vd - dd
+            f_max, f_min_d, tilt_slope, f_max_sq = self._thrust
+            if -f_max > fcd:
+                fcd = -f_max
+            if f_min_d < fcd:
+                fcd = f_min_d
+            h_max = tilt_slope * -fcd
+            h_thrust = f_max_sq - fcd**2
+            h_thrust = math.sqrt(0.0 if h_thrust < 0.0 else h_thrust)
+            if h_thrust < h_max:
+                h_max = h_thrust
+            f_h = math.hypot(fn, fe)
+            scale = h_max / f_h if f_h > h_max else 1.0
+            fcn, fce = fn * scale, fe * scale
+            # heading: to the yaw target, else at the commanded rate, limited
+            yaw_gain, max_rate = self._yaw
+            if isfinite(setpoint.yaw_rad):
+                yaw_rate = yaw_gain * wrap_pi(setpoint.yaw_rad - yaw0)
+            elif isfinite(setpoint.yaw_rate_rad_s):
+                yaw_rate = setpoint.yaw_rate_rad_s
+            else:
+                yaw_rate = 0.0
+            if -max_rate > yaw_rate:
+                yaw_rate = -max_rate
+            if max_rate < yaw_rate:
+                yaw_rate = max_rate
+        # the thrust follows its command with a first-order lag; semi-implicit Euler
+        alpha = self._alpha
+        fn = f0n + alpha * (fcn - f0n)
+        fe = f0e + alpha * (fce - f0e)
+        fd = f0d + alpha * (fcd - f0d)
+        an = fn - k * (vn - wind_ned_m_s[0])
+        ae = fe - k * (ve - wind_ned_m_s[1])
+        ad = fd + g - k * (vd - wind_ned_m_s[2])
+        v1n, v1e, v1d = vn + an * dt, ve + ae * dt, vd + ad * dt
+        p1n, p1e, p1d = pn + v1n * dt, pe + v1e * dt, pd + v1d * dt
+        # disturbance observer: the measured acceleration minus what the model explains, low-passed,
+        # clamped to +-lim (as min(max(x, -lim), lim))
+        beta, lim = self._beta, self.config.disturbance_limit_m_s2
+        x = dn + beta * (an - (fn - k * vn) - dn)
+        dist_n = (-lim if -lim > x else x) if not lim < x else lim
+        x = de + beta * (ae - (fe - k * ve) - de)
+        dist_e = (-lim if -lim > x else x) if not lim < x else lim
+        x = dd + beta * (ad - (fd + g - k * vd) - dd)
+        dist_d = (-lim if -lim > x else x) if not lim < x else lim
+        # flat ground at down = 0: it pushes back; resting on it the skids hold
+        on_ground = False
+        if not p1d < 0.0:
+            if v1d > 0.0 and pd < 0.0:  # arriving from the air
+                touchdown = v1d
+            p1d = 0.0
+            if v1d > 0.0:
+                v1d = 0.0
+            if not ad < 0.0:  # thrust not above weight: resting
+                on_ground = True
+                p1n, p1e = pn, pe
+                v1n = v1e = v1d = 0.0
+                an = ae = ad = 0.0
+        if on_ground:
+            yaw_rate = 0.0
+            dist: Vec3 = ZERO3
+            roll = pitch = 0.0
+            yaw = wrap_pi(yaw0 + yaw_rate * dt)
+        else:
+            dist = (dist_n, dist_e, dist_d)
+            yaw = wrap_pi(yaw0 + yaw_rate * dt)
+            roll, pitch = tilt_from_thrust((fn, fe, fd), yaw)
+        return VehicleState(
+            t0 + dt,
+            (p1n, p1e, p1d),
+            (v1n, v1e, v1d),
+            (an, ae, ad),
+            (fn, fe, fd),
+            dist,
+            yaw,
+            yaw_rate,
+            roll,
+            pitch,
+            (roll - roll0) / dt,
+            (pitch - pitch0) / dt,
+            on_ground,
+            touchdown,
+        )
 
 
 def step(
@@ -294,7 +368,7 @@ def step(
     config: DynamicsConfig,
     wind_ned_m_s: Vec3 = ZERO3,
 ) -> VehicleState:
-    """Advance the vehicle by dt_s seconds.
+    """Advance the vehicle by dt_s seconds (a loop over many steps keeps one :class:`Dynamics`).
 
     Args:
         state: current state.
@@ -303,40 +377,18 @@ def step(
         config: limits and gains.
         wind_ned_m_s: air velocity over ground, m/s (drag acts on velocity relative to the air).
     """
-    if not dt_s > 0:
-        raise ValueError(f"dt_s must be > 0, got {dt_s!r}")
-    k, v, w, p = config.drag_per_s, state.vel_ned_m_s, wind_ned_m_s, state.pos_ned_m
-    f_cmd, yaw_rate = _thrust_and_yaw_rate(state, setpoint, config)
-    alpha = 1.0 - math.exp(-dt_s / config.thrust_tau_s)
-    f0 = state.thrust_ned_m_s2
-    f = (
-        f0[0] + alpha * (f_cmd[0] - f0[0]),
-        f0[1] + alpha * (f_cmd[1] - f0[1]),
-        f0[2] + alpha * (f_cmd[2] - f0[2]),
-    )
-    acc = [f[0] - k * (v[0] - w[0]), f[1] - k * (v[1] - w[1]), f[2] + GRAVITY_M_S2 - k * (v[2] - w[2])]
-    vel = [v[0] + acc[0] * dt_s, v[1] + acc[1] * dt_s, v[2] + acc[2] * dt_s]
-    pos = [p[0] + vel[0] * dt_s, p[1] + vel[1] * dt_s, p[2] + vel[2] * dt_s]
-    dist = _observe_disturbance(state, f, acc, dt_s, config)
-    on_ground, touchdown = _ground_contact(state, pos, vel, acc)
-    if on_ground:
-        yaw_rate, dist = 0.0, ZERO3
-    yaw = wrap_pi(state.yaw_rad + yaw_rate * dt_s)
-    roll, pitch = (0.0, 0.0) if on_ground else tilt_from_thrust(f, yaw)
-    rates = ((roll - state.roll_rad) / dt_s, (pitch - state.pitch_rad) / dt_s)
-    p3, v3, a3 = (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2])
-    t = state.t_s + dt_s
-    return VehicleState(t, p3, v3, a3, f, dist, yaw, yaw_rate, roll, pitch, *rates, on_ground, touchdown)
+    return _dynamics_of(config, dt_s).step(state, setpoint, wind_ned_m_s)
+
+
+@functools.lru_cache(maxsize=16)
+def _dynamics_of(config: DynamicsConfig, dt_s: float) -> Dynamics:
+    return Dynamics(config, dt_s)
 
 
 def at_rest(position_ned_m: Vec3 = ZERO3, yaw_rad: float = 0.0, t_s: float = 0.0) -> VehicleState:
     """A vehicle standing still on the ground at a (north, east) position (down forced to 0)."""
-    return replace(
-        VehicleState(),
-        t_s=t_s,
-        pos_ned_m=(position_ned_m[0], position_ned_m[1], 0.0),
-        yaw_rad=wrap_pi(yaw_rad),
-    )
+    pos = (position_ned_m[0], position_ned_m[1], 0.0)
+    return VehicleState(t_s=t_s, pos_ned_m=pos, yaw_rad=wrap_pi(yaw_rad))
 
 
 @dataclass(frozen=True)

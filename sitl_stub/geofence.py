@@ -134,26 +134,35 @@ def point_in_polygon(p_ne_m: NE, vertices_ne_m: Sequence[NE]) -> bool:
     return _in_edges(p_ne_m[0], p_ne_m[1], _edges_of(vertices_ne_m))
 
 
-# one edge (x1, y1) -> (x2, y2): x1, y1, x2, y2, dx, dy, on-edge tolerance of the cross product
-Edge = tuple[float, float, float, float, float, float, float]
+# one edge (x1, y1) -> (x2, y2): its east extent +-1e-9 (ylo, yhi), x1, y1, y2, dx, dy, the
+# on-edge tolerance of the cross product, and its north extent +-1e-9 (xlo, xhi)
+Edge = tuple[float, float, float, float, float, float, float, float, float, float]
 
 
 def _edges_of(vertices_ne_m: Sequence[NE]) -> tuple[Edge, ...]:
+    """The edges' coefficients, sorted by ylo (so that a point's test stops at the first edge above it)."""
     n = len(vertices_ne_m)
     out = []
     for i in range(n):
         (x1, y1), (x2, y2) = vertices_ne_m[i], vertices_ne_m[(i + 1) % n]
         dx, dy = x2 - x1, y2 - y1
-        out.append((x1, y1, x2, y2, dx, dy, 1e-9 * max(1.0, math.hypot(dx, dy))))
-    return tuple(out)
+        out.append((
+            min(y1, y2) - 1e-9, max(y1, y2) + 1e-9, x1, y1, y2, dx, dy,
+            1e-9 * max(1.0, math.hypot(dx, dy)), min(x1, x2) - 1e-9, max(x1, x2) + 1e-9,
+        ))
+    return tuple(sorted(out, key=lambda edge: edge[0]))
 
 
 def _in_edges(x: float, y: float, edges: tuple[Edge, ...]) -> bool:
+    """Even-odd rule, a point on an edge inside. Only edges whose east extent holds y can touch
+    or cross the ray, so the others are skipped (the result does not depend on the edge order)."""
     inside = False
-    for x1, y1, x2, y2, dx, dy, tol in edges:
-        if abs(dx * (y - y1) - dy * (x - x1)) <= tol and (  # on the edge's line: within its extent?
-            min(x1, x2) - 1e-9 <= x <= max(x1, x2) + 1e-9 and min(y1, y2) - 1e-9 <= y <= max(y1, y2) + 1e-9
-        ):
+    for ylo, yhi, x1, y1, y2, dx, dy, tol, xlo, xhi in edges:
+        if ylo > y:
+            break  # sorted by ylo: no later edge reaches y
+        if y > yhi:
+            continue
+        if abs(dx * (y - y1) - dy * (x - x1)) <= tol and xlo <= x <= xhi:  # on the edge
             return True
         if (y1 > y) != (y2 > y) and x < x1 + (y - y1) * dx / dy:
             inside = not inside

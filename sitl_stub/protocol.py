@@ -170,11 +170,11 @@ class VehicleProtocol:
     def handle(self, msg: Any, snap: Snapshot) -> list[Any]:
         """Replies to one incoming message (empty for most)."""
         self.counters.messages += 1
-        handler = self._handlers.get(msg.get_type())
+        kind = msg.get_type()
+        handler = self._handlers.get(kind)
         if handler is None:
             c = self.counters
             c.unhandled_messages += 1
-            kind = msg.get_type()
             if kind in c.unhandled_by_type or len(c.unhandled_by_type) < 64:
                 c.unhandled_by_type[kind] = c.unhandled_by_type.get(kind, 0) + 1
             return []
@@ -183,7 +183,7 @@ class VehicleProtocol:
             self.counters.not_for_us += 1
             return []
         comp = getattr(msg, "target_component", None)
-        if comp is not None and msg.get_type().startswith("COMMAND") and comp not in (0, self.component_id):
+        if comp is not None and kind.startswith("COMMAND") and comp not in (0, self.component_id):
             self.counters.not_for_us += 1
             return []
         return handler(msg, snap)

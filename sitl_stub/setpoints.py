@@ -23,8 +23,9 @@ MAV_FRAME_GLOBAL_RELATIVE_ALT_INT (6, altitude above home), via :mod:`companion.
 
 from __future__ import annotations
 
+import functools
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 from companion.frames import geodetic_to_ned
 from sitl_stub.dynamics import NAN, Setpoint, Vec3
@@ -52,8 +53,7 @@ class SetpointError(ValueError):
         self.reason = reason
 
 
-@dataclass(frozen=True)
-class RawTarget:
+class RawTarget(NamedTuple):
     """The fields of a position target message, as sent (local: metres; global: see frames)."""
 
     coordinate_frame: int
@@ -65,11 +65,14 @@ class RawTarget:
     yaw_rate: float
 
 
-def _used(raw: RawTarget) -> tuple[list[bool], list[bool], list[bool]]:
-    m = raw.type_mask
-    pos = [not m & IGNORE_X, not m & IGNORE_Y, not m & IGNORE_Z]
-    vel = [not m & IGNORE_VX, not m & IGNORE_VY, not m & IGNORE_VZ]
-    acc = [not m & IGNORE_AX, not m & IGNORE_AY, not m & IGNORE_AZ]
+Used = tuple[bool, bool, bool]
+
+
+def _used(type_mask: int) -> tuple[Used, Used, Used]:
+    m = type_mask
+    pos = (not m & IGNORE_X, not m & IGNORE_Y, not m & IGNORE_Z)
+    vel = (not m & IGNORE_VX, not m & IGNORE_VY, not m & IGNORE_VZ)
+    acc = (not m & IGNORE_AX, not m & IGNORE_AY, not m & IGNORE_AZ)
     return pos, vel, acc
 
 
@@ -79,7 +82,7 @@ def check_type_mask(type_mask: int) -> None:
         raise SetpointError("type_mask", f"{type_mask} is not a uint16")
     if type_mask & FORCE_SET:
         raise SetpointError("type_mask", "force setpoints (bit 512) are not supported")
-    pos, vel, acc = _used(RawTarget(1, type_mask, (0, 0, 0), (0, 0, 0), (0, 0, 0), 0.0, 0.0))
+    pos, vel, acc = _used(type_mask)
     for i, axis in enumerate(_AXES):
         if not (pos[i] or vel[i] or acc[i]):
             raise SetpointError("type_mask", f"axis {axis} has no position, velocity or acceleration")
@@ -88,22 +91,30 @@ def check_type_mask(type_mask: int) -> None:
             raise SetpointError("type_mask", f"north and east {kind} must be given together")
 
 
-def _checked(names: tuple[str, str, str], values: Vec3, used: list[bool], limit: float) -> list[float]:
+@functools.lru_cache(maxsize=1024)
+def _accepted_fields(type_mask: int) -> tuple[Used, Used, Used]:
+    """The (position, velocity, acceleration) axes a type_mask uses, once it is checked (a
+    stream repeats one mask: the check runs once per mask; a refused one raises every time)."""
+    check_type_mask(type_mask)
+    return _used(type_mask)
+
+
+def _checked(names: tuple[str, str, str], values: Vec3, used: Used, limit: float) -> Vec3:
     out = [NAN, NAN, NAN]
     for i in range(3):
         if used[i]:
             v = float(values[i])
-            if not math.isfinite(v) or abs(v) > limit:
+            if not abs(v) <= limit:  # NaN and infinities fail too
                 raise SetpointError(names[i], f"{v!r} is not a finite number within +-{limit:g}")
             out[i] = v
-    return out
+    return (out[0], out[1], out[2])
 
 
-def _rotate(vec: list[float], yaw_rad: float) -> list[float]:
+def _rotate(vec: Vec3, yaw_rad: float) -> Vec3:
     c, s = math.cos(yaw_rad), math.sin(yaw_rad)
     n = vec[0] * c - vec[1] * s if math.isfinite(vec[0]) else NAN
     e = vec[0] * s + vec[1] * c if math.isfinite(vec[1]) else NAN
-    return [n, e, vec[2]]
+    return (n, e, vec[2])
 
 
 def _yaw_fields(raw: RawTarget, yaw_offset_rad: float) -> tuple[float, float]:
@@ -121,26 +132,25 @@ def _yaw_fields(raw: RawTarget, yaw_offset_rad: float) -> tuple[float, float]:
 
 def local_setpoint(raw: RawTarget, vehicle_pos_ned_m: Vec3, vehicle_yaw_rad: float) -> Setpoint:
     """The Setpoint a SET_POSITION_TARGET_LOCAL_NED asks for (SetpointError if rejected)."""
-    if raw.coordinate_frame not in LOCAL_FRAMES:
-        raise SetpointError("coordinate_frame", f"{raw.coordinate_frame} is not one of {LOCAL_FRAMES}")
-    check_type_mask(raw.type_mask)
-    used_p, used_v, used_a = _used(raw)
+    frame = raw.coordinate_frame
+    if frame not in LOCAL_FRAMES:
+        raise SetpointError("coordinate_frame", f"{frame} is not one of {LOCAL_FRAMES}")
+    used_p, used_v, used_a = _accepted_fields(raw.type_mask)
     pos = _checked(("x", "y", "z"), raw.position, used_p, MAX_POS_M)
     vel = _checked(("vx", "vy", "vz"), raw.velocity, used_v, MAX_VEL_M_S)
     acc = _checked(("afx", "afy", "afz"), raw.acceleration, used_a, MAX_ACC_M_S2)
-    body = raw.coordinate_frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
+    body = frame in (FRAME_BODY_NED, FRAME_BODY_OFFSET_NED)
     if body:
         pos, vel, acc = (
             _rotate(pos, vehicle_yaw_rad),
             _rotate(vel, vehicle_yaw_rad),
             _rotate(acc, vehicle_yaw_rad),
         )
-    if raw.coordinate_frame != FRAME_LOCAL_NED:
-        pos = [pos[i] + vehicle_pos_ned_m[i] for i in range(3)]  # NaN stays NaN
+    if frame != FRAME_LOCAL_NED:
+        p = vehicle_pos_ned_m  # NaN stays NaN
+        pos = (pos[0] + p[0], pos[1] + p[1], pos[2] + p[2])
     yaw, yaw_rate = _yaw_fields(raw, vehicle_yaw_rad if body else 0.0)
-    return Setpoint(
-        (pos[0], pos[1], pos[2]), (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2]), yaw, yaw_rate
-    )
+    return Setpoint(pos, vel, acc, yaw, yaw_rate)
 
 
 def global_setpoint(
@@ -155,14 +165,13 @@ def global_setpoint(
     """
     if raw.coordinate_frame not in GLOBAL_FRAMES:
         raise SetpointError("coordinate_frame", f"{raw.coordinate_frame} is not one of {GLOBAL_FRAMES}")
-    check_type_mask(raw.type_mask)
-    used_p, used_v, used_a = _used(raw)
+    used_p, used_v, used_a = _accepted_fields(raw.type_mask)
     lat, lon = raw.position[0] * 1e-7, raw.position[1] * 1e-7
     if used_p[0] and not (math.isfinite(lat) and -90 <= lat <= 90):
         raise SetpointError("lat_int", f"{raw.position[0]!r} is not a latitude in 1e-7 deg")
     if used_p[1] and not (math.isfinite(lon) and -180 <= lon <= 180):
         raise SetpointError("lon_int", f"{raw.position[1]!r} is not a longitude in 1e-7 deg")
-    alt = _checked(("x", "y", "alt"), raw.position, [False, False, used_p[2]], MAX_POS_M)[2]
+    alt = _checked(("x", "y", "alt"), raw.position, (False, False, used_p[2]), MAX_POS_M)[2]
     if raw.coordinate_frame == FRAME_GLOBAL_RELATIVE_ALT_INT:
         alt += home_alt_m
     n, e, d = geodetic_to_ned(lat, lon, alt if used_p[2] else origin_lat_lon_alt[2], *origin_lat_lon_alt)
@@ -172,4 +181,4 @@ def global_setpoint(
     vel = _checked(("vx", "vy", "vz"), raw.velocity, used_v, MAX_VEL_M_S)
     acc = _checked(("afx", "afy", "afz"), raw.acceleration, used_a, MAX_ACC_M_S2)
     yaw, yaw_rate = _yaw_fields(raw, 0.0)
-    return Setpoint(pos, (vel[0], vel[1], vel[2]), (acc[0], acc[1], acc[2]), yaw, yaw_rate)
+    return Setpoint(pos, vel, acc, yaw, yaw_rate)

@@ -49,6 +49,7 @@ class Simulation:
         m = config.models
         self.t_s = 0.0
         self.vehicle = dynamics.at_rest()
+        self.dynamics = dynamics.Dynamics(m.dynamics, config.physics_dt_s)
         self.battery = battery_mod.initial_state(m.battery)
         self.autopilot = Autopilot(m.autopilot, flavour(config.autopilot), now_s=0.0)
         self.streams = TelemetryStreams(dict(config.rates_hz))
@@ -65,7 +66,9 @@ class Simulation:
         self._rng = np.random.default_rng(config.seed)
         self._camera_rng = np.random.default_rng([config.seed, 1])
         self._gust: Vec3 = (0.0, 0.0, 0.0)
+        self._wind = self.wind_ned_m_s()  # mean + gust, updated with the gust
         self._estimate: Estimate | None = None
+        self._snapshot: Snapshot | None = None
         self._wall_start_unix_s = time.time()
 
     # ----------------------------------------------------------------- views
@@ -81,17 +84,19 @@ class Simulation:
         return self._estimate
 
     def snapshot(self) -> Snapshot:
-        home = self.config.home
-        return Snapshot(
-            self.t_s,
-            self.vehicle,
-            self.current_estimate(),
-            self.battery,
-            self.config.models.battery,
-            self.autopilot,
-            home,
-            self._wall_start_unix_s,
-        )
+        """The state at the current step (built once per step: inputs between steps share it)."""
+        if self._snapshot is None:
+            self._snapshot = Snapshot(
+                self.t_s,
+                self.vehicle,
+                self.current_estimate(),
+                self.battery,
+                self.config.models.battery,
+                self.autopilot,
+                self.config.home,
+                self._wall_start_unix_s,
+            )
+        return self._snapshot
 
     def wind_ned_m_s(self) -> Vec3:
         mean = self.config.models.wind.mean_ned_m_s
@@ -124,17 +129,15 @@ class Simulation:
         if wind.gust_sigma_m_s > 0:
             n = self._rng.standard_normal(3)
             self._gust = dynamics.gust_step(self._gust, wind, dt, (float(n[0]), float(n[1]), float(n[2])))
-        self.vehicle = dynamics.step(self.vehicle, setpoint, dt, m.dynamics, self.wind_ned_m_s())
+            self._wind = self.wind_ned_m_s()
+        vehicle = self.vehicle = self.dynamics.step(self.vehicle, setpoint, self._wind)
+        battery = m.battery
         power = battery_mod.power_of(
-            self.vehicle.vel_ned_m_s,
-            self.vehicle.acc_ned_m_s2,
-            m.battery.power,
-            setpoint is not None,
-            self.vehicle.on_ground,
+            vehicle.vel_ned_m_s, vehicle.acc_ned_m_s2, battery.power, setpoint is not None, vehicle.on_ground
         )
-        self.battery = battery_mod.step(self.battery, power, dt, m.battery)
-        self.t_s = self.vehicle.t_s
-        self._estimate = None
+        self.battery = battery_mod.step(self.battery, power, dt, battery)
+        self.t_s = vehicle.t_s
+        self._estimate = self._snapshot = None
         frames: list[bytes] = []
         due = self.streams.due(self.t_s)
         if due or self.autopilot.events or self.protocol.busy(self.autopilot):

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, NamedTuple
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
@@ -82,8 +82,7 @@ class NoiseConfig:
                 raise ValueError(f"NoiseConfig.{name} must be a finite number >= 0, got {value!r}")
 
 
-@dataclass(frozen=True)
-class Estimate:
+class Estimate(NamedTuple):
     """What the vehicle believes about itself (truth + noise): NED m, m/s; angles rad."""
 
     pos_ned_m: Vec3
@@ -106,9 +105,9 @@ def estimate(vehicle: VehicleState, noise: NoiseConfig, normals: tuple[float, ..
     )
 
 
-@dataclass(frozen=True)
-class Snapshot:
-    """Everything a telemetry message may report, at one simulated instant."""
+class Snapshot(NamedTuple):
+    """Everything a telemetry message may report, at one simulated instant (a NamedTuple: cheap
+    to build, once per physics step that has telemetry due or input to handle)."""
 
     t_s: float
     vehicle: VehicleState
@@ -123,7 +122,8 @@ class Snapshot:
 def _clamp_int(value: float, lo: int, hi: int) -> int:
     if not math.isfinite(value):
         return 0
-    return int(min(max(round(value), lo), hi))
+    r = round(value)
+    return lo if lo > r else (hi if hi < r else r)  # min(max(r, lo), hi) without the calls
 
 
 def _ms(t_s: float) -> int:

@@ -86,7 +86,7 @@ def test_tilt_and_horizontal_acceleration_saturate() -> None:
 
 
 def test_linear_drag_decelerates_a_coasting_vehicle() -> None:
-    s = replace(hovering(), vel_ned_m_s=(5.0, 0.0, 0.0))
+    s = hovering()._replace(vel_ned_m_s=(5.0, 0.0, 0.0))
     sp = dyn.Setpoint(pos_ned_m=(NAN, NAN, -5.0), acc_ned_m_s2=(0.0, 0.0, NAN))
     cfg = replace(CFG, thrust_tau_s=1e-4)  # thrust horizontal = 0 from the start
     # the controller feeds drag forward; without velocity feedback the horizontal thrust stays
@@ -94,7 +94,7 @@ def test_linear_drag_decelerates_a_coasting_vehicle() -> None:
     coast = fly(s, sp, 1.0, cfg)[-1]
     assert coast.vel_ned_m_s[0] == pytest.approx(5.0, rel=1e-3)
     # with the motors off it falls and drag bleeds off the horizontal speed: v(t) = v0 exp(-k t)
-    falling = fly(replace(s, pos_ned_m=(0.0, 0.0, -100.0), thrust_ned_m_s2=(0.0, 0.0, 0.0)), None, 1.0, cfg)[
+    falling = fly(s._replace(pos_ned_m=(0.0, 0.0, -100.0), thrust_ned_m_s2=(0.0, 0.0, 0.0)), None, 1.0, cfg)[
         -1
     ]
     assert falling.vel_ned_m_s[0] == pytest.approx(5.0 * math.exp(-CFG.drag_per_s), rel=0.01)
@@ -108,7 +108,7 @@ def test_steady_wind_is_rejected_by_the_integrator() -> None:
 def test_ground_contact_never_sinks_and_records_touchdown() -> None:
     rest = fly(dyn.at_rest(), None, 1.0)
     assert all(s.on_ground and s.pos_ned_m[2] == 0.0 for s in rest)
-    drop = fly(replace(hovering(3.0), thrust_ned_m_s2=(0.0, 0.0, 0.0)), None, 2.0)
+    drop = fly(hovering(3.0)._replace(thrust_ned_m_s2=(0.0, 0.0, 0.0)), None, 2.0)
     assert all(s.pos_ned_m[2] <= 0.0 for s in drop)
     assert drop[-1].on_ground
     assert drop[-1].touchdown_speed_m_s > 5.0  # a crash from 3 m is fast
