@@ -226,20 +226,21 @@ class SitlServer:
         self._wall_start = time.monotonic()
         self.clock = SimClock(self.config.speedup, self.config.max_catchup_s, self._wall_start, self.sim.t_s)
         next_tick = self._wall_start + every_wall_s
-        while not self._stop.is_set() and self.sim.t_s < until_sim_s:
+        sim, stopped, poll_input, step_once = self.sim, self._stop.is_set, self._poll_input, self._step_once
+        while not stopped() and sim.t_s < until_sim_s:
             now = time.monotonic()
             if on_tick is not None and now >= next_tick:
                 on_tick()
                 next_tick = max(next_tick + every_wall_s, now)
-            target = min(self.clock.target(now, self.sim.t_s), until_sim_s)
-            while self.sim.t_s + dt <= target + 1e-9 and not self._stop.is_set():
-                self._poll_input()
-                self._step_once()
-            wait_s = self.clock.wall_due(self.sim.t_s + dt) - time.monotonic()
+            target = min(self.clock.target(now, sim.t_s), until_sim_s) + 1e-9
+            while sim.t_s + dt <= target and not stopped():  # (names bound once: per physics step)
+                poll_input()
+                step_once()
+            wait_s = self.clock.wall_due(sim.t_s + dt) - time.monotonic()
             if wait_s > 0:
                 readable, _, _ = select.select([self.link.sock], [], [], min(wait_s, 0.05))
                 if readable:
-                    self._poll_input()
+                    poll_input()
 
     def _poll_input(self) -> None:
         for datagram in self.link.receive():
@@ -251,11 +252,11 @@ class SitlServer:
             self.sim.codec.counters.send_errors += 1
 
     def _step_once(self) -> None:
-        out = self.sim.step()
-        for frame in out.frames:
+        frames, detections = self.sim.step()
+        for frame in frames:
             self._send(frame)
-        if self.publisher is not None:
-            for msg in out.detections:
+        if detections and self.publisher is not None:
+            for msg in detections:
                 self.publisher.publish(msg)
 
     # ----------------------------------------------------------------- views

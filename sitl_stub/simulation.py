@@ -140,9 +140,12 @@ class Simulation:
         self._estimate = self._snapshot = None
         frames: list[bytes] = []
         due = self.streams.due(self.t_s)
-        if due or self.autopilot.events or self.protocol.busy(self.autopilot):
+        autopilot = self.autopilot
+        if due or autopilot.events or self.protocol.busy(autopilot):
             for msg in self.protocol.outgoing(self.snapshot(), due):
                 self._encode_into(msg, frames)
+        if self.world is None or self.t_s < self._camera_next_s:
+            return StepOutput(frames, [])
         return StepOutput(frames, self._camera_due())
 
     def _camera_due(self) -> list[DetectionMessage]:

@@ -5,11 +5,12 @@ from __future__ import annotations
 import math
 
 import numpy as np
+import pytest
 
 from companion.energy import PowerModel
 from sitl_stub import battery as bat
 from sitl_stub.geofence import point_in_polygon
-from sitl_stub.streams import TelemetryStreams
+from sitl_stub.streams import TelemetryStreams, message_id
 
 
 def test_scalar_flying_power_is_bit_identical_to_the_shared_power_model() -> None:
@@ -37,12 +38,22 @@ def test_due_streams_match_the_plain_walk_while_rates_change() -> None:
     intervals = dict(streams.interval_s)
     next_s = dict.fromkeys(intervals, 0.0)
     names = list(intervals)
-    for step in range(1, 5000):
+    for step in range(1, 7000):
         t = step * 0.004
-        if step % 700 == 0:  # a client changes a rate mid-flight, as SET_MESSAGE_INTERVAL does
+        if step % 700 == 0:  # a client changes a rate mid-flight: SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM
             name = names[(step // 700) % len(names)]
-            streams.interval_s[name] = intervals[name] = 0.0 if step % 1400 == 0 else 0.013
+            if step % 2100 == 0:
+                streams.set_group_rate_hz(name, 7.0)
+            else:
+                assert streams.set_interval_us(message_id(name), -1 if step % 1400 == 0 else 13_000) == ""
+            intervals[name] = streams.interval_s[name]
         assert streams.due(t) == _due_reference(intervals, next_s, t), t
+
+
+def test_intervals_change_only_through_the_methods_that_keep_the_cache() -> None:
+    streams = TelemetryStreams()
+    with pytest.raises(TypeError):
+        streams.interval_s["HEARTBEAT"] = 0.5  # type: ignore[index]
 
 
 def test_point_in_polygon_keeps_the_even_odd_rule_and_edges_inside() -> None:
