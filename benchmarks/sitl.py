@@ -29,6 +29,7 @@ import math
 import os
 import queue
 import re
+import select
 import signal
 import socket
 import statistics
@@ -39,10 +40,12 @@ import tempfile
 import threading
 import time
 from pathlib import Path
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 from benchmarks._common import Timing, report, time_call
+from companion.mission.mav_clock import VehicleClock
 from companion.worlds import generate_world, save_world
 from companion.zenoh_session import open_session, wait_for_peers
 from sitl_stub.config import SitlConfig
@@ -73,7 +76,17 @@ def _free_port(kind: int) -> int:
 
 
 class GroundStation(threading.Thread):
-    """Drains telemetry (noting vehicle time) and streams setpoints at SETPOINT_HZ_SIM of vehicle time."""
+    """Drains telemetry (noting vehicle time) and streams setpoints at setpoint_hz of vehicle time.
+
+    Paced on vehicle time as the daemon paces its stream: a :class:`VehicleClock` fitted to the
+    LOCAL_POSITION_NED stamps (the speedup the stub achieves, not the one it was asked for)
+    gives the slots, one setpoint per 1 / setpoint_hz vehicle seconds, and the thread sleeps
+    in ``select`` until the next slot or datagram. Slots missed while this process was
+    descheduled are sent at once (after a stall of over a vehicle second it starts afresh), so
+    the stub gets setpoint_hz per vehicle second. A client sending at setpoint_hz * K of wall
+    time instead loads a stub that falls behind K with more setpoints per vehicle second
+    than the mission sends.
+    """
 
     def __init__(self, port: int, speedup: float, setpoint_hz: float = SETPOINT_HZ_SIM) -> None:
         super().__init__(daemon=True)
@@ -83,10 +96,12 @@ class GroundStation(threading.Thread):
         self.mission_replies: queue.Queue[object] = queue.Queue()
         self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("127.0.0.1", port))
-        self.sock.settimeout(0.001)
-        self.period_s = 1.0 / (setpoint_hz * speedup)
+        self.sock.setblocking(False)
+        self.period_s = 1.0 / setpoint_hz  # vehicle seconds
+        self.clock = VehicleClock(prior_rate=speedup)
         self.vehicle: tuple[str, int] | None = None
         self.received = 0
+        self.setpoints_sent = 0
         self.vehicle_time_s = 0.0  # from LOCAL_POSITION_NED.time_boot_ms, read off the raw frame
         self.stop = threading.Event()
         self.stream = threading.Event()
@@ -100,19 +115,24 @@ class GroundStation(threading.Thread):
         if self.vehicle is not None:
             self.sock.sendto(frame, self.vehicle)
 
-    def _receive(self) -> None:
-        try:
-            data, addr = self.sock.recvfrom(65535)
-        except (TimeoutError, BlockingIOError):
+    def _receive(self, timeout_s: float) -> None:
+        """Every datagram waiting, after waiting up to timeout_s for the first."""
+        if not select.select([self.sock], [], [], timeout_s)[0]:
             return
-        self.vehicle = addr
-        self.received += 1
-        if len(data) >= 12 and data[0] == 0xFD and data[7:10] == LPN_ID:
-            payload = data[10 : 10 + data[1]] + bytes(4)  # MAVLink 2 strips trailing zero bytes
-            self.vehicle_time_s = struct.unpack_from("<I", payload)[0] / 1000.0
-        elif len(data) >= 12 and data[0] == 0xFD and data[7:10] in MISSION_IDS:
-            for msg in self.parser.parse_buffer(data) or []:
-                self.mission_replies.put(msg)
+        for _ in range(256):
+            try:
+                data, addr = self.sock.recvfrom(65535)
+            except (BlockingIOError, InterruptedError):
+                return
+            self.vehicle = addr
+            self.received += 1
+            if len(data) >= 12 and data[0] == 0xFD and data[7:10] == LPN_ID:
+                payload = data[10 : 10 + data[1]] + bytes(4)  # MAVLink 2 strips trailing zero bytes
+                self.vehicle_time_s = struct.unpack_from("<I", payload)[0] / 1000.0
+                self.clock.observe(self.vehicle_time_s, time.monotonic())
+            elif len(data) >= 12 and data[0] == 0xFD and data[7:10] in MISSION_IDS:
+                for msg in self.parser.parse_buffer(data) or []:
+                    self.mission_replies.put(msg)
 
     def run(self) -> None:
         setpoint = self.frame(
@@ -120,13 +140,20 @@ class GroundStation(threading.Thread):
                 0, 1, 1, 1, 0x0DF8, 15.0, 15.0, -10.0, 0, 0, 0, 0, 0, 0, 0, 0
             )
         )
-        next_sp = time.monotonic()
+        next_s: float | None = None  # vehicle time of the next setpoint slot
         while not self.stop.is_set():
-            self._receive()
-            now = time.monotonic()
-            if self.stream.is_set() and now >= next_sp:
-                self.send(setpoint)
-                next_sp = max(next_sp + self.period_s, now - 0.1)
+            wait_s = 0.005
+            if self.stream.is_set():
+                now_s = self.clock.now_s(time.monotonic())
+                if next_s is None or now_s - next_s > 1.0:
+                    next_s = now_s
+                if now_s >= next_s:
+                    self.send(setpoint)
+                    self.setpoints_sent += 1
+                    next_s += self.period_s
+                    continue
+                wait_s = min((next_s - now_s) / self.clock.rate, wait_s)
+            self._receive(wait_s)
         self.sock.close()
 
 
@@ -227,8 +254,9 @@ def _launch(
 
 def _fly_and_time(
     gcs: GroundStation, reader: StatusReader, window_s: float, windows: int, fence: bool
-) -> tuple[list[float], float, str]:
-    """Upload the fence, arm, climb to 10 m, go offboard; (achieved speedup per window, slips, mode)."""
+) -> tuple[list[float], float, str, tuple[float, float]]:
+    """Upload the fence, arm, climb to 10 m, go offboard; (achieved speedup per window, slips,
+    mode, (setpoints sent, telemetry messages received) per vehicle second over the windows)."""
     _wait_vehicle_time(gcs, 0.5, 15.0)
     if fence:
         _upload_fence(gcs)
@@ -240,11 +268,14 @@ def _fly_and_time(
     _command(gcs, 176, 1, 6)  # OFFBOARD
     time.sleep(0.5)
     slips0, achieved = reader.slips(), []
+    v0, sent0, received0 = gcs.vehicle_time_s, gcs.setpoints_sent, gcs.received
     for _ in range(windows):
         t0, w0 = gcs.vehicle_time_s, time.monotonic()
         time.sleep(window_s)
         achieved.append((gcs.vehicle_time_s - t0) / (time.monotonic() - w0))
-    return achieved, float(reader.slips() - slips0), reader.mode()
+    flown_s = max(gcs.vehicle_time_s - v0, 1e-9)
+    load = ((gcs.setpoints_sent - sent0) / flown_s, (gcs.received - received0) / flown_s)
+    return achieved, float(reader.slips() - slips0), reader.mode(), load
 
 
 def measure(
@@ -255,7 +286,7 @@ def measure(
     extra: list[str],
     setpoint_hz: float = SETPOINT_HZ_SIM,
     fence: bool = True,
-) -> dict[str, float]:
+) -> dict[str, Any]:
     """Fly a camera mission at speedup K against a SITL process; median achieved speedup, slips."""
     gcs_port, zenoh_port = _free_port(socket.SOCK_DGRAM), _free_port(socket.SOCK_STREAM)
     endpoint = f"tcp/127.0.0.1:{zenoh_port}"
@@ -270,7 +301,9 @@ def measure(
             wait_for_peers(sub_session, 1, 15.0)
             count = lambda _s: frames.__setitem__(0, frames[0] + 1)  # noqa: E731
             sub = sub_session.declare_subscriber("uav/*/detections", count)
-            per_window, slips, mode = _fly_and_time(gcs, reader, window_s, windows, fence)
+            per_window, slips, mode, (setpoint_rate, telemetry_rate) = _fly_and_time(
+                gcs, reader, window_s, windows, fence
+            )
             sub.undeclare()
     finally:
         proc.send_signal(signal.SIGTERM)
@@ -280,6 +313,7 @@ def measure(
     achieved = statistics.median(per_window)
     held = achieved >= HOLD_FRACTION * speedup
     return {
+        "windows": per_window,
         "speedup": speedup,
         "achieved": achieved,
         "worst_window": min(per_window),
@@ -288,6 +322,8 @@ def measure(
         "offboard": float(mode == "OFFBOARD"),
         "detections": float(frames[0]),
         "telemetry_received": float(gcs.received),
+        "setpoints_per_vehicle_s": setpoint_rate,
+        "telemetry_per_vehicle_s": telemetry_rate,
     }
 
 
@@ -333,7 +369,10 @@ def main() -> int:
             f"K={r['speedup']:g}: achieved x{r['achieved']:.2f} (worst window x{r['worst_window']:.2f}), "
             f"slips {r['slips']:.0f}, "
             f"held={'yes' if r['held'] else 'NO'}, offboard={'yes' if r['offboard'] else 'no'}, "
-            f"detections {r['detections']:.0f}, telemetry msgs {r['telemetry_received']:.0f}"
+            f"detections {r['detections']:.0f}, telemetry msgs {r['telemetry_received']:.0f}; "
+            f"per vehicle s: {r['setpoints_per_vehicle_s']:.1f} setpoints sent, "
+            f"{r['telemetry_per_vehicle_s']:.0f} telemetry msgs drained; "
+            f"windows x{', x'.join(f'{w:.1f}' for w in r['windows'])}"
         )
         cand = Timing(f"K={r['speedup']:g}", 1, 1.0 / r["achieved"], 1.0 / r["achieved"])
         rows.append((f"sim s per wall s, K={r['speedup']:g}", cand, baseline, 1.0))
