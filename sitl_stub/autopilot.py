@@ -488,10 +488,13 @@ class Autopilot:
         self._update_landed(now_s, vehicle)
         if self.armed and not self._landed:
             self._took_off = True
-        self._check_battery(now_s, vehicle, battery)
+        if battery.level is not self._battery_handled:  # (the checks' own first tests, per step)
+            self._check_battery(now_s, vehicle, battery)
         self._check_fence(now_s, vehicle)
-        self._check_offboard_loss(now_s, vehicle)
-        self._check_auto_disarm(now_s)
+        if self.armed and self.mode.behaviour is Behaviour.OFFBOARD:
+            self._check_offboard_loss(now_s, vehicle)
+        if self.armed and self._landed:
+            self._check_auto_disarm(now_s)
         if self.armed and battery.depleted:  # the pack is empty: the motors stop, wherever it is
             self._say(SEV_CRITICAL, "Battery depleted: motors stopped")
             self._disarm("battery depleted")

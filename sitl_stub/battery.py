@@ -24,6 +24,11 @@ from companion.energy import PowerModel
 # Normalized open-circuit voltage (0 = empty cell voltage, 1 = full) against state of charge.
 _SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.30, 0.50, 0.70, 0.90, 1.0)
 _OCV_POINTS = (0.0, 0.25, 0.40, 0.50, 0.55, 0.65, 0.77, 0.90, 1.0)
+# per segment from point k to k + 1: soc and ocv at its start, its ocv and soc spans
+_SEGMENTS = tuple(
+    (s0, o0, o1 - o0, s1 - s0)
+    for s0, s1, o0, o1 in zip(_SOC_POINTS, _SOC_POINTS[1:], _OCV_POINTS, _OCV_POINTS[1:], strict=False)
+)
 
 
 class BatteryLevel(enum.Enum):
@@ -106,10 +111,13 @@ class BatteryConfig:
         """Open-circuit pack voltage, V, at a state of charge in [0, 1]."""
         soc = min(max(soc, 0.0), 1.0)
         k = min(bisect.bisect_right(_SOC_POINTS, soc), len(_SOC_POINTS) - 1)
-        s0, s1 = _SOC_POINTS[k - 1], _SOC_POINTS[k]
-        o0, o1 = _OCV_POINTS[k - 1], _OCV_POINTS[k]
-        frac = o0 + (o1 - o0) * (soc - s0) / (s1 - s0)
-        return self.cells * (self.cell_empty_v + frac * (self.cell_full_v - self.cell_empty_v))
+        s0, o0, d_ocv, d_soc = _SEGMENTS[k - 1]
+        frac = o0 + d_ocv * (soc - s0) / d_soc
+        return self.cells * (self.cell_empty_v + frac * self._cell_span_v)
+
+    @functools.cached_property
+    def _cell_span_v(self) -> float:
+        return self.cell_full_v - self.cell_empty_v
 
     def level_of(self, remaining_pct: float) -> BatteryLevel:
         if remaining_pct <= self.emergency_pct:

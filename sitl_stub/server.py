@@ -7,8 +7,10 @@ cannot keep up (or the process is descheduled), the simulation falls behind; it 
 by at most ``SitlConfig.max_catchup_s`` of simulated time, beyond that the clock is
 re-anchored (a *slip*, counted): simulated time then pauses rather than jumping ahead in a
 burst the client could not react to, so a client that follows vehicle time never sees its
-control period stretched by more than that. ``status()``
-reports the speedup actually achieved.
+control period stretched by more than that. The loop sleeps at least ``MIN_SLEEP_S`` between
+wake-ups (an incoming datagram wakes it at once), so at a high speedup the few steps due in
+that time run together rather than one wake-up each. ``status()`` reports the speedup
+actually achieved.
 
 In-process use (tests, the demo)::
 
@@ -35,6 +37,10 @@ from sitl_stub.config import SitlConfig, camera_security
 from sitl_stub.dynamics import VehicleState
 from sitl_stub.link import UdpLink
 from sitl_stub.simulation import Simulation
+
+# the shortest wait between physics steps, wall s (input ends it early); the steps due meanwhile
+# run on waking, so at --speedup 50 about six steps share one wake-up
+MIN_SLEEP_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -238,7 +244,10 @@ class SitlServer:
                 step_once()
             wait_s = self.clock.wall_due(sim.t_s + dt) - time.monotonic()
             if wait_s > 0:
-                readable, _, _ = select.select([self.link.sock], [], [], min(wait_s, 0.05))
+                # at least MIN_SLEEP_S (unless a datagram comes): at a high speedup a step is due
+                # every few tens of microseconds, and a wake-up per step costs more than the step
+                sleep_s = min(max(wait_s, MIN_SLEEP_S), 0.05)
+                readable, _, _ = select.select([self.link.sock], [], [], sleep_s)
                 if readable:
                     poll_input()
 
