@@ -4,13 +4,16 @@ For each K the stub runs as its own process (``python -m sitl_stub``) with the f
 a mission, as the daemon gives it: a ground station (this process) on a real UDP socket that
 uploads the search area as a geofence polygon (FENCE_VERTICES vertices, checked by the stub
 25x per vehicle second), drains all telemetry and streams offboard setpoints at
---setpoint-hz of *vehicle* time (50 Hz, the daemon's rate, so 50 K Hz of wall time, as a
-client that follows vehicle time does), and the camera over a world file publishing
+--setpoint-hz of *vehicle* time (50 Hz, the daemon's rate, paced on a clock fitted to the
+vehicle's stamps as the daemon's is), and the camera over a world file publishing
 detections on a Zenoh session with a live subscriber. After arming and climbing to 10 m in
 offboard, the achieved speedup (vehicle seconds from LOCAL_POSITION_NED.time_boot_ms per
 wall second, at the client) is measured over several windows. K is *held* when the median
 window is at least 98 % of K; the stub's clock slips (pauses of simulated time instead of
-catch-up bursts longer than its --max-catchup-s, from its status lines) are reported too.
+catch-up bursts longer than its --max-catchup-s, from its status lines) are reported too, with
+the load delivered (setpoints sent and telemetry drained per vehicle second: the client keeps
+up) and the stub's CPU seconds per vehicle second (from /proc: 1 / that is the speedup a free
+core would hold, a figure less at the mercy of other load on the machine).
 ``--setpoint-hz 20 --no-fence`` is the load this benchmark flew before issue #23 (its
 "20x held" figure), for comparison.
 
@@ -179,6 +182,15 @@ class StatusReader(threading.Thread):
         return m.group(1) if m else "?"
 
 
+def _cpu_s(pid: int) -> float:
+    """CPU seconds (user + system) a process has used so far, from /proc (NaN where there is none)."""
+    try:
+        fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except OSError:
+        return math.nan
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
 def _wait_vehicle_time(gcs: GroundStation, t_s: float, timeout_s: float) -> None:
     deadline = time.monotonic() + timeout_s
     while gcs.vehicle_time_s < t_s and time.monotonic() < deadline:
@@ -254,9 +266,10 @@ def _launch(
 
 def _fly_and_time(
     gcs: GroundStation, reader: StatusReader, window_s: float, windows: int, fence: bool
-) -> tuple[list[float], float, str, tuple[float, float]]:
+) -> tuple[list[float], float, str, tuple[float, float, float]]:
     """Upload the fence, arm, climb to 10 m, go offboard; (achieved speedup per window, slips,
-    mode, (setpoints sent, telemetry messages received) per vehicle second over the windows)."""
+    mode, (setpoints sent, telemetry messages received, the stub's CPU seconds) per vehicle
+    second over the windows)."""
     _wait_vehicle_time(gcs, 0.5, 15.0)
     if fence:
         _upload_fence(gcs)
@@ -269,12 +282,17 @@ def _fly_and_time(
     time.sleep(0.5)
     slips0, achieved = reader.slips(), []
     v0, sent0, received0 = gcs.vehicle_time_s, gcs.setpoints_sent, gcs.received
+    cpu0 = _cpu_s(reader.proc.pid)
     for _ in range(windows):
         t0, w0 = gcs.vehicle_time_s, time.monotonic()
         time.sleep(window_s)
         achieved.append((gcs.vehicle_time_s - t0) / (time.monotonic() - w0))
     flown_s = max(gcs.vehicle_time_s - v0, 1e-9)
-    load = ((gcs.setpoints_sent - sent0) / flown_s, (gcs.received - received0) / flown_s)
+    load = (
+        (gcs.setpoints_sent - sent0) / flown_s,
+        (gcs.received - received0) / flown_s,
+        (_cpu_s(reader.proc.pid) - cpu0) / flown_s,
+    )
     return achieved, float(reader.slips() - slips0), reader.mode(), load
 
 
@@ -301,7 +319,7 @@ def measure(
             wait_for_peers(sub_session, 1, 15.0)
             count = lambda _s: frames.__setitem__(0, frames[0] + 1)  # noqa: E731
             sub = sub_session.declare_subscriber("uav/*/detections", count)
-            per_window, slips, mode, (setpoint_rate, telemetry_rate) = _fly_and_time(
+            per_window, slips, mode, (setpoint_rate, telemetry_rate, cpu_per_s) = _fly_and_time(
                 gcs, reader, window_s, windows, fence
             )
             sub.undeclare()
@@ -324,6 +342,7 @@ def measure(
         "telemetry_received": float(gcs.received),
         "setpoints_per_vehicle_s": setpoint_rate,
         "telemetry_per_vehicle_s": telemetry_rate,
+        "stub_cpu_s_per_vehicle_s": cpu_per_s,
     }
 
 
@@ -371,7 +390,9 @@ def main() -> int:
             f"held={'yes' if r['held'] else 'NO'}, offboard={'yes' if r['offboard'] else 'no'}, "
             f"detections {r['detections']:.0f}, telemetry msgs {r['telemetry_received']:.0f}; "
             f"per vehicle s: {r['setpoints_per_vehicle_s']:.1f} setpoints sent, "
-            f"{r['telemetry_per_vehicle_s']:.0f} telemetry msgs drained; "
+            f"{r['telemetry_per_vehicle_s']:.0f} telemetry msgs drained, "
+            f"stub CPU {1e3 * r['stub_cpu_s_per_vehicle_s']:.1f} ms "
+            f"(x{1.0 / max(r['stub_cpu_s_per_vehicle_s'], 1e-9):.0f} on a free core); "
             f"windows x{', x'.join(f'{w:.1f}' for w in r['windows'])}"
         )
         cand = Timing(f"K={r['speedup']:g}", 1, 1.0 / r["achieved"], 1.0 / r["achieved"])
