@@ -68,6 +68,7 @@ MISSION_IDS = {
         mavlink2.MAVLINK_MSG_ID_MISSION_ACK,
     )
 }
+LEAD_S = 0.05  # vehicle s the setpoint clock may run ahead of the last LOCAL_POSITION_NED stamp
 FENCE_VERTICES = 64  # the search area as an inclusion polygon, radius FENCE_RADIUS_M around home
 FENCE_RADIUS_M = 150.0
 
@@ -83,7 +84,8 @@ class GroundStation(threading.Thread):
 
     Paced on vehicle time as the daemon paces its stream: a :class:`VehicleClock` fitted to the
     LOCAL_POSITION_NED stamps (the speedup the stub achieves, not the one it was asked for)
-    gives the slots, one setpoint per 1 / setpoint_hz vehicle seconds, and the thread sleeps
+    gives the slots (never more than LEAD_S past the last stamp), one setpoint per
+    1 / setpoint_hz vehicle seconds, and the thread sleeps
     in ``select`` until the next slot or datagram. Slots missed while this process was
     descheduled are sent at once (after a stall of over a vehicle second it starts afresh), so
     the stub gets setpoint_hz per vehicle second. A client sending at setpoint_hz * K of wall
@@ -147,7 +149,9 @@ class GroundStation(threading.Thread):
         while not self.stop.is_set():
             wait_s = 0.005
             if self.stream.is_set():
-                now_s = self.clock.now_s(time.monotonic())
+                # never more than LEAD_S ahead of the last stamp: a stub that stalls (a slip, or
+                # descheduled) is not sent a burst ahead of its time that then leaves a gap
+                now_s = min(self.clock.now_s(time.monotonic()), self.vehicle_time_s + LEAD_S)
                 if next_s is None or now_s - next_s > 1.0:
                     next_s = now_s
                 if now_s >= next_s:
