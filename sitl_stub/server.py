@@ -12,8 +12,10 @@ cannot keep up (or the process is descheduled), the simulation falls behind; it 
 by at most ``SitlConfig.max_catchup_s`` of simulated time, beyond that the clock is
 re-anchored (a *slip*, counted): simulated time then pauses rather than jumping ahead in a
 burst the client could not react to, so a client that follows vehicle time never sees its
-control period stretched by more than that. ``status()``
-reports the speedup actually achieved.
+control period stretched by more than that. The loop sleeps at least ``MIN_SLEEP_S`` between
+wake-ups (an incoming datagram wakes it at once), so at a high speedup the few steps due in
+that time run together rather than one wake-up each. ``status()`` reports the speedup
+actually achieved.
 
 In-process use (tests, the demo)::
 
@@ -51,6 +53,11 @@ def open_vehicle_link(url: str) -> UdpTransport:
     if not parsed.datagram:
         raise ValueError(f"MAVLink connection {url!r}: the SITL stub speaks UDP only; {STUB_KINDS}")
     return UdpTransport.open_blocking(parsed)
+
+
+# the shortest wait between physics steps, wall s (input ends it early); the steps due meanwhile
+# run on waking, so at --speedup 50 about six steps share one wake-up
+MIN_SLEEP_S = 0.0005
 
 
 @dataclass(frozen=True)
@@ -242,20 +249,24 @@ class SitlServer:
         self._wall_start = time.monotonic()
         self.clock = SimClock(self.config.speedup, self.config.max_catchup_s, self._wall_start, self.sim.t_s)
         next_tick = self._wall_start + every_wall_s
-        while not self._stop.is_set() and self.sim.t_s < until_sim_s:
+        sim, stopped, poll_input, step_once = self.sim, self._stop.is_set, self._poll_input, self._step_once
+        while not stopped() and sim.t_s < until_sim_s:
             now = time.monotonic()
             if on_tick is not None and now >= next_tick:
                 on_tick()
                 next_tick = max(next_tick + every_wall_s, now)
-            target = min(self.clock.target(now, self.sim.t_s), until_sim_s)
-            while self.sim.t_s + dt <= target + 1e-9 and not self._stop.is_set():
-                self._poll_input()
-                self._step_once()
-            wait_s = self.clock.wall_due(self.sim.t_s + dt) - time.monotonic()
+            target = min(self.clock.target(now, sim.t_s), until_sim_s) + 1e-9
+            while sim.t_s + dt <= target and not stopped():  # (names bound once: per physics step)
+                poll_input()
+                step_once()
+            wait_s = self.clock.wall_due(sim.t_s + dt) - time.monotonic()
             if wait_s > 0:
-                readable, _, _ = select.select([self.link], [], [], min(wait_s, 0.05))
+                # at least MIN_SLEEP_S (unless a datagram comes): at a high speedup a step is due
+                # every few tens of microseconds, and a wake-up per step costs more than the step
+                sleep_s = min(max(wait_s, MIN_SLEEP_S), 0.05)
+                readable, _, _ = select.select([self.link], [], [], sleep_s)
                 if readable:
-                    self._poll_input()
+                    poll_input()
 
     def _poll_input(self) -> None:
         link = self.link
@@ -270,11 +281,11 @@ class SitlServer:
             self.sim.codec.counters.send_errors += 1
 
     def _step_once(self) -> None:
-        out = self.sim.step()
-        for frame in out.frames:
+        frames, detections = self.sim.step()
+        for frame in frames:
             self._send(frame)
-        if self.publisher is not None:
-            for msg in out.detections:
+        if detections and self.publisher is not None:
+            for msg in detections:
                 self.publisher.publish(msg)
 
     # ----------------------------------------------------------------- views
