@@ -1,17 +1,36 @@
-"""Default YAML configs (``sensor.yaml``, ``worlds.yaml``) and the loader shared by the typed configs.
+"""Default YAML configs (``mission.yaml``, ``sensor.yaml``, ...) and the one loader of every typed config.
 
-Every config is a frozen dataclass; ``config_from_dict`` builds one from a parsed YAML mapping,
-rejecting unknown keys and values of the wrong type with the key's name.
+Every config is a frozen pydantic dataclass (``companion.configs.loader``); ``load_config`` builds
+one from a parsed YAML mapping, ``load_config_file`` from a YAML file, and a bad value is one
+line naming the file, the key path and the problem.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import typing
 from pathlib import Path
 from typing import Any, TypeVar
 
 import yaml
+
+from companion.configs.loader import (
+    CONFIG,
+    Finite,
+    Flag,
+    Integer,
+    NonNegative,
+    Number,
+    Positive,
+    Section,
+    Text,
+    format_validation_error,
+    load_config,
+)
+
+__all__ = [
+    "CONFIG", "CONFIG_DIR", "Finite", "Flag", "Integer", "NonNegative", "Number", "Positive", "Section",
+    "Text", "default_config_path", "format_validation_error", "load_config", "load_config_file",
+    "load_yaml_mapping",
+]
 
 C = TypeVar("C")
 
@@ -26,50 +45,6 @@ def default_config_path(name: str) -> Path:
     return path
 
 
-def config_from_dict(cls: type[C], data: typing.Mapping[str, Any], where: str = "") -> C:
-    """Build the frozen config dataclass ``cls`` from a mapping, checking keys and scalar types.
-
-    Unknown keys and values of the wrong type raise ``ValueError`` naming the key (and
-    ``where``, e.g. the YAML path). Missing keys take the dataclass defaults.
-    """
-    prefix = f"{where}: " if where else ""
-    if not isinstance(data, typing.Mapping):
-        raise ValueError(f"{prefix}{cls.__name__} config must be a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    names = {f.name for f in dataclasses.fields(cls)}  # type: ignore[arg-type]
-    kwargs: dict[str, Any] = {}
-    for key, value in data.items():
-        if key not in names:
-            known = ", ".join(sorted(names))
-            raise ValueError(f"{prefix}unknown {cls.__name__} key {key!r} (known: {known})")
-        kwargs[key] = _coerce(hints[key], value, f"{prefix}{cls.__name__}.{key}")
-    try:
-        return cls(**kwargs)
-    except ValueError as exc:
-        raise ValueError(f"{prefix}{exc}") from None
-
-
-def _coerce(hint: Any, value: Any, name: str) -> Any:
-    """Check/convert a scalar config value against its annotation (float, int, bool, str)."""
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise ValueError(f"{name} must be a number, got {value!r}")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise ValueError(f"{name} must be an integer, got {value!r}")
-        return value
-    if hint is bool:
-        if not isinstance(value, bool):
-            raise ValueError(f"{name} must be true or false, got {value!r}")
-        return value
-    if hint is str:
-        if not isinstance(value, str):
-            raise ValueError(f"{name} must be a string, got {value!r}")
-        return value
-    return value  # structured values are normalised and checked by the dataclass itself
-
-
 def load_yaml_mapping(path: Path) -> dict[str, Any]:
     """Read a YAML file holding one mapping (an empty file is an empty mapping)."""
     try:
@@ -81,3 +56,15 @@ def load_yaml_mapping(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise ValueError(f"{path}: expected a mapping at the top level, got {type(data).__name__}")
     return data
+
+
+def load_config_file(cls: type[C], path: Path | str, *, error: type[ValueError] = ValueError) -> C:
+    """``load_config`` of a YAML file of ``cls`` keys; errors name the file."""
+    p = Path(path)
+    try:
+        data = load_yaml_mapping(p)
+    except OSError as exc:
+        raise error(f"{p}: cannot read config: {exc.strerror}") from None
+    except ValueError as exc:
+        raise error(str(exc)) from None
+    return load_config(cls, data, str(p), error=error)
