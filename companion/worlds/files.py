@@ -18,14 +18,13 @@ from __future__ import annotations
 import io
 import json
 import math
-import os
-import tempfile
 import zipfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
+from companion.atomic_write import write_atomic
 from companion.core.frames import GridSpec
 from companion.worlds.world import World, WorldConfig, prior_truth_kl
 
@@ -116,14 +115,7 @@ def save_world(world: World, path: Path | str) -> Path:
     path = Path(path)
     data = world_bytes(world)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_atomic(path, data)
     return path
 
 

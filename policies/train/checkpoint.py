@@ -19,13 +19,13 @@ worlds of the first start.
 from __future__ import annotations
 
 import dataclasses
-import os
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
 
+from companion.atomic_write import atomic_open
 from companion.core.observation import ObservationLayout, observation_layout
 from companion.core.sensor import SensorModel
 from companion.planners.learned import PolicyError, load_policy
@@ -102,9 +102,8 @@ def save_checkpoint(run_dir: Path | str, config: TrainConfig, model: PolicyNet, 
             "adam": adam.state_dict(), "counters": counters.to_dict()}
     path = folder / f"ckpt_{counters.updates:09d}.pt"
     for target in (path, folder / "latest.pt"):
-        tmp = target.with_suffix(".pt.tmp")
-        torch.save(data, tmp)
-        os.replace(tmp, target)
+        with atomic_open(target, "wb") as fh:
+            torch.save(data, fh)
     for old in sorted(folder.glob("ckpt_*.pt"))[:-keep]:
         old.unlink()
     return path

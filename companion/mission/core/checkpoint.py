@@ -23,8 +23,6 @@ from __future__ import annotations
 
 import io
 import math
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -32,6 +30,7 @@ from typing import Any
 import numpy as np
 import numpy.typing as npt
 
+from companion.atomic_write import write_atomic
 from companion.core.belief import BeliefMap
 from companion.core.frames import GridSpec
 
@@ -85,21 +84,11 @@ class Checkpoint:
 
 
 def save_checkpoint(path: Path, ckpt: Checkpoint) -> None:
-    """Write ckpt to path atomically (tmp file in the same folder, fsync, os.replace)."""
+    """Write ckpt to path atomically (companion.atomic_write: same-folder tmp file, fsync, os.replace)."""
     path = Path(path)
     buf = io.BytesIO()
     np.savez(buf, **ckpt.to_arrays())
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(buf.getvalue())
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, buf.getvalue())
 
 
 def _field(data: Any, name: str, path: Path) -> np.ndarray:

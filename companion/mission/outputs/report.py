@@ -13,14 +13,13 @@ from __future__ import annotations
 
 import json
 import math
-import os
-import tempfile
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import numpy.typing as npt
 
+from companion.atomic_write import write_atomic
 from companion.core.belief import BeliefMap
 from companion.core.frames import GridSpec
 from companion.core.metrics import coverage_pct, entropy_reduction_pct
@@ -83,17 +82,9 @@ def jsonable(value: Any) -> Any:
 
 
 def write_json_atomic(path: Path, data: Any) -> None:
-    """JSON to path via a temporary file and os.replace (NaN/inf written as null)."""
+    """JSON to path atomically (companion.atomic_write; NaN/inf written as null)."""
     text = json.dumps(jsonable(data), indent=2, sort_keys=False)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text + "\n")
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    write_atomic(path, text + "\n")
 
 
 def plot_report(
