@@ -45,12 +45,14 @@ import dataclasses
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, NamedTuple, Protocol
+from typing import Annotated, Any, Literal, NamedTuple, Protocol
 
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
+from pydantic import Field, Strict, model_validator
 
-from companion.configs import config_from_dict, load_yaml_mapping
+from companion.configs import CONFIG, Positive, load_config, load_config_file
 from companion.core.frames import GridSpec
 from companion.core.search import EdgeTable
 
@@ -58,15 +60,18 @@ FloatArray = npt.NDArray[np.float64]
 Float32Array = npt.NDArray[np.float32]
 
 LAYOUT_VERSION = 1
-CHANNELS = ("belief", "obstacle", "coverage")
-COVERAGE_MODES = ("seen", "count")
-POOLS = ("max", "mean")
+Channel = Literal["belief", "obstacle", "coverage"]
+CHANNELS: tuple[Channel, ...] = ("belief", "obstacle", "coverage")
+CoverageMode = Literal["seen", "count"]
+Pool = Literal["max", "mean"]
+COVERAGE_MODES: tuple[str, ...] = typing.get_args(CoverageMode)
+POOLS: tuple[str, ...] = typing.get_args(Pool)
 OBS_KEYS = ("maps", "position", "previous_action", "vertex", "budget", "action_mask")  # budget: optional
 # Value of each channel outside the search area.
 _OUTSIDE = {"belief": 0.0, "obstacle": 1.0, "coverage": 0.0}
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class ObservationConfig:
     """What the observation contains; see the module docstring.
 
@@ -82,48 +87,30 @@ class ObservationConfig:
             lattice (other cell size) the primitives' energies differ and are not rescaled.
     """
 
-    window_cells: int = 16
-    scales: tuple[int, ...] = (1, 2, 4)
-    channels: tuple[str, ...] = CHANNELS
-    coverage_mode: str = "seen"
-    coverage_count_max: int = 4
-    pool: str = "max"
-    budget_scale_j: float | None = None
+    window_cells: Annotated[int, Strict(), Field(ge=1)] = 16
+    scales: tuple[Annotated[int, Strict(), Field(ge=1)], ...] = (1, 2, 4)
+    channels: tuple[Channel, ...] = CHANNELS
+    coverage_mode: CoverageMode = "seen"
+    coverage_count_max: Annotated[int, Strict(), Field(ge=1)] = 4
+    pool: Pool = "max"
+    budget_scale_j: Positive | None = None
 
-    def __post_init__(self) -> None:
-        object.__setattr__(self, "scales", _int_tuple(self.scales, "scales"))
-        object.__setattr__(self, "channels", _str_tuple(self.channels, "channels"))
-
-        def need(ok: bool, name: str, rule: str) -> None:
-            if not ok:
-                value = getattr(self, name)
-                raise ValueError(f"ObservationConfig.{name} {rule}, got "
-                                 f"{list(value) if isinstance(value, tuple) else value!r}")
-
-        need(_is_int(self.window_cells) and self.window_cells >= 1, "window_cells", "must be an integer >= 1")
-        need(bool(self.scales) and min(self.scales) >= 1 and len(set(self.scales)) == len(self.scales),
-             "scales", "must be distinct integers >= 1")
-        need(bool(self.channels) and set(self.channels) <= set(CHANNELS)
-             and len(set(self.channels)) == len(self.channels), "channels",
-             f"must be distinct names from {CHANNELS}")
-        need(self.coverage_mode in COVERAGE_MODES, "coverage_mode", f"must be one of {COVERAGE_MODES}")
-        need(_is_int(self.coverage_count_max) and self.coverage_count_max >= 1, "coverage_count_max",
-             "must be an integer >= 1")
-        need(self.pool in POOLS, "pool", f"must be one of {POOLS}")
-        need(self.budget_scale_j is None or (isinstance(self.budget_scale_j, int | float)
-                                             and not isinstance(self.budget_scale_j, bool)
-                                             and bool(np.isfinite(self.budget_scale_j))
-                                             and self.budget_scale_j > 0),
-             "budget_scale_j", "must be null or a positive number of joules")
+    @model_validator(mode="after")
+    def _distinct(self) -> ObservationConfig:
+        if not self.scales or len(set(self.scales)) != len(self.scales):
+            raise ValueError(f"scales must be distinct integers >= 1, got {list(self.scales)!r}")
+        if not self.channels or len(set(self.channels)) != len(self.channels):
+            raise ValueError(f"channels must be distinct names from {CHANNELS}, got {list(self.channels)!r}")
+        return self
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> ObservationConfig:
         """From a mapping (parsed YAML); unknown keys raise ValueError naming the key."""
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     @classmethod
     def from_yaml(cls, path: Path) -> ObservationConfig:
-        return cls.from_dict(load_yaml_mapping(path), where=str(path))
+        return load_config_file(cls, path)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -146,18 +133,6 @@ class ObservationConfig:
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
-
-
-def _int_tuple(value: Any, name: str) -> tuple[int, ...]:
-    if not isinstance(value, list | tuple) or not all(_is_int(v) for v in value):
-        raise ValueError(f"ObservationConfig.{name} must be a list of integers, got {value!r}")
-    return tuple(int(v) for v in value)
-
-
-def _str_tuple(value: Any, name: str) -> tuple[str, ...]:
-    if not isinstance(value, list | tuple) or not all(isinstance(v, str) for v in value):
-        raise ValueError(f"ObservationConfig.{name} must be a list of names, got {value!r}")
-    return tuple(value)
 
 
 class LayoutEntry(NamedTuple):

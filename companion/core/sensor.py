@@ -44,22 +44,25 @@ import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
+from pydantic import model_validator
 
-from companion.configs import config_from_dict, load_yaml_mapping
+from companion.configs import CONFIG, Finite, Flag, NonNegative, Positive, load_config, load_config_file
 from companion.core.frames import GridSpec
 
 FloatArray = npt.NDArray[np.float64]
 IntArray = npt.NDArray[np.int64]
 UInt8Array = npt.NDArray[np.uint8]
 
-DISTANCE_METRICS = ("chebyshev", "euclidean")
+DistanceMetric = Literal["chebyshev", "euclidean"]
+DISTANCE_METRICS: tuple[str, ...] = typing.get_args(DistanceMetric)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class SensorConfig:
     """Camera footprint and error model; see the module docstring for the formulas.
 
@@ -76,52 +79,41 @@ class SensorConfig:
         min_altitude_m, max_altitude_m: altitudes the model is valid for (m above ground).
     """
 
-    ref_altitude_m: float = 10.0
-    ref_half_width_m: float = 2.5
-    footprint_scales_with_altitude: bool = True
-    centre_error: float = 0.01
-    error_per_m_from_centre: float = 0.1
-    error_per_m_altitude: float = 0.004
-    distance_metric: str = "chebyshev"
-    min_error_rate: float = 0.001
-    max_error_rate: float = 0.45
-    min_altitude_m: float = 2.0
-    max_altitude_m: float = 60.0
+    ref_altitude_m: Positive = 10.0
+    ref_half_width_m: Positive = 2.5
+    footprint_scales_with_altitude: Flag = True
+    centre_error: NonNegative = 0.01
+    error_per_m_from_centre: NonNegative = 0.1
+    error_per_m_altitude: NonNegative = 0.004
+    distance_metric: DistanceMetric = "chebyshev"
+    min_error_rate: Finite = 0.001
+    max_error_rate: Finite = 0.45
+    min_altitude_m: Positive = 2.0
+    max_altitude_m: Positive = 60.0
 
-    def __post_init__(self) -> None:
-        for name in ("ref_altitude_m", "ref_half_width_m", "min_altitude_m", "max_altitude_m"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"SensorConfig.{name} must be a positive finite number, got {value!r}")
-        for name in ("centre_error", "error_per_m_from_centre", "error_per_m_altitude"):
-            value = getattr(self, name)
-            if not (math.isfinite(value) and value >= 0):
-                raise ValueError(f"SensorConfig.{name} must be finite and >= 0, got {value!r}")
-        if self.distance_metric not in DISTANCE_METRICS:
-            raise ValueError(
-                f"SensorConfig.distance_metric must be one of {DISTANCE_METRICS}, "
-                f"got {self.distance_metric!r}"
-            )
+    @model_validator(mode="after")
+    def _ranges_agree(self) -> SensorConfig:
         if not (0 < self.min_error_rate <= self.max_error_rate < 0.5):
             raise ValueError(
-                "SensorConfig.min_error_rate / max_error_rate must satisfy 0 < min <= max < 0.5, got "
+                "min_error_rate / max_error_rate must satisfy 0 < min <= max < 0.5, got "
                 f"{self.min_error_rate!r} / {self.max_error_rate!r}"
             )
         if not self.min_altitude_m <= self.ref_altitude_m <= self.max_altitude_m:
             raise ValueError(
-                "SensorConfig.ref_altitude_m must lie in [min_altitude_m, max_altitude_m], got "
+                "ref_altitude_m must lie in [min_altitude_m, max_altitude_m], got "
                 f"{self.ref_altitude_m!r} not in [{self.min_altitude_m!r}, {self.max_altitude_m!r}]"
             )
+        return self
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> SensorConfig:
         """From a mapping (e.g. parsed YAML); unknown keys raise ValueError naming the key."""
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     @classmethod
     def from_yaml(cls, path: Path) -> SensorConfig:
         """From a YAML file of SensorConfig keys (see companion/configs/sensor.yaml)."""
-        return cls.from_dict(load_yaml_mapping(path), where=str(path))
+        return load_config_file(cls, path)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

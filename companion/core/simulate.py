@@ -16,12 +16,14 @@ Found targets are latched: a target counts as found the first time its cell's be
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
+from pydantic import Field, Strict
 
+from companion.configs import CONFIG, Positive
 from companion.core.belief import (
     LOG_ODDS_LIMIT,
     apply_readings,
@@ -46,7 +48,7 @@ BoolArray = npt.NDArray[np.bool_]
 DEFAULT_BUDGET_J = 40_000.0
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class SearchConfig:
     """Episode settings shared by the environment, the benchmark and the flight daemon's model.
 
@@ -56,17 +58,9 @@ class SearchConfig:
         found_threshold: belief at which a target cell counts as found.
     """
 
-    budget_j: float = DEFAULT_BUDGET_J
-    altitude_m: float | None = None
-    found_threshold: float = 0.95
-
-    def __post_init__(self) -> None:
-        if not (np.isfinite(self.budget_j) and self.budget_j > 0):
-            raise ValueError(f"SearchConfig.budget_j must be positive joules, got {self.budget_j!r}")
-        if self.altitude_m is not None and not (np.isfinite(self.altitude_m) and self.altitude_m > 0):
-            raise ValueError(f"SearchConfig.altitude_m must be positive metres, got {self.altitude_m!r}")
-        if not 0 < self.found_threshold < 1:
-            raise ValueError(f"SearchConfig.found_threshold must be in (0, 1), got {self.found_threshold!r}")
+    budget_j: Positive = DEFAULT_BUDGET_J
+    altitude_m: Positive | None = None
+    found_threshold: Annotated[float, Strict(), Field(gt=0, lt=1)] = 0.95
 
 
 class StepResult(NamedTuple):

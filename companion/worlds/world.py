@@ -37,16 +37,27 @@ benchmark, the training environment and the SITL camera.
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Annotated, Any, Literal
 
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
+from pydantic import Field, Strict, model_validator
 
-from companion.configs import config_from_dict, load_yaml_mapping
+from companion.configs import (
+    CONFIG,
+    Finite,
+    Flag,
+    Integer,
+    NonNegative,
+    Number,
+    Positive,
+    load_config,
+    load_config_file,
+)
 from companion.core.frames import GridSpec
 from companion.core.metrics import KL_BIN_EDGES, KLHistogram, kl_histogram, symmetric_kl
 
@@ -58,13 +69,14 @@ IntArray = npt.NDArray[np.int64]
 BoolArray = npt.NDArray[np.bool_]
 
 _DISCRETE_NOISE_FLOOR = 1e-6
-KL_TRUTH_MAPS = ("clipped", "density")
+KLTruthMap = Literal["clipped", "density"]
+KL_TRUTH_MAPS: tuple[str, ...] = typing.get_args(KLTruthMap)
 _STREAMS = ("no_fly", "ground_truth", "targets", "prior", "start")
 
 Rect = tuple[int, int, int, int]
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class WorldConfig:
     """How to generate a world; every length is in cells unless its name says metres.
 
@@ -89,50 +101,69 @@ class WorldConfig:
             [random_no_fly_side_min, random_no_fly_side_max] cells.
     """
 
-    rows: int = 30
-    cols: int = 30
-    cell_m: float = 1.0
-    origin_n_m: float = 0.0
-    origin_e_m: float = 0.0
-    gt_components_min: int = 3
-    gt_components_max: int = 4
-    cov_diag_min_cells2: float = 30.0
-    cov_diag_max_cells2: float = 40.0
-    cov_offdiag_max_cells2: float = 15.0
-    targets_min: int = 10
-    targets_max: int = 29
-    targets_avoid_no_fly: bool = False
-    gt_weight_mean: float = 0.0
-    gt_weight_std: float = 0.25
-    centre_shift_std_cells: float = 0.0
-    noise_extra_components: int = 5
-    noise_min_separation_cells: float = 4.0
-    discrete_noise_scale: float = 0.2
-    discrete_noise_mean: float = 0.5
-    discrete_noise_std: float = 1.0
-    discrete_noise_max: float = 0.3
-    prior_min: float = 0.1
-    prior_max: float = 0.9
-    kl_truth_map: str = "clipped"
-    no_fly_rects: tuple[Rect, ...] = ()
-    random_no_fly: int = 0
-    random_no_fly_side_min: int = 2
-    random_no_fly_side_max: int = 5
+    rows: Annotated[int, Strict(), Field(gt=0)] = 30
+    cols: Annotated[int, Strict(), Field(gt=0)] = 30
+    cell_m: Positive = 1.0
+    origin_n_m: Finite = 0.0
+    origin_e_m: Finite = 0.0
+    gt_components_min: Annotated[int, Strict(), Field(ge=1)] = 3
+    gt_components_max: Integer = 4
+    cov_diag_min_cells2: Annotated[float, Strict(), Field(gt=0)] = 30.0
+    cov_diag_max_cells2: Number = 40.0
+    cov_offdiag_max_cells2: Number = 15.0
+    targets_min: Annotated[int, Strict(), Field(ge=1)] = 10
+    targets_max: Integer = 29
+    targets_avoid_no_fly: Flag = False
+    gt_weight_mean: Finite = 0.0
+    gt_weight_std: NonNegative = 0.25
+    centre_shift_std_cells: NonNegative = 0.0
+    noise_extra_components: Annotated[int, Strict(), Field(ge=0)] = 5
+    noise_min_separation_cells: NonNegative = 4.0
+    discrete_noise_scale: NonNegative = 0.2
+    discrete_noise_mean: Finite = 0.5
+    discrete_noise_std: NonNegative = 1.0
+    discrete_noise_max: Annotated[float, Strict(), Field(ge=_DISCRETE_NOISE_FLOOR)] = 0.3
+    prior_min: Number = 0.1
+    prior_max: Number = 0.9
+    kl_truth_map: KLTruthMap = "clipped"
+    no_fly_rects: tuple[tuple[Integer, Integer, Integer, Integer], ...] = ()
+    random_no_fly: Annotated[int, Strict(), Field(ge=0)] = 0
+    random_no_fly_side_min: Annotated[int, Strict(), Field(ge=1)] = 2
+    random_no_fly_side_max: Integer = 5
 
-    def __post_init__(self) -> None:
-        rects = _normalise_rects(self.no_fly_rects)
-        object.__setattr__(self, "no_fly_rects", rects)
-        _check_world_config(self)
+    @model_validator(mode="after")
+    def _fields_agree(self) -> WorldConfig:
+        c = self
+
+        def need(ok: bool, name: str, rule: str) -> None:
+            if not ok:
+                raise ValueError(f"{name} {rule}, got {getattr(c, name)!r}")
+
+        need(c.gt_components_max >= c.gt_components_min, "gt_components_max", "must be >= gt_components_min")
+        need(c.cov_diag_max_cells2 >= c.cov_diag_min_cells2, "cov_diag_max_cells2",
+             "must be >= cov_diag_min_cells2")
+        need(0 <= c.cov_offdiag_max_cells2 < c.cov_diag_min_cells2, "cov_offdiag_max_cells2",
+             "must be in [0, cov_diag_min_cells2) so every covariance is positive definite")
+        need(c.targets_max >= c.targets_min, "targets_max", "must be >= targets_min")
+        need(c.targets_max <= c.rows * c.cols, "targets_max", "must not exceed the number of cells")
+        need(0 < c.prior_min < c.prior_max < 1, "prior_min", "and prior_max must satisfy 0 < min < max < 1")
+        for k, (r0, c0, r1, c1) in enumerate(c.no_fly_rects):
+            if not (0 <= r0 < r1 <= c.rows and 0 <= c0 < c1 <= c.cols):
+                raise ValueError(f"no_fly_rects[{k}] = {[r0, c0, r1, c1]} must be a non-empty "
+                                 f"rectangle inside the {c.rows} x {c.cols} grid")
+        need(c.random_no_fly_side_min <= c.random_no_fly_side_max <= min(c.rows, c.cols),
+             "random_no_fly_side_max", "must be in [random_no_fly_side_min, min(rows, cols)]")
+        return self
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> WorldConfig:
         """From a mapping (parsed YAML or a world file header); unknown keys raise ValueError."""
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     @classmethod
     def from_yaml(cls, path: Path) -> WorldConfig:
         """From a YAML file of WorldConfig keys (see companion/configs/worlds.yaml)."""
-        return cls.from_dict(load_yaml_mapping(path), where=str(path))
+        return load_config_file(cls, path)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON/YAML-ready mapping (rectangles as lists)."""
@@ -143,59 +174,6 @@ class WorldConfig:
     @property
     def grid(self) -> GridSpec:
         return GridSpec((self.rows, self.cols), self.cell_m, (self.origin_n_m, self.origin_e_m))
-
-
-def _normalise_rects(rects: Any) -> tuple[Rect, ...]:
-    if not isinstance(rects, list | tuple):
-        raise ValueError(f"WorldConfig.no_fly_rects must be a list of [row_start, col_start, row_stop, "
-                         f"col_stop], got {rects!r}")
-    out = []
-    for k, r in enumerate(rects):
-        if (not isinstance(r, list | tuple) or len(r) != 4
-                or not all(isinstance(v, int) and not isinstance(v, bool) for v in r)):
-            raise ValueError(f"WorldConfig.no_fly_rects[{k}] must be 4 integers, got {r!r}")
-        out.append((r[0], r[1], r[2], r[3]))
-    return tuple(out)
-
-
-def _check_world_config(c: WorldConfig) -> None:
-    """Range checks of every WorldConfig field (ValueError naming the field)."""
-    def need(ok: bool, name: str, rule: str) -> None:
-        if not ok:
-            raise ValueError(f"WorldConfig.{name} {rule}, got {getattr(c, name)!r}")
-
-    need(c.rows > 0, "rows", "must be > 0")
-    need(c.cols > 0, "cols", "must be > 0")
-    need(math.isfinite(c.cell_m) and c.cell_m > 0, "cell_m", "must be a positive finite number")
-    need(math.isfinite(c.origin_n_m), "origin_n_m", "must be finite")
-    need(math.isfinite(c.origin_e_m), "origin_e_m", "must be finite")
-    need(c.gt_components_min >= 1, "gt_components_min", "must be >= 1")
-    need(c.gt_components_max >= c.gt_components_min, "gt_components_max", "must be >= gt_components_min")
-    need(c.cov_diag_min_cells2 > 0, "cov_diag_min_cells2", "must be > 0")
-    need(c.cov_diag_max_cells2 >= c.cov_diag_min_cells2, "cov_diag_max_cells2",
-         "must be >= cov_diag_min_cells2")
-    need(0 <= c.cov_offdiag_max_cells2 < c.cov_diag_min_cells2, "cov_offdiag_max_cells2",
-         "must be in [0, cov_diag_min_cells2) so every covariance is positive definite")
-    need(c.targets_min >= 1, "targets_min", "must be >= 1")
-    need(c.targets_max >= c.targets_min, "targets_max", "must be >= targets_min")
-    need(c.targets_max <= c.rows * c.cols, "targets_max", "must not exceed the number of cells")
-    need(math.isfinite(c.gt_weight_mean), "gt_weight_mean", "must be finite")
-    for name in ("gt_weight_std", "centre_shift_std_cells", "noise_min_separation_cells",
-                 "discrete_noise_scale", "discrete_noise_std"):
-        need(math.isfinite(getattr(c, name)) and getattr(c, name) >= 0, name, "must be finite and >= 0")
-    need(c.noise_extra_components >= 0, "noise_extra_components", "must be >= 0")
-    need(math.isfinite(c.discrete_noise_mean), "discrete_noise_mean", "must be finite")
-    need(c.discrete_noise_max >= _DISCRETE_NOISE_FLOOR, "discrete_noise_max", "must be >= 1e-6")
-    need(0 < c.prior_min < c.prior_max < 1, "prior_min", "and prior_max must satisfy 0 < min < max < 1")
-    need(c.kl_truth_map in KL_TRUTH_MAPS, "kl_truth_map", f"must be one of {KL_TRUTH_MAPS}")
-    for k, (r0, c0, r1, c1) in enumerate(c.no_fly_rects):
-        if not (0 <= r0 < r1 <= c.rows and 0 <= c0 < c1 <= c.cols):
-            raise ValueError(f"WorldConfig.no_fly_rects[{k}] = {[r0, c0, r1, c1]} must be a non-empty "
-                             f"rectangle inside the {c.rows} x {c.cols} grid")
-    need(c.random_no_fly >= 0, "random_no_fly", "must be >= 0")
-    need(c.random_no_fly_side_min >= 1, "random_no_fly_side_min", "must be >= 1")
-    need(c.random_no_fly_side_min <= c.random_no_fly_side_max <= min(c.rows, c.cols),
-         "random_no_fly_side_max", "must be in [random_no_fly_side_min, min(rows, cols)]")
 
 
 @dataclass(frozen=True, eq=False)

@@ -189,14 +189,14 @@ def test_layout_names_shapes_and_order() -> None:
     ({"budget_scale_j": "40 kJ"}, "budget_scale_j"),
 ])
 def test_config_rejects_bad_values(kwargs: dict[str, Any], field: str) -> None:
-    with pytest.raises(ValueError, match=f"ObservationConfig.{field}"):
+    with pytest.raises(ValueError, match=field):
         ObservationConfig(**kwargs)
 
 
 def test_config_from_dict_rejects_unknown_keys_and_wrong_types() -> None:
-    with pytest.raises(ValueError, match="unknown ObservationConfig key 'scale'"):
+    with pytest.raises(ValueError, match=r"unknown key 'scale' \(known: window_cells, scales"):
         ObservationConfig.from_dict({"scale": [1, 2]})
-    with pytest.raises(ValueError, match="window_cells must be an integer"):
+    with pytest.raises(ValueError, match="window_cells: must be an integer, got '16'"):
         ObservationConfig.from_dict({"window_cells": "16"})
     assert ObservationConfig.from_dict({"scales": [1, 2]}).scales == (1, 2)
 

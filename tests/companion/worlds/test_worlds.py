@@ -140,7 +140,7 @@ def test_kl_histogram_uses_the_papers_right_closed_bins() -> None:
     [({"rowz": 3}, "'rowz'"), ({"rows": 2.5}, "rows"), ({"targets_min": 5, "targets_max": 4}, "targets_max"),
      ({"cov_offdiag_max_cells2": 35.0}, "cov_offdiag_max_cells2"), ({"prior_min": 0.0}, "prior_min"),
      ({"no_fly_rects": [[0, 0, 40, 3]]}, "no_fly_rects\\[0\\]"),
-     ({"no_fly_rects": [[0, 0, 1]]}, "4 integers"),
+     ({"no_fly_rects": [[0, 0, 1]]}, r"no_fly_rects\[0\]: must have 4 values, got 3"),
      ({"kl_truth_map": "raw"}, "kl_truth_map"), ({"targets_avoid_no_fly": 1}, "true or false")],
 )
 def test_world_config_rejects_bad_values(data: dict, match: str) -> None:
