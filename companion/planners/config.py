@@ -11,28 +11,30 @@ cells; ``cost_per_kj`` converts a primitive's energy into the same units (utilit
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from companion.configs import config_from_dict, default_config_path, load_yaml_mapping
+import pydantic.dataclasses
+from pydantic import Field, Strict, model_validator
+
+from companion.configs import (
+    CONFIG,
+    Finite,
+    NonNegative,
+    Positive,
+    Section,
+    default_config_path,
+    load_config,
+    load_config_file,
+)
+
+Depth = Annotated[int, Strict(), Field(ge=1, le=6)]
+AtLeastOne = Annotated[int, Strict(), Field(ge=1)]
 
 
-def _check(ok: bool, cls: object, name: str, value: object, rule: str) -> None:
-    if not ok:
-        raise ValueError(f"{type(cls).__name__}.{name} {rule}, got {value!r}")
-
-
-def _finite(params: object, *names: str, nonneg: bool = True) -> None:
-    for name in names:
-        v = getattr(params, name)
-        _check(math.isfinite(v) and (v >= 0 or not nonneg), params, name, v,
-               "must be finite and >= 0" if nonneg else "must be finite")
-
-
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class GreedyParams:
     """One-step utility ``belief_weight * belief + entropy_weight * expected entropy reduction``
     over the footprint cells of the primitive, minus ``cost_per_kj`` per kJ of its energy.
@@ -43,15 +45,12 @@ class GreedyParams:
         cost_per_kj: utility lost per kJ of primitive energy.
     """
 
-    belief_weight: float = 1.0
-    entropy_weight: float = 1.0
-    cost_per_kj: float = 0.5
-
-    def __post_init__(self) -> None:
-        _finite(self, "belief_weight", "entropy_weight", "cost_per_kj")
+    belief_weight: NonNegative = 1.0
+    entropy_weight: NonNegative = 1.0
+    cost_per_kj: NonNegative = 0.5
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class DPParams:
     """Receding-horizon search: the best sequence of ``depth`` primitives, execute its first.
 
@@ -64,24 +63,21 @@ class DPParams:
         discount: weight of step t's utility is discount**t.
     """
 
-    depth: int = 3
-    exhaustive_depth: int = 2
-    beam_per_action: int = 2
-    belief_weight: float = 0.0
-    entropy_weight: float = 1.0
-    cost_per_kj: float = 0.5
-    discount: float = 1.0
+    depth: Depth = 3
+    exhaustive_depth: AtLeastOne = 2
+    beam_per_action: AtLeastOne = 2
+    belief_weight: NonNegative = 0.0
+    entropy_weight: NonNegative = 1.0
+    cost_per_kj: NonNegative = 0.5
+    discount: Annotated[float, Strict(), Field(gt=0, le=1)] = 1.0
 
-    def __post_init__(self) -> None:
-        _check(1 <= self.depth <= 6, self, "depth", self.depth, "must be in [1, 6]")
-        _check(1 <= self.exhaustive_depth <= self.depth, self, "exhaustive_depth", self.exhaustive_depth,
-               "must be in [1, depth]")
-        _check(self.beam_per_action >= 1, self, "beam_per_action", self.beam_per_action, "must be >= 1")
-        _finite(self, "belief_weight", "entropy_weight", "cost_per_kj")
-        _check(0 < self.discount <= 1, self, "discount", self.discount, "must be in (0, 1]")
+    @model_validator(mode="after")
+    def _exhaustive_within_depth(self) -> DPParams:
+        _within_depth(self.exhaustive_depth, self.depth)
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class CoverageParams:
     """Online coverage over a ``depth``-primitive horizon: cells not yet covered that the
     sequence would newly cover (each once), or their belief mass (prioritised coverage).
@@ -95,21 +91,19 @@ class CoverageParams:
             vehicle heads for uncovered ground instead of wandering (0 = off).
     """
 
-    depth: int = 2
-    exhaustive_depth: int = 2
-    beam_per_action: int = 2
-    cost_per_kj: float = 0.0
-    frontier_weight: float = 0.01
+    depth: Depth = 2
+    exhaustive_depth: AtLeastOne = 2
+    beam_per_action: AtLeastOne = 2
+    cost_per_kj: NonNegative = 0.0
+    frontier_weight: NonNegative = 0.01
 
-    def __post_init__(self) -> None:
-        _check(1 <= self.depth <= 6, self, "depth", self.depth, "must be in [1, 6]")
-        _check(1 <= self.exhaustive_depth <= self.depth, self, "exhaustive_depth", self.exhaustive_depth,
-               "must be in [1, depth]")
-        _check(self.beam_per_action >= 1, self, "beam_per_action", self.beam_per_action, "must be >= 1")
-        _finite(self, "cost_per_kj", "frontier_weight")
+    @model_validator(mode="after")
+    def _exhaustive_within_depth(self) -> CoverageParams:
+        _within_depth(self.exhaustive_depth, self.depth)
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class CMAESParams:
     """CMA-ES over a sequence of ``horizon`` primitives (the ``cma`` package).
 
@@ -127,28 +121,24 @@ class CMAESParams:
         belief_weight, entropy_weight, cost_per_kj: the utility, as for greedy.
     """
 
-    horizon: int = 5
-    population: int = 200
-    max_generations: int = 100
-    sigma0: float = 0.5
-    tol_generations: int = 10
-    execute_steps: int = 5
-    belief_weight: float = 0.0
-    entropy_weight: float = 1.0
-    cost_per_kj: float = 0.5
+    horizon: Annotated[int, Strict(), Field(ge=1, le=20)] = 5
+    population: Annotated[int, Strict(), Field(ge=4)] = 200
+    max_generations: AtLeastOne = 100
+    sigma0: Positive = 0.5
+    tol_generations: AtLeastOne = 10
+    execute_steps: AtLeastOne = 5
+    belief_weight: NonNegative = 0.0
+    entropy_weight: NonNegative = 1.0
+    cost_per_kj: NonNegative = 0.5
 
-    def __post_init__(self) -> None:
-        _check(1 <= self.horizon <= 20, self, "horizon", self.horizon, "must be in [1, 20]")
-        _check(self.population >= 4, self, "population", self.population, "must be >= 4")
-        _check(self.max_generations >= 1, self, "max_generations", self.max_generations, "must be >= 1")
-        _check(math.isfinite(self.sigma0) and self.sigma0 > 0, self, "sigma0", self.sigma0, "must be > 0")
-        _check(self.tol_generations >= 1, self, "tol_generations", self.tol_generations, "must be >= 1")
-        _check(1 <= self.execute_steps <= self.horizon, self, "execute_steps", self.execute_steps,
-               "must be in [1, horizon]")
-        _finite(self, "belief_weight", "entropy_weight", "cost_per_kj")
+    @model_validator(mode="after")
+    def _steps_within_horizon(self) -> CMAESParams:
+        if not self.execute_steps <= self.horizon:
+            raise ValueError(f"execute_steps must be in [1, horizon], got {self.execute_steps!r}")
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class LawnmowerParams:
     """Boustrophedon sweep: parallel lanes, flown by chasing a carrot point along the path.
 
@@ -163,22 +153,15 @@ class LawnmowerParams:
             carrot (m): keeps the vehicle flying along the lane instead of weaving.
     """
 
-    lane_axis: str = "east"
-    lane_spacing_m: float = 0.0
-    inset_m: float = -1.0
-    lookahead_m: float = 4.0
-    speed_m_s: float = 1.0
-    velocity_weight_s: float = 0.5
-
-    def __post_init__(self) -> None:
-        _check(self.lane_axis in ("east", "north"), self, "lane_axis", self.lane_axis,
-               "must be 'east' or 'north'")
-        _finite(self, "lane_spacing_m", "lookahead_m", "speed_m_s", "velocity_weight_s")
-        _finite(self, "inset_m", nonneg=False)
-        _check(self.lookahead_m > 0, self, "lookahead_m", self.lookahead_m, "must be > 0")
+    lane_axis: Literal["east", "north"] = "east"
+    lane_spacing_m: NonNegative = 0.0
+    inset_m: Finite = -1.0
+    lookahead_m: Positive = 4.0
+    speed_m_s: NonNegative = 1.0
+    velocity_weight_s: NonNegative = 0.5
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class RandomParams:
     """Uniform choice among the valid primitives (no parameters)."""
 
@@ -189,37 +172,43 @@ PARAM_TYPES: dict[str, type] = {
 }
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PlannersConfig:
-    """Parameters of every baseline, by planner name (see PARAM_TYPES)."""
+    """Parameters of every baseline, one field per planner name (see PARAM_TYPES)."""
 
-    params: Mapping[str, Any] = field(default_factory=lambda: {k: t() for k, t in PARAM_TYPES.items()})
+    greedy: Section[GreedyParams] = field(default_factory=GreedyParams)
+    dp: Section[DPParams] = field(default_factory=DPParams)
+    cmaes: Section[CMAESParams] = field(default_factory=CMAESParams)
+    coverage: Section[CoverageParams] = field(default_factory=CoverageParams)
+    prioritised_coverage: Section[CoverageParams] = field(default_factory=CoverageParams)
+    lawnmower: Section[LawnmowerParams] = field(default_factory=LawnmowerParams)
+    random: Section[RandomParams] = field(default_factory=RandomParams)
+
+    @property
+    def params(self) -> Mapping[str, Any]:
+        """Planner name -> its parameters."""
+        return {name: getattr(self, name) for name in PARAM_TYPES}
 
     def for_planner(self, name: str) -> Any:
-        """The parameters of planner ``name`` (defaults if the config does not mention it)."""
+        """The parameters of planner ``name``."""
         if name not in PARAM_TYPES:
             raise ValueError(f"no parameters for planner {name!r} (known: {', '.join(PARAM_TYPES)})")
-        return self.params.get(name, PARAM_TYPES[name]())
+        return getattr(self, name)
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], where: str = "") -> PlannersConfig:
         """From a mapping of planner name -> parameter mapping; unknown names / keys raise."""
-        prefix = f"{where}: " if where else ""
-        if not isinstance(data, Mapping):
-            raise ValueError(f"{prefix}planner config must be a mapping of planner names, got {data!r}")
-        params = {k: t() for k, t in PARAM_TYPES.items()}
-        for name, section in data.items():
-            if name not in PARAM_TYPES:
-                raise ValueError(f"{prefix}unknown planner {name!r} (known: {', '.join(PARAM_TYPES)})")
-            params[name] = config_from_dict(PARAM_TYPES[name], section or {},
-                                            where=f"{where or 'config'}: {name}")
-        return cls(params)
+        return load_config(cls, data, where)
 
     @classmethod
     def from_yaml(cls, path: Path | None = None) -> PlannersConfig:
         """From a YAML file (default: the shipped companion/configs/planners.yaml)."""
-        p = default_config_path("planners") if path is None else Path(path)
-        return cls.from_dict(load_yaml_mapping(p), where=str(p))
+        return load_config_file(cls, default_config_path("planners") if path is None else path)
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {name: dataclasses.asdict(p) for name, p in self.params.items()}
+
+
+def _within_depth(exhaustive_depth: int, depth: int) -> None:
+    if not exhaustive_depth <= depth:
+        raise ValueError(f"exhaustive_depth must be in [1, depth], got {exhaustive_depth!r}")

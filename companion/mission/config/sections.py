@@ -1,31 +1,59 @@
-"""The sections of a mission file, each a frozen dataclass whose fields are the section's keys.
+"""The sections of a mission file, each a frozen pydantic dataclass whose fields are the section's keys.
 
-``companion.mission.config.mission_config`` assembles them into ``MissionConfig`` and loads YAML into them;
-every field below is documented on its class (units in the names).
+``companion.mission.config.mission_config`` assembles them into ``MissionConfig``; the one loader
+(``companion.configs.load_config``) validates YAML into them. Every field below is documented on its
+class (units in the names); ranges are in the field types, checks across fields are model validators.
+Input files (prior, TLS) are taken relative to the ``base_dir`` of the validation context.
 """
 
 from __future__ import annotations
 
-import dataclasses
-import math
-from collections.abc import Mapping
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import pydantic.dataclasses
+from pydantic import BeforeValidator, Field, Strict, ValidationInfo, model_validator
+
+from companion.configs import CONFIG, Flag, Integer, NonNegative, Number, Positive, Section, Text
 from companion.core.frames import GridSpec
 
+YawMode = Literal["constant", "velocity"]
 YAW_MODES = ("constant", "velocity")
 
 
-def _positive(obj: object, *names: str) -> None:
-    for name in names:
-        value = getattr(obj, name)
-        if not (isinstance(value, int | float) and math.isfinite(value) and value > 0):
-            raise ValueError(f"{name} must be a positive finite number, got {value!r}")
+def _input_file(value: Any, info: ValidationInfo) -> Any:
+    """A path string -> the file it names, relative to the context's base_dir; it must exist."""
+    if isinstance(value, Path):
+        return value
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"must be a path, got {value!r}")
+    p = Path(value).expanduser()
+    if not p.is_absolute():
+        p = Path((info.context or {}).get("base_dir", ".")) / p
+    if not p.is_file():
+        raise ValueError(f"no such file: {p}" if not p.exists() else f"not a readable file: {p}")
+    return p
 
 
-@dataclass(frozen=True)
+def _output_path(value: Any) -> Any:
+    """A path string -> a Path (relative to the current folder, as outputs are)."""
+    if isinstance(value, Path):
+        return value
+    if not isinstance(value, str) or not value:
+        raise ValueError(f"must be a path, got {value!r}")
+    return Path(value).expanduser()
+
+
+InputFile = Annotated[Path, BeforeValidator(_input_file)]
+"""An input file: relative to the mission file's folder, and it must exist."""
+OutputPath = Annotated[Path, BeforeValidator(_output_path)]
+Params = Section[dict[str, Any]]
+"""A free mapping (null = empty), checked by whoever uses it."""
+MavlinkId = Annotated[int, Strict(), Field(ge=1, le=255)]
+Probability = Annotated[float, Strict(), Field(gt=0, lt=1, allow_inf_nan=False)]
+
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class AreaConfig:
     """The search area.
 
@@ -35,20 +63,20 @@ class AreaConfig:
         cell_m: cell edge, m.
     """
 
-    origin_ne_m: tuple[float, float] = (0.0, 0.0)
-    size_cells: tuple[int, int] = (30, 30)
-    cell_m: float = 10.0 / 3.0
+    origin_ne_m: tuple[Number, Number] = (0.0, 0.0)
+    size_cells: tuple[Integer, Integer] = (30, 30)
+    cell_m: Number = 10.0 / 3.0
 
     def grid(self) -> GridSpec:
         return GridSpec(self.size_cells, self.cell_m, self.origin_ne_m)
 
-    def __post_init__(self) -> None:
-        if len(self.origin_ne_m) != 2 or len(self.size_cells) != 2:
-            raise ValueError("origin_ne_m and size_cells take two values each (north, east)")
+    @model_validator(mode="after")
+    def _makes_a_grid(self) -> AreaConfig:
         self.grid()
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PriorConfig:
     """Where the prior belief comes from: exactly one of the three.
 
@@ -58,19 +86,21 @@ class PriorConfig:
         uniform: one probability in (0, 1) for every cell.
     """
 
-    world: Path | None = None
-    map: Path | None = None
-    uniform: float | None = None
+    world: InputFile | None = None
+    map: InputFile | None = None
+    uniform: Number | None = None
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _exactly_one(self) -> PriorConfig:
         given = [n for n in ("world", "map", "uniform") if getattr(self, n) is not None]
         if len(given) != 1:
             raise ValueError(f"give exactly one of world, map, uniform (got {given or 'none'})")
         if self.uniform is not None and not 0 < self.uniform < 1:
             raise ValueError(f"uniform must be a probability in (0, 1), got {self.uniform!r}")
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PlannerConfig:
     """The planner.
 
@@ -81,21 +111,21 @@ class PlannerConfig:
             stream); false runs it in a thread of the daemon.
     """
 
-    name: str = "greedy"
-    params: Mapping[str, Any] = field(default_factory=dict)
-    isolate: bool = True
+    name: Text = "greedy"
+    params: Params = field(default_factory=dict)
+    isolate: Flag = True
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PowerConfig:
     """The power model the energy monitor predicts with (companion.core.energy.PowerModel), W."""
 
-    hover_w: float = 200.0
-    accel_w_per_m_s2: float = 20.0
-    drag_w_per_m3_s3: float = 0.5
+    hover_w: Number = 200.0
+    accel_w_per_m_s2: Number = 20.0
+    drag_w_per_m3_s3: Number = 0.5
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class EnergyConfig:
     """The energy budget and the return-home reserve.
 
@@ -116,35 +146,27 @@ class EnergyConfig:
         power: the power model.
     """
 
-    budget_j: float = 120_000.0
-    reserve_j: float = 15_000.0
-    return_speed_m_s: float = 4.0
-    return_accel_m_s2: float = 2.0
-    return_margin: float = 1.2
-    land_fast_speed_m_s: float = 1.5
-    land_speed_m_s: float = 0.7
-    land_slow_alt_m: float = 5.0
-    land_hover_s: float = 5.0
-    wind_margin_m_s: float = 2.0
-    battery_critical_pct: float = 10.0
-    power: PowerConfig = PowerConfig()
+    budget_j: Positive = 120_000.0
+    reserve_j: NonNegative = 15_000.0
+    return_speed_m_s: Positive = 4.0
+    return_accel_m_s2: Positive = 2.0
+    return_margin: Annotated[float, Strict(), Field(ge=1, allow_inf_nan=False)] = 1.2
+    land_fast_speed_m_s: Positive = 1.5
+    land_speed_m_s: Positive = 0.7
+    land_slow_alt_m: NonNegative = 5.0
+    land_hover_s: NonNegative = 5.0
+    wind_margin_m_s: NonNegative = 2.0
+    battery_critical_pct: Annotated[float, Strict(), Field(ge=0, lt=100)] = 10.0
+    power: Section[PowerConfig] = field(default_factory=PowerConfig)
 
-    def __post_init__(self) -> None:
-        _positive(self, "budget_j", "return_speed_m_s", "return_accel_m_s2", "land_fast_speed_m_s",
-                  "land_speed_m_s")
-        for name in ("land_slow_alt_m", "land_hover_s", "wind_margin_m_s"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
-        if not (math.isfinite(self.reserve_j) and 0 <= self.reserve_j < self.budget_j):
+    @model_validator(mode="after")
+    def _reserve_below_budget(self) -> EnergyConfig:
+        if not self.reserve_j < self.budget_j:
             raise ValueError(f"reserve_j must be in [0, budget_j), got {self.reserve_j!r}")
-        if not (math.isfinite(self.return_margin) and self.return_margin >= 1):
-            raise ValueError(f"return_margin must be >= 1, got {self.return_margin!r}")
-        if not 0 <= self.battery_critical_pct < 100:
-            raise ValueError(f"battery_critical_pct must be in [0, 100), got {self.battery_critical_pct!r}")
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class ZenohTlsConfig:
     """Mutual TLS of the daemon's Zenoh session (PEM files, e.g. from ``companion keys init``).
 
@@ -153,17 +175,19 @@ class ZenohTlsConfig:
         certificate / private_key: the daemon's own certificate and key.
     """
 
-    ca_certificate: Path
-    certificate: Path
-    private_key: Path
+    ca_certificate: InputFile
+    certificate: InputFile
+    private_key: InputFile
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _readable_pems(self) -> ZenohTlsConfig:
         from companion.net.zenoh_session import TlsFiles
 
         TlsFiles(self.ca_certificate, self.certificate, self.private_key)  # readable PEMs, or name it
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class ZenohConfig:
     """Zenoh (peer mode, scouting off): endpoints and key expressions ("" = the default key).
 
@@ -180,30 +204,30 @@ class ZenohConfig:
             [<vehicle_id>-ground]); they may put nothing.
     """
 
-    listen: tuple[str, ...] = ()
-    connect: tuple[str, ...] = ()
-    detections_key: str = ""
-    status_key: str = ""
-    status_rate_hz: float = 2.0
+    listen: tuple[Text, ...] = ()
+    connect: tuple[Text, ...] = ()
+    detections_key: Text = ""
+    status_key: Text = ""
+    status_rate_hz: Annotated[float, Strict(), Field(ge=0, le=100, allow_inf_nan=False)] = 2.0
     tls: ZenohTlsConfig | None = None
-    camera_common_names: tuple[str, ...] | None = None
-    ground_common_names: tuple[str, ...] | None = None
+    camera_common_names: tuple[Text, ...] | None = None
+    ground_common_names: tuple[Text, ...] | None = None
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _endpoints_and_names(self) -> ZenohConfig:
         from companion.net.zenoh_session import ZenohEndpoints, check_secure_endpoints
 
         endpoints = ZenohEndpoints(self.listen, self.connect)
         if self.tls is not None:
             check_secure_endpoints(endpoints)
-        if not (math.isfinite(self.status_rate_hz) and 0 <= self.status_rate_hz <= 100):
-            raise ValueError(f"status_rate_hz must be in [0, 100], got {self.status_rate_hz!r}")
         for name in ("camera_common_names", "ground_common_names"):
             for cn in getattr(self, name) or ():
                 if not cn or cn.strip() != cn:
                     raise ValueError(f"{name}: {cn!r} must be a non-empty name without outer spaces")
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class StreamConfig:
     """The setpoint stream.
 
@@ -219,26 +243,15 @@ class StreamConfig:
             refused: logged, normal scheduling); 0 = normal scheduling.
     """
 
-    rate_hz: float = 50.0
-    yaw: str = "constant"
-    yaw_deg: float = 0.0
-    geofence_margin_m: float = 5.0
-    planning_lead_s: float = 1.5
-    realtime_priority: int = 0
-
-    def __post_init__(self) -> None:
-        if not 0 <= self.realtime_priority <= 99:
-            raise ValueError(f"realtime_priority must be 0 (off) or 1..99, got {self.realtime_priority!r}")
-        if not (math.isfinite(self.rate_hz) and 2 < self.rate_hz <= 500):
-            raise ValueError(f"rate_hz must be in (2, 500], got {self.rate_hz!r}")
-        if self.yaw not in YAW_MODES:
-            raise ValueError(f"yaw must be one of {YAW_MODES}, got {self.yaw!r}")
-        _positive(self, "planning_lead_s")
-        if not (math.isfinite(self.geofence_margin_m) and self.geofence_margin_m >= 0):
-            raise ValueError(f"geofence_margin_m must be >= 0, got {self.geofence_margin_m!r}")
+    rate_hz: Annotated[float, Strict(), Field(gt=2, le=500, allow_inf_nan=False)] = 50.0
+    yaw: YawMode = "constant"
+    yaw_deg: Number = 0.0
+    geofence_margin_m: NonNegative = 5.0
+    planning_lead_s: Positive = 1.5
+    realtime_priority: Annotated[int, Strict(), Field(ge=0, le=99)] = 0
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class DetectionsConfig:
     """Detection intake.
 
@@ -250,27 +263,24 @@ class DetectionsConfig:
             This checks the payload's label only: who may publish at all is zenoh.tls + the ACL.
     """
 
-    max_age_s: float = 5.0
-    max_future_s: float = 0.5
-    queue_size: int = 256
-    camera_ids: tuple[str, ...] = ("down0",)
+    max_age_s: Positive = 5.0
+    max_future_s: Positive = 0.5
+    queue_size: Annotated[int, Strict(), Field(ge=1)] = 256
+    camera_ids: Annotated[tuple[Text, ...], Field(min_length=1)] = ("down0",)
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _camera_ids_are_ids(self) -> DetectionsConfig:
         from companion.core.detections import DetectionDecodeError, _check_id
 
-        _positive(self, "max_age_s", "max_future_s")
-        if self.queue_size < 1:
-            raise ValueError(f"queue_size must be >= 1, got {self.queue_size!r}")
-        if not self.camera_ids:
-            raise ValueError("camera_ids must name at least one camera")
         for cid in self.camera_ids:
             try:
                 _check_id("camera_ids", cid)
             except DetectionDecodeError as exc:
                 raise ValueError(str(exc)) from None
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class SearchLimits:
     """When the search is complete (0 = no limit): decisions taken, vehicle seconds searched.
 
@@ -280,19 +290,13 @@ class SearchLimits:
         seed: the planner's seed.
     """
 
-    max_decisions: int = 0
-    max_time_s: float = 0.0
-    found_threshold: float = 0.95
-    seed: int = 0
-
-    def __post_init__(self) -> None:
-        if self.max_decisions < 0 or not (math.isfinite(self.max_time_s) and self.max_time_s >= 0):
-            raise ValueError("max_decisions and max_time_s must be >= 0")
-        if not 0 < self.found_threshold < 1:
-            raise ValueError(f"found_threshold must be in (0, 1), got {self.found_threshold!r}")
+    max_decisions: Annotated[int, Strict(), Field(ge=0)] = 0
+    max_time_s: NonNegative = 0.0
+    found_threshold: Probability = 0.95
+    seed: Integer = 0
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class GeofenceConfig:
     """The autopilot's own geofence, uploaded before takeoff (``companion.mavlink.fence``).
 
@@ -305,19 +309,20 @@ class GeofenceConfig:
         action: what a breach does: hold, return, land or warn (PX4 GF_ACTION, ArduPilot FENCE_ACTION).
     """
 
-    enabled: bool = True
-    margin_m: float = 15.0
-    action: str = "hold"
+    enabled: Flag = True
+    margin_m: Positive = 15.0
+    action: Text = "hold"
 
-    def __post_init__(self) -> None:
+    @model_validator(mode="after")
+    def _known_action(self) -> GeofenceConfig:
         from companion.mavlink.fence import FENCE_ACTIONS
 
-        _positive(self, "margin_m")
         if self.action not in FENCE_ACTIONS:
             raise ValueError(f"action {self.action!r} is not one of {', '.join(FENCE_ACTIONS)}")
+        return self
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class MavlinkIdsConfig:
     """The companion's own MAVLink ids.
 
@@ -326,17 +331,11 @@ class MavlinkIdsConfig:
         component_id: our component id, 1..255 (191: MAV_COMP_ID_ONBOARD_COMPUTER).
     """
 
-    system_id: int = 245
-    component_id: int = 191
-
-    def __post_init__(self) -> None:
-        for name in ("system_id", "component_id"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or not 1 <= v <= 255:
-                raise ValueError(f"{name} must be an integer in 1..255, got {v!r}")
+    system_id: MavlinkId = 245
+    component_id: MavlinkId = 191
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class Timeouts:
     """Timeouts: vehicle discovery and heartbeat in wall s, flight phases in vehicle s.
 
@@ -348,14 +347,9 @@ class Timeouts:
         shutdown_grace_s: graceful shutdown limit (wall s).
     """
 
-    discovery_s: float = 30.0
-    heartbeat_s: float = 3.0
-    takeoff_s: float = 90.0
-    land_s: float = 180.0
-    link_lost_give_up_s: float = 300.0
-    shutdown_grace_s: float = 5.0
-
-    def __post_init__(self) -> None:
-        _positive(self, *(f.name for f in dataclasses.fields(self)))
-
-
+    discovery_s: Positive = 30.0
+    heartbeat_s: Positive = 3.0
+    takeoff_s: Positive = 90.0
+    land_s: Positive = 180.0
+    link_lost_give_up_s: Positive = 300.0
+    shutdown_grace_s: Positive = 5.0

@@ -112,8 +112,8 @@ def test_mission_keys_geofence_and_ids() -> None:
         ({"geofence": {"margin_m": 3}}, "more than stream.geofence_margin_m"),
         ({"geofence": {"enabled": "yes"}}, "geofence.enabled: must be true or false"),
         ({"geofence": {"radius": 3}}, "unknown key 'geofence.radius'"),
-        ({"mavlink": {"system_id": 0}}, "system_id must be an integer in 1..255"),
-        ({"mavlink": {"component_id": 256}}, "component_id must be an integer in 1..255"),
+        ({"mavlink": {"system_id": 0}}, "mavlink.system_id: must be >= 1, got 0"),
+        ({"mavlink": {"component_id": 256}}, "mavlink.component_id: must be <= 255, got 256"),
     ]:
         with pytest.raises(MissionConfigError, match=what.replace("(", r"\(")):
             mission_from_mapping({**BASE, **bad})

@@ -40,15 +40,15 @@ def test_yaml_overrides_take_effect(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize(("text", "message"), [
-    ("greedi: {}", "unknown planner 'greedi' \\(known: greedy, dp"),
-    ("dp: {depht: 2}", "unknown DPParams key 'depht'"),
-    ("dp: {depth: two}", "DPParams.depth must be an integer"),
-    ("dp: {depth: 9}", "DPParams.depth must be in \\[1, 6\\], got 9"),
-    ("dp: {depth: 2, exhaustive_depth: 3}", "DPParams.exhaustive_depth must be in \\[1, depth\\]"),
-    ("greedy: {cost_per_kj: -1}", "GreedyParams.cost_per_kj must be finite and >= 0"),
-    ("cmaes: {execute_steps: 6}", "CMAESParams.execute_steps must be in \\[1, horizon\\]"),
-    ("lawnmower: {lane_axis: up}", "LawnmowerParams.lane_axis must be 'east' or 'north'"),
-    ("random: {seed: 1}", "unknown RandomParams key 'seed'"),
+    ("greedi: {}", "unknown key 'greedi' \\(known: greedy, dp"),
+    ("dp: {depht: 2}", "unknown key 'dp.depht' \\(known in dp: depth, exhaustive_depth"),
+    ("dp: {depth: two}", "dp.depth: must be an integer, got 'two'"),
+    ("dp: {depth: 9}", "dp.depth: must be <= 6, got 9"),
+    ("dp: {depth: 2, exhaustive_depth: 3}", "dp: exhaustive_depth must be in \\[1, depth\\], got 3"),
+    ("greedy: {cost_per_kj: -1}", "greedy.cost_per_kj: must be >= 0, got -1"),
+    ("cmaes: {execute_steps: 6}", "cmaes: execute_steps must be in \\[1, horizon\\], got 6"),
+    ("lawnmower: {lane_axis: up}", "lawnmower.lane_axis: must be one of 'east' or 'north', got 'up'"),
+    ("random: {seed: 1}", "unknown key 'random.seed'"),
     ("- dp", "expected a mapping at the top level"),
 ])
 def test_bad_planner_yaml_names_the_problem(tmp_path: Path, text: str, message: str) -> None:
@@ -63,7 +63,7 @@ def test_make_planner_takes_dataclasses_mappings_or_nothing() -> None:
         assert isinstance(make_planner(name), Planner)
     assert make_planner("cmaes", CMAESParams(population=8)).params.population == 8  # type: ignore[attr-defined]
     assert make_planner("cmaes", {"population": 9}).params.population == 9  # type: ignore[attr-defined]
-    with pytest.raises(ValueError, match="unknown CMAESParams key 'pop'"):
+    with pytest.raises(ValueError, match=r"unknown key 'cmaes\.pop'"):
         make_planner("cmaes", {"pop": 9})
     with pytest.raises(ValueError, match="takes GreedyParams, a mapping or a PlannersConfig, got DPParams"):
         make_planner("greedy", DPParams())
