@@ -13,28 +13,33 @@ Example (primitives/configs/paper.yaml)::
     max_edges_per_vertex: 80
     n_dense: 2048
 
-Unknown keys, missing required keys and out-of-range values are errors naming the key.
+Unknown keys, missing required keys and out-of-range values are errors naming the key (the one
+config loader, ``companion.configs.load_config``).
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
+import pydantic.dataclasses
 import yaml
+from pydantic import Field, Strict, model_validator
 
+from companion import configs
+from companion.configs import CONFIG, Flag, Positive, Text
 from primitives import lqmt
 from primitives.dispersion import StateSpace
+
+AtLeastOne = Annotated[int, Strict(), Field(ge=1)]
 
 
 class ConfigError(ValueError):
     """A lattice config that cannot be used; the message names the file and the key."""
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class LatticeConfig:
     """Everything that determines a lattice build (the build is deterministic given this).
 
@@ -59,48 +64,29 @@ class LatticeConfig:
         description: free text: why these numbers.
     """
 
-    name: str
-    dims: int
-    q: int
-    half_tile_m: float
-    v_max_m_s: float
-    a_max_m_s2: float
-    rho: float
-    n_vertices: int
-    n_dense: int
-    seed: int = 0
-    tiling: bool = True
-    max_edges_per_vertex: int | None = None
-    edge_cost_factor: float = 2.0
-    t_max_s: float = 10.0
-    stretch: float = 1.1
-    dispersion_threshold: float | None = None
-    description: str = ""
+    name: Annotated[str, Strict(), Field(min_length=1)]
+    dims: Literal[2, 3]
+    q: Literal[2, 3]
+    half_tile_m: Positive
+    v_max_m_s: Positive
+    a_max_m_s2: Positive
+    rho: Positive
+    n_vertices: AtLeastOne
+    n_dense: Annotated[int, Strict(), Field(ge=2)]
+    seed: Annotated[int, Strict(), Field(ge=0)] = 0
+    tiling: Flag = True
+    max_edges_per_vertex: AtLeastOne | None = None
+    edge_cost_factor: Positive = 2.0
+    t_max_s: Positive = 10.0
+    stretch: Annotated[float, Strict(), Field(gt=1, allow_inf_nan=False)] = 1.1
+    dispersion_threshold: Positive | None = None
+    description: Text = ""
 
-    def __post_init__(self) -> None:
-        _check(self.dims in (2, 3), "dims", "must be 2 or 3", self.dims)
-        _check(self.q in (2, 3), "q", "must be 2 or 3", self.q)
-        for key in ("half_tile_m", "v_max_m_s", "a_max_m_s2", "rho", "edge_cost_factor", "t_max_s"):
-            value = getattr(self, key)
-            _check(_is_number(value) and math.isfinite(value) and value > 0, key,
-                   "must be a positive finite number", value)
-        _check(_is_number(self.stretch) and math.isfinite(self.stretch) and self.stretch > 1, "stretch",
-               "must be a finite number > 1", self.stretch)
-        _check(_is_int(self.n_vertices) and self.n_vertices >= 1, "n_vertices", "must be an integer >= 1",
-               self.n_vertices)
-        n = self.n_dense
-        _check(_is_int(n) and n >= 2 and not n & (n - 1), "n_dense", "must be a power of two >= 2", n)
-        _check(_is_int(self.seed) and self.seed >= 0, "seed", "must be an integer >= 0", self.seed)
-        _check(isinstance(self.tiling, bool), "tiling", "must be true or false", self.tiling)
-        cap = self.max_edges_per_vertex
-        _check(cap is None or (_is_int(cap) and cap >= 1), "max_edges_per_vertex",
-               "must be an integer >= 1 or null", cap)
-        thr = self.dispersion_threshold
-        _check(thr is None or (_is_number(thr) and thr > 0), "dispersion_threshold",
-               "must be a positive number or null", thr)
-        _check(isinstance(self.name, str) and bool(self.name), "name", "must be a non-empty string",
-               self.name)
-        _check(isinstance(self.description, str), "description", "must be a string", self.description)
+    @model_validator(mode="after")
+    def _dense_set_is_a_power_of_two(self) -> LatticeConfig:
+        if self.n_dense & (self.n_dense - 1):
+            raise ValueError(f"n_dense must be a power of two >= 2, got {self.n_dense!r}")
+        return self
 
     def state_space(self) -> StateSpace:
         """The sampled state box, dynamics and cost this config describes."""
@@ -111,38 +97,9 @@ class LatticeConfig:
         return dataclasses.asdict(self)
 
 
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _is_int(value: object) -> bool:
-    return isinstance(value, int) and not isinstance(value, bool)
-
-
-def _check(ok: bool, key: str, what: str, value: object) -> None:
-    if not ok:
-        raise ConfigError(f"config key '{key}' {what}, got {value!r}")
-
-
 def config_from_dict(data: object, source: str = "<dict>") -> LatticeConfig:
     """Validate a mapping into a LatticeConfig; errors name the source and the key."""
-    if not isinstance(data, dict):
-        raise ConfigError(f"{source}: a lattice config must be a mapping, got {type(data).__name__}")
-    fields = {f.name: f for f in dataclasses.fields(LatticeConfig)}
-    for key in data:
-        if key not in fields:
-            raise ConfigError(f"{source}: unknown config key '{key}' (known: {', '.join(fields)})")
-    for name, f in fields.items():
-        if f.default is dataclasses.MISSING and name not in data:
-            raise ConfigError(f"{source}: missing required config key '{name}'")
-    values = dict(data)
-    for key in ("half_tile_m", "v_max_m_s", "a_max_m_s2", "rho", "edge_cost_factor", "t_max_s", "stretch"):
-        if _is_int(values.get(key)):
-            values[key] = float(values[key])
-    try:
-        return LatticeConfig(**values)
-    except ConfigError as exc:
-        raise ConfigError(f"{source}: {exc}") from None
+    return configs.load_config(LatticeConfig, data, source, error=ConfigError)
 
 
 def load_config(path: str | Path) -> LatticeConfig:

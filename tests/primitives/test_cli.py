@@ -65,7 +65,7 @@ def test_errors_are_reported_without_a_traceback(tmp_path: Path) -> None:
     cfg.write_text(TINY + "colour: red\n")
     proc = _run("build", str(cfg), "-o", str(tmp_path / "x.json"))
     assert proc.returncode == 1
-    assert "unknown config key 'colour'" in proc.stderr and "Traceback" not in proc.stderr
+    assert "unknown key 'colour'" in proc.stderr and "Traceback" not in proc.stderr
     bad = tmp_path / "bad.json"
     bad.write_text("{}")
     proc = _run("info", str(bad))

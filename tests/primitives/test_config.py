@@ -31,14 +31,14 @@ def test_defaults_and_int_to_float() -> None:
 def test_unknown_key_is_named(tmp_path: Path) -> None:
     path = tmp_path / "c.yaml"
     path.write_text("name: t\nvmax: 3\n")
-    with pytest.raises(ConfigError, match=r"c\.yaml: unknown config key 'vmax'"):
+    with pytest.raises(ConfigError, match=r"c\.yaml: unknown key 'vmax' \(known: name, dims"):
         load_config(path)
 
 
 def test_missing_key_is_named() -> None:
     bad = dict(GOOD)
     del bad["rho"]
-    with pytest.raises(ConfigError, match="missing required config key 'rho'"):
+    with pytest.raises(ConfigError, match="missing required key 'rho'"):
         config_from_dict(bad)
 
 
@@ -48,7 +48,7 @@ def test_missing_key_is_named() -> None:
     ("dispersion_threshold", -5.0), ("name", ""),
 ])
 def test_bad_values_are_named(key: str, value: object) -> None:
-    with pytest.raises(ConfigError, match=f"config key '{key}'"):
+    with pytest.raises(ConfigError, match=f"{key}:? must"):
         config_from_dict({**GOOD, key: value})
 
 
