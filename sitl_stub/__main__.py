@@ -20,6 +20,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+from companion.configs import load_config
 from sitl_stub.autopilot import BatteryAction, LossAction
 from sitl_stub.config import DEFAULT_HOME, SitlConfig, VehicleModels, load_vehicle_file
 from sitl_stub.telemetry import DEFAULT_RATES_HZ
@@ -290,7 +291,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         raise ValueError(f"--physics-rate-hz must be in [200, 2000], got {args.physics_rate_hz!r}")
     if args.duration_s < 0 or args.status_interval_s < 0:
         raise ValueError("--duration-s and --status-interval-s must be >= 0")
-    return SitlConfig(
+    return load_config(SitlConfig, dict(
         mavlink=args.mavlink,
         autopilot=args.autopilot,
         system_id=args.system_id,
@@ -307,7 +308,7 @@ def config_from_args(args: argparse.Namespace) -> SitlConfig:
         zenoh_tls=_zenoh_tls(args),
         zenoh_subscriber_cns=tuple(args.zenoh_allow_subscriber),
         max_catchup_s=args.max_catchup_s,
-    )
+    ))
 
 
 def _zenoh_tls(args: argparse.Namespace) -> Any:

@@ -15,14 +15,15 @@ sections and keys are errors naming them)::
 from __future__ import annotations
 
 import dataclasses
-import enum
-import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-from companion.configs import config_from_dict, load_yaml_mapping
+import pydantic.dataclasses
+from pydantic import AfterValidator, Field, Strict, model_validator
+
+from companion.configs import CONFIG, Finite, Integer, Number, Section, Text, load_config, load_yaml_mapping
 from companion.core.detections import detections_key
 from companion.core.energy import PowerModel
 from companion.net.zenoh_session import (
@@ -55,58 +56,27 @@ class VehicleModels:
     camera: CameraConfig = field(default_factory=CameraConfig)
 
 
-_SECTIONS: dict[str, type] = {
-    "dynamics": DynamicsConfig,
-    "battery": BatteryConfig,
-    "power": PowerModel,
-    "autopilot": AutopilotConfig,
-    "wind": WindConfig,
-    "noise": NoiseConfig,
-    "camera": CameraConfig,
-}
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
+class VehicleFile:
+    """A vehicle file as written (the module docstring): VehicleModels' sections and ``power``,
+    the battery's power model (given here, it replaces the battery section's own)."""
 
+    dynamics: Section[DynamicsConfig] = field(default_factory=DynamicsConfig)
+    battery: Section[BatteryConfig] = field(default_factory=BatteryConfig)
+    power: PowerModel | None = None
+    autopilot: Section[AutopilotConfig] = field(default_factory=AutopilotConfig)
+    wind: Section[WindConfig] = field(default_factory=WindConfig)
+    noise: Section[NoiseConfig] = field(default_factory=NoiseConfig)
+    camera: Section[CameraConfig] = field(default_factory=CameraConfig)
 
-def _convert(cls: type, data: typing.Mapping[str, Any], where: str) -> dict[str, Any]:
-    """Enum names and lists -> the dataclass's field types, before config_from_dict checks the rest."""
-    if not isinstance(data, typing.Mapping):
-        raise ValueError(f"{where}: section must be a mapping, got {type(data).__name__}")
-    hints = typing.get_type_hints(cls)
-    out = dict(data)
-    for key, value in data.items():
-        hint = hints.get(key)
-        if isinstance(hint, type) and issubclass(hint, enum.Enum):
-            try:
-                out[key] = hint(value)
-            except ValueError:
-                choices = [m.value for m in hint]
-                raise ValueError(
-                    f"{where}: {cls.__name__}.{key} must be one of {choices}, got {value!r}"
-                ) from None
-        elif typing.get_origin(hint) is tuple:
-            if not isinstance(value, list | tuple) or not all(
-                isinstance(v, int | float) and not isinstance(v, bool) for v in value
-            ):
-                raise ValueError(f"{where}: {cls.__name__}.{key} must be a list of numbers, got {value!r}")
-            out[key] = tuple(float(v) for v in value)
-    return out
+    def models(self) -> VehicleModels:
+        battery = self.battery if self.power is None else dataclasses.replace(self.battery, power=self.power)
+        return VehicleModels(self.dynamics, battery, self.autopilot, self.wind, self.noise, self.camera)
 
 
 def models_from_mapping(data: typing.Mapping[str, Any], where: str = "vehicle config") -> VehicleModels:
     """VehicleModels from a parsed vehicle file; ValueError naming the section and key."""
-    if not isinstance(data, typing.Mapping):
-        raise ValueError(f"{where}: must be a mapping of sections, got {type(data).__name__}")
-    built: dict[str, Any] = {}
-    for section, body in data.items():
-        cls = _SECTIONS.get(section)
-        if cls is None:
-            raise ValueError(f"{where}: unknown section {section!r} (known: {', '.join(_SECTIONS)})")
-        built[section] = config_from_dict(
-            cls, _convert(cls, body or {}, f"{where} [{section}]"), f"{where} [{section}]"
-        )
-    power = built.pop("power", None)
-    if power is not None:
-        built["battery"] = dataclasses.replace(built.get("battery", BatteryConfig()), power=power)
-    return VehicleModels(**built)
+    return load_config(VehicleFile, data, where).models()
 
 
 def load_vehicle_file(path: str | Path) -> VehicleModels:
@@ -117,7 +87,37 @@ def load_vehicle_file(path: str | Path) -> VehicleModels:
     return models_from_mapping(load_yaml_mapping(p), where=str(p))
 
 
-@dataclass(frozen=True)
+def _flavour(value: str) -> str:
+    if value not in FLAVOURS:
+        raise ValueError(f"must be one of {sorted(FLAVOURS)}, got {value!r}")
+    return value
+
+
+def _home(home: tuple[float, float, float]) -> tuple[float, float, float]:
+    lat, lon, alt = home
+    if not (-89 <= lat <= 89 and -180 <= lon <= 180 and -500 <= alt <= 9000):  # NaN fails every test
+        raise ValueError(
+            f"must be LAT,LON,ALT within [-89, 89] deg, [-180, 180] deg and [-500, 9000] m AMSL, got {home!r}"
+        )
+    return home
+
+
+def _vehicle_id(value: str) -> str:
+    detections_key(value)  # a valid key segment, or a ValueError naming it
+    return value
+
+
+def _listen_endpoint(value: str) -> str:
+    check_endpoint(value, listen=True)
+    return value
+
+
+def _connect_endpoint(value: str) -> str:
+    check_endpoint(value)
+    return value
+
+
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class SitlConfig:
     """Everything a SitlServer needs (the CLI flags map one to one onto these fields).
 
@@ -141,63 +141,30 @@ class SitlConfig:
             beyond, simulated time pauses (a counted slip), see sitl_stub.server.
     """
 
-    mavlink: str = "udpout:127.0.0.1:14540"
-    autopilot: str = "px4"
-    system_id: int = 1
-    component_id: int = 1
-    speedup: float = 1.0
-    physics_dt_s: float = 0.004
-    home: tuple[float, float, float] = DEFAULT_HOME
-    seed: int = 0
-    rates_hz: tuple[tuple[str, float], ...] = ()
+    mavlink: Text = "udpout:127.0.0.1:14540"
+    autopilot: Annotated[str, Strict(), AfterValidator(_flavour)] = "px4"
+    system_id: Annotated[int, Strict(), Field(ge=1, le=255)] = 1
+    component_id: Annotated[int, Strict(), Field(ge=0, le=255)] = 1
+    speedup: Annotated[float, Strict(), Field(gt=0, le=1000, allow_inf_nan=False)] = 1.0
+    physics_dt_s: Annotated[float, Strict(), Field(ge=0.0005, le=0.005, allow_inf_nan=False)] = 0.004
+    home: Annotated[tuple[Number, Number, Number], AfterValidator(_home)] = DEFAULT_HOME
+    seed: Integer = 0
+    rates_hz: tuple[tuple[Text, Number], ...] = ()
     models: VehicleModels = field(default_factory=VehicleModels)
-    vehicle_id: str = "uav1"
-    zenoh_listen: tuple[str, ...] = ()
-    zenoh_connect: tuple[str, ...] = ()
+    vehicle_id: Annotated[str, Strict(), AfterValidator(_vehicle_id)] = "uav1"
+    zenoh_listen: tuple[Annotated[str, Strict(), AfterValidator(_listen_endpoint)], ...] = ()
+    zenoh_connect: tuple[Annotated[str, Strict(), AfterValidator(_connect_endpoint)], ...] = ()
     zenoh_tls: TlsFiles | None = None
-    zenoh_subscriber_cns: tuple[str, ...] = ()
-    max_catchup_s: float = 0.25
+    zenoh_subscriber_cns: tuple[Text, ...] = ()
+    max_catchup_s: Finite = 0.25
 
-    def __post_init__(self) -> None:
-        if self.autopilot not in FLAVOURS:
-            raise ValueError(
-                f"SitlConfig.autopilot must be one of {sorted(FLAVOURS)}, got {self.autopilot!r}"
-            )
-        if not (math.isfinite(self.speedup) and 0 < self.speedup <= 1000):
-            raise ValueError(f"SitlConfig.speedup must be in (0, 1000], got {self.speedup!r}")
-        if not (math.isfinite(self.physics_dt_s) and 0.0005 <= self.physics_dt_s <= 0.005):
-            raise ValueError(
-                f"SitlConfig.physics_dt_s must be in [0.0005, 0.005] s (>= 200 Hz), got {self.physics_dt_s!r}"
-            )
-        lat, lon, alt = self.home
-        if not (
-            math.isfinite(lat)
-            and -89 <= lat <= 89
-            and math.isfinite(lon)
-            and -180 <= lon <= 180
-            and math.isfinite(alt)
-            and -500 <= alt <= 9000
-        ):
-            raise ValueError(
-                f"SitlConfig.home must be LAT,LON,ALT within [-89, 89] deg, [-180, 180] deg and "
-                f"[-500, 9000] m AMSL, got {self.home!r}"
-            )
-        if not (math.isfinite(self.max_catchup_s) and self.physics_dt_s <= self.max_catchup_s <= 10.0):
-            raise ValueError(
-                f"SitlConfig.max_catchup_s must be in [physics_dt_s, 10] s, got {self.max_catchup_s!r}"
-            )
-        for ep in self.zenoh_listen:
-            check_endpoint(ep, listen=True)
-        for ep in self.zenoh_connect:
-            check_endpoint(ep)
-        detections_key(self.vehicle_id)
+    @model_validator(mode="after")
+    def _fields_agree(self) -> SitlConfig:
+        if not self.physics_dt_s <= self.max_catchup_s <= 10.0:
+            raise ValueError(f"max_catchup_s must be in [physics_dt_s, 10] s, got {self.max_catchup_s!r}")
         if self.zenoh_tls is not None and (self.zenoh_listen or self.zenoh_connect):
             check_secure_endpoints(ZenohEndpoints(self.zenoh_listen, self.zenoh_connect))
-        if not (1 <= self.system_id <= 255 and 0 <= self.component_id <= 255):
-            raise ValueError(
-                f"SitlConfig.system_id must be 1..255 and component_id 0..255, "
-                f"got {self.system_id}, {self.component_id}"
-            )
+        return self
 
 
 def camera_security(config: SitlConfig) -> ZenohSecurity | None:

@@ -92,8 +92,8 @@ def test_the_vehicle_file_is_checked_and_flags_override_it(tmp_path: Path) -> No
     assert models.autopilot.takeoff_alt_m == 7.0 and models.autopilot.offboard_loss_action.value == "land"
     assert models.wind.mean_ned_m_s == (1.0, 2.0, 0.0) and models.battery.power.hover_w == 250.0
     for body, message in (
-        ("dynamcs: {}\n", "unknown section 'dynamcs'"),
-        ("battery: {capacity: 3}\n", "'capacity'"),
+        ("dynamcs: {}\n", "unknown key 'dynamcs' \\(known: dynamics, battery, power"),
+        ("battery: {capacity: 3}\n", "unknown key 'battery.capacity'"),
         ("autopilot: {offboard_loss_action: spin}\n", "offboard_loss_action"),
         ("wind: {mean_ned_m_s: fast}\n", "mean_ned_m_s"),
     ):

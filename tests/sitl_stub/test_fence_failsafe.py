@@ -131,7 +131,7 @@ def test_the_vehicle_file_sets_the_fence_failsafe() -> None:
         {"autopilot": {"fence_action": "return", "fence_enabled": False, "fence_types": 7}}
     )
     assert m.autopilot.fence_action is FenceAction.RETURN and not m.autopilot.fence_enabled
-    with pytest.raises(ValueError, match="fence_action must be one of"):
+    with pytest.raises(ValueError, match=r"autopilot\.fence_action: must be one of 'none', 'warn'"):
         models_from_mapping({"autopilot": {"fence_action": "explode"}})
     with pytest.raises(ValueError, match="fence_types must be a bitmask"):
         AutopilotConfig(fence_types=16)
