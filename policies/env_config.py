@@ -51,15 +51,16 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import math
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
+import pydantic.dataclasses
+from pydantic import BeforeValidator, Field, Strict, ValidationInfo, model_validator
 
-from companion.configs import config_from_dict, load_yaml_mapping
+from companion.configs import CONFIG, Flag, Positive, Text, load_config, load_yaml_mapping
 from companion.core.observation import ObservationConfig
 from companion.core.search import EdgeTable, build_edge_table
 from companion.core.sensor import SensorConfig, SensorModel
@@ -68,65 +69,61 @@ from companion.worlds import WorldConfig
 from policies.reward import RewardConfig
 from primitives.lattice import Lattice
 
-INVALID_ACTIONS = ("noop", "raise")
 PAPER_LAWNMOWER_J_PER_CELL = 40_000.0 / (0.81 * 900.0)
 
 
-@dataclass(frozen=True)
+InvalidAction = Literal["noop", "raise"]
+INVALID_ACTIONS: tuple[str, ...] = typing.get_args(InvalidAction)
+Fraction = Annotated[float, Strict(), Field(gt=0, le=1)]
+"""A share in (0, 1]."""
+
+
+def _lattice_ref(value: Any, info: ValidationInfo) -> Any:
+    """A lattice path (not a shipped name) from a file is taken from the file's folder."""
+    base_dir = (info.context or {}).get("base_dir")
+    if base_dir is not None and isinstance(value, str) and _is_path(value):
+        return str(_resolve(base_dir, value))
+    return value
+
+
+def _world_file(value: Any, info: ValidationInfo) -> Any:
+    """A world file path (str; a Path is accepted), from a file taken from the file's folder."""
+    base_dir = (info.context or {}).get("base_dir")
+    if isinstance(value, Path):
+        value = str(value)
+    if base_dir is not None and isinstance(value, str):
+        return str(_resolve(base_dir, value))
+    return value
+
+
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class ScenarioConfig:
     """The distribution training scenarios are drawn from (module docstring); off by default."""
 
-    enabled: bool = False
-    rows_min: int = 20
-    rows_max: int = 80
-    cols_min: int = 20
-    cols_max: int = 80
-    no_fly_min: int = 0
-    no_fly_max: int = 6
-    no_fly_side_min: int = 3
-    no_fly_side_max: int = 8
-    altitude_min_m: float | None = None
-    altitude_max_m: float | None = None
-    coverage_min: float = 0.5
-    coverage_max: float = 0.9
-    lawnmower_j_per_cell: float = PAPER_LAWNMOWER_J_PER_CELL
+    enabled: Flag = False
+    rows_min: Annotated[int, Strict(), Field(ge=4)] = 20
+    rows_max: Annotated[int, Strict(), Field(ge=4)] = 80
+    cols_min: Annotated[int, Strict(), Field(ge=4)] = 20
+    cols_max: Annotated[int, Strict(), Field(ge=4)] = 80
+    no_fly_min: Annotated[int, Strict(), Field(ge=0)] = 0
+    no_fly_max: Annotated[int, Strict(), Field(ge=0)] = 6
+    no_fly_side_min: Annotated[int, Strict(), Field(ge=1)] = 3
+    no_fly_side_max: Annotated[int, Strict(), Field(ge=1)] = 8
+    altitude_min_m: Positive | None = None
+    altitude_max_m: Positive | None = None
+    coverage_min: Fraction = 0.5
+    coverage_max: Fraction = 0.9
+    lawnmower_j_per_cell: Positive = PAPER_LAWNMOWER_J_PER_CELL
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.enabled, bool):
-            raise ValueError(f"ScenarioConfig.enabled must be true or false, got {self.enabled!r}")
-        for lo, hi, low in (("rows_min", "rows_max", 4), ("cols_min", "cols_max", 4),
-                            ("no_fly_min", "no_fly_max", 0), ("no_fly_side_min", "no_fly_side_max", 1)):
+    @model_validator(mode="after")
+    def _ranges_are_ordered(self) -> ScenarioConfig:
+        for lo, hi in (("rows_min", "rows_max"), ("cols_min", "cols_max"), ("no_fly_min", "no_fly_max"),
+                       ("no_fly_side_min", "no_fly_side_max"), ("altitude_min_m", "altitude_max_m"),
+                       ("coverage_min", "coverage_max")):
             a, b = getattr(self, lo), getattr(self, hi)
-            for name, v in ((lo, a), (hi, b)):
-                if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                    raise ValueError(f"ScenarioConfig.{name} must be an integer >= {low}, got {v!r}")
-            if a > b:
+            if a is not None and b is not None and a > b:
                 raise ValueError(f"ScenarioConfig.{lo} ({a}) must not exceed {hi} ({b})")
-        for name in ("altitude_min_m", "altitude_max_m"):
-            v = getattr(self, name)
-            if v is not None and (isinstance(v, bool) or not isinstance(v, int | float)
-                                  or not math.isfinite(v) or v <= 0):
-                raise ValueError(f"ScenarioConfig.{name} must be null or a positive number of metres, "
-                                 f"got {v!r}")
-        if (self.altitude_min_m is not None and self.altitude_max_m is not None
-                and self.altitude_min_m > self.altitude_max_m):
-            raise ValueError(f"ScenarioConfig.altitude_min_m ({self.altitude_min_m}) must not exceed "
-                             f"altitude_max_m ({self.altitude_max_m})")
-        for name in ("coverage_min", "coverage_max"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int | float) or not 0.0 < v <= 1.0:
-                raise ValueError(f"ScenarioConfig.{name} must be in (0, 1], got {v!r}")
-        if self.coverage_min > self.coverage_max:
-            raise ValueError(f"ScenarioConfig.coverage_min ({self.coverage_min}) must not exceed "
-                             f"coverage_max ({self.coverage_max})")
-        j = self.lawnmower_j_per_cell
-        if isinstance(j, bool) or not isinstance(j, int | float) or not math.isfinite(j) or j <= 0:
-            raise ValueError(f"ScenarioConfig.lawnmower_j_per_cell must be a positive number of joules, "
-                             f"got {j!r}")
-
-    @classmethod
-    def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> ScenarioConfig:
-        return config_from_dict(cls, data, where)
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
@@ -183,15 +180,15 @@ DEFAULT_ENV_CONFIG = Path(__file__).resolve().parent / "configs" / "env.yaml"
 SHIPPED_LATTICES = Path(__file__).resolve().parents[1] / "primitives" / "data"
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class EnvConfig:
     """Everything that defines an environment's episodes (module docstring for the fields)."""
 
-    lattice: str = "paper"
-    sample_dt_s: float = 0.1
-    max_steps: int | None = None
-    invalid_action: str = "noop"
-    world_files: tuple[str, ...] = ()
+    lattice: Annotated[str, Strict(), Field(min_length=1), BeforeValidator(_lattice_ref)] = "paper"
+    sample_dt_s: Positive = 0.1
+    max_steps: Annotated[int, Strict(), Field(ge=1)] | None = None
+    invalid_action: InvalidAction = "noop"
+    world_files: tuple[Annotated[Text, BeforeValidator(_world_file)], ...] = ()
     search: SearchConfig = field(default_factory=SearchConfig)
     observation: ObservationConfig = field(default_factory=ObservationConfig)
     reward: RewardConfig = field(default_factory=RewardConfig)
@@ -200,48 +197,11 @@ class EnvConfig:
     true_sensor: SensorConfig | None = None
     scenario: ScenarioConfig = field(default_factory=ScenarioConfig)
 
-    def __post_init__(self) -> None:
-        if not isinstance(self.lattice, str) or not self.lattice:
-            raise ValueError(f"EnvConfig.lattice must be a lattice name or path, got {self.lattice!r}")
-        if not (isinstance(self.sample_dt_s, int | float) and math.isfinite(self.sample_dt_s)
-                and self.sample_dt_s > 0):
-            raise ValueError(f"EnvConfig.sample_dt_s must be a positive number of seconds, "
-                             f"got {self.sample_dt_s!r}")
-        steps = self.max_steps
-        if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int) or steps < 1):
-            raise ValueError(f"EnvConfig.max_steps must be null or an integer >= 1, got {self.max_steps!r}")
-        if self.invalid_action not in INVALID_ACTIONS:
-            raise ValueError(f"EnvConfig.invalid_action must be one of {INVALID_ACTIONS}, "
-                             f"got {self.invalid_action!r}")
-        files = self.world_files
-        if not isinstance(files, list | tuple) or not all(isinstance(f, str | Path) for f in files):
-            raise ValueError(f"EnvConfig.world_files must be a list of paths, got {files!r}")
-        object.__setattr__(self, "world_files", tuple(str(f) for f in files))
-        for name, kind in _SECTIONS.items():
-            value = getattr(self, name)
-            if not (isinstance(value, kind) or (name == "true_sensor" and value is None)):
-                raise ValueError(f"EnvConfig.{name} must be a {kind.__name__}, got {type(value).__name__}")
-
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "",
                   base_dir: Path | None = None) -> EnvConfig:
         """From a parsed YAML mapping; relative paths are resolved against base_dir (default: as given)."""
-        prefix = f"{where}: " if where else ""
-        if not isinstance(data, typing.Mapping):
-            raise ValueError(f"{prefix}EnvConfig config must be a mapping, got {type(data).__name__}")
-        values = dict(data)
-        for name in _SECTIONS:
-            if name in values and values[name] is not None:
-                values[name] = _load_section(name, values[name], f"{prefix}{name}")
-            elif name in values and name != "true_sensor":
-                raise ValueError(f"{prefix}EnvConfig.{name} must be a mapping, got null")
-        if base_dir is not None:
-            if isinstance(values.get("world_files"), list):
-                values["world_files"] = [str(_resolve(base_dir, f)) for f in values["world_files"]]
-            lat = values.get("lattice")
-            if isinstance(lat, str) and _is_path(lat):
-                values["lattice"] = str(_resolve(base_dir, lat))
-        return config_from_dict(cls, values, where)
+        return load_config(cls, data, where, context={"base_dir": base_dir})
 
     @classmethod
     def from_yaml(cls, path: Path | str = DEFAULT_ENV_CONFIG) -> EnvConfig:
@@ -300,40 +260,11 @@ def scenario_env(config: EnvConfig, scenario: Scenario) -> EnvConfig:
                                scenario=dataclasses.replace(config.scenario, enabled=False))
 
 
-def _search_config(data: Any, where: str) -> SearchConfig:
-    if isinstance(data, typing.Mapping) and "altitude_m" in data:
-        alt = data["altitude_m"]
-        if alt is not None and (isinstance(alt, bool) or not isinstance(alt, int | float)):
-            raise ValueError(f"{where}: SearchConfig.altitude_m must be a number of metres or null, "
-                             f"got {alt!r}")
-    return config_from_dict(SearchConfig, data, where)
-
-
-_LOADERS: dict[str, typing.Callable[[Any, str], Any]] = {
-    "search": _search_config,
-    "observation": ObservationConfig.from_dict,
-    "reward": RewardConfig.from_dict,
-    "world": WorldConfig.from_dict,
-    "sensor": SensorConfig.from_dict,
-    "true_sensor": SensorConfig.from_dict,
-    "scenario": ScenarioConfig.from_dict,
-}
-_SECTIONS: dict[str, type] = {"search": SearchConfig, "observation": ObservationConfig,
-                              "reward": RewardConfig, "world": WorldConfig, "sensor": SensorConfig,
-                              "true_sensor": SensorConfig, "scenario": ScenarioConfig}
-
-
-def _load_section(name: str, data: Any, where: str) -> Any:
-    return _LOADERS[name](data, where)
-
-
 def _is_path(ref: str) -> bool:
     return "/" in ref or "\\" in ref or ref.endswith(".json")
 
 
-def _resolve(base_dir: Path, ref: Any) -> Any:
-    if not isinstance(ref, str | Path):
-        return ref  # rejected by EnvConfig with the field's name
+def _resolve(base_dir: Path, ref: str) -> Path:
     p = Path(ref).expanduser()
     return p if p.is_absolute() else base_dir / p
 

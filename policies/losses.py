@@ -37,21 +37,23 @@ actions and relied on the valid head), and the entropy is that of the masked dis
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Annotated, Any, NamedTuple
 
+import pydantic.dataclasses
 import torch
+from pydantic import Field, Strict
 from torch import Tensor
 from torch.nn.functional import logsigmoid
 
-from companion.configs import config_from_dict
+from companion.configs import CONFIG, Flag, NonNegative, Positive, load_config
+
+UnitInterval = Annotated[float, Strict(), Field(ge=0, le=1, allow_inf_nan=False)]
 
 MASKED_LOGIT = -1.0e9
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class LossConfig:
     """Coefficients of the losses (module docstring); defaults = the paper / its reference code.
 
@@ -68,34 +70,19 @@ class LossConfig:
             docstring); the rollout then passes each step's energy.
     """
 
-    gamma: float = 0.9
-    value_lambda: float = 0.8
-    gae_lambda: float = 0.95
-    entropy_coef: float = 0.01
-    value_coef: float = 0.5
-    valid_invalid_weight: float = 0.1
-    valid_valid_weight: float = 0.001
-    normalize_advantages: bool = False
-    discount_energy_j: float | None = None
-
-    def __post_init__(self) -> None:
-        e = self.discount_energy_j
-        number = isinstance(e, int | float) and not isinstance(e, bool)
-        if e is not None and (not number or not math.isfinite(e) or e <= 0):
-            raise ValueError(f"LossConfig.discount_energy_j must be null or a finite number of joules > 0, "
-                             f"got {e!r}")
-        for name in ("gamma", "value_lambda", "gae_lambda"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and 0.0 <= v <= 1.0):
-                raise ValueError(f"LossConfig.{name} must be in [0, 1], got {v!r}")
-        for name in ("entropy_coef", "value_coef", "valid_invalid_weight", "valid_valid_weight"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v >= 0.0):
-                raise ValueError(f"LossConfig.{name} must be finite and >= 0, got {v!r}")
+    gamma: UnitInterval = 0.9
+    value_lambda: UnitInterval = 0.8
+    gae_lambda: UnitInterval = 0.95
+    entropy_coef: NonNegative = 0.01
+    value_coef: NonNegative = 0.5
+    valid_invalid_weight: NonNegative = 0.1
+    valid_valid_weight: NonNegative = 0.001
+    normalize_advantages: Flag = False
+    discount_energy_j: Positive | None = None
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> LossConfig:
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

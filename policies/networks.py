@@ -66,28 +66,32 @@ from __future__ import annotations
 import dataclasses
 import itertools
 import typing
-from dataclasses import dataclass
-from typing import Any, NamedTuple
+from typing import Annotated, Any, Literal, NamedTuple
 
 import numpy as np
+import pydantic.dataclasses
 import torch
+from pydantic import Field, Strict, model_validator
 from torch import Tensor, nn
 
-from companion.configs import config_from_dict
+from companion.configs import CONFIG, Flag, load_config
 from companion.core.observation import ObservationLayout
 from companion.core.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
-CORES = ("ff", "gru", "lstm", "ff_gru")
+Core = Literal["ff", "gru", "lstm", "ff_gru"]
+CORES: tuple[str, ...] = typing.get_args(Core)
 SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy",  # under the sweep
                  "reach_seen_entropy_bits", "reach_seen_belief_x_entropy",  # around the end
                  "reach_unseen", "reach_unseen_belief")
-ACTION_HEADS = ("index", "edge")
+ActionHead = Literal["index", "edge"]
+ACTION_HEADS: tuple[str, ...] = typing.get_args(ActionHead)
+PositiveInt = Annotated[int, Strict(), Field(gt=0)]
 INPUT_KEYS = ("maps", "position", "previous_action", "vertex")
 OPTIONAL_INPUT_KEYS = ("budget",)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class NetworkConfig:
     """Sizes of the actor-critic network.
 
@@ -106,46 +110,25 @@ class NetworkConfig:
             empty (the paper): none.
     """
 
-    core: str = "ff"
-    map_hidden: tuple[int, ...] = (256, 128, 64, 64)
-    aux_hidden: int = 32
-    core_size: int = 128
-    action_head: str = "index"
-    action_hidden: int = 64
-    edge_seen_features: bool = False
-    map_conv: tuple[int, ...] = ()
+    core: Core = "ff"
+    map_hidden: Annotated[tuple[PositiveInt, ...], Field(min_length=1)] = (256, 128, 64, 64)
+    aux_hidden: PositiveInt = 32
+    core_size: PositiveInt = 128
+    action_head: ActionHead = "index"
+    action_hidden: PositiveInt = 64
+    edge_seen_features: Flag = False
+    map_conv: tuple[PositiveInt, ...] = ()
 
-    def __post_init__(self) -> None:
-        if self.core not in CORES:
-            raise ValueError(f"NetworkConfig.core must be one of {CORES}, got {self.core!r}")
-        hidden = self.map_hidden
-        if not isinstance(hidden, list | tuple) or not hidden or not all(_pos_int(h) for h in hidden):
-            raise ValueError(f"NetworkConfig.map_hidden must be a non-empty list of positive integers, "
-                             f"got {hidden!r}")
-        object.__setattr__(self, "map_hidden", tuple(int(h) for h in hidden))
-        if self.action_head not in ACTION_HEADS:
-            raise ValueError(f"NetworkConfig.action_head must be one of {ACTION_HEADS}, "
-                             f"got {self.action_head!r}")
-        if not isinstance(self.edge_seen_features, bool):
-            raise ValueError(f"NetworkConfig.edge_seen_features must be true or false, "
-                             f"got {self.edge_seen_features!r}")
+    @model_validator(mode="after")
+    def _seen_features_need_the_edge_head(self) -> NetworkConfig:
         if self.edge_seen_features and self.action_head != "edge":
-            raise ValueError("NetworkConfig.edge_seen_features needs action_head 'edge', "
-                             f"got {self.action_head!r}")
-        conv = self.map_conv
-        if not isinstance(conv, list | tuple) or not all(_pos_int(c) for c in conv):
-            raise ValueError(f"NetworkConfig.map_conv must be a list of positive integers (empty: no "
-                             f"convolutional path), got {conv!r}")
-        object.__setattr__(self, "map_conv", tuple(int(c) for c in conv))
-        for name in ("aux_hidden", "core_size", "action_hidden"):
-            if not _pos_int(getattr(self, name)):
-                raise ValueError(f"NetworkConfig.{name} must be a positive integer, "
-                                 f"got {getattr(self, name)!r}")
+            raise ValueError(f"edge_seen_features needs action_head 'edge', got {self.action_head!r}")
+        return self
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> NetworkConfig:
         """From a parsed YAML mapping; unknown keys raise ValueError naming the key."""
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -162,10 +145,6 @@ class NetworkConfig:
         """Width of the carried state: 0 (ff), core_size (gru, ff_gru), 2 * core_size (lstm)."""
         size = self.core_size
         return {"ff": 0, "gru": size, "lstm": 2 * size, "ff_gru": size}[self.core]
-
-
-def _pos_int(value: Any) -> bool:
-    return bool(isinstance(value, int | np.integer) and not isinstance(value, bool) and value >= 1)
 
 
 class NetOutput(NamedTuple):

@@ -28,22 +28,21 @@ Per world and step, with every coefficient in ``RewardConfig``::
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, NamedTuple
 
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
 
-from companion.configs import config_from_dict, load_yaml_mapping
+from companion.configs import CONFIG, Finite, Flag, NonNegative, load_config, load_config_file
 from companion.core.simulate import StepResult
 
 FloatArray = npt.NDArray[np.float64]
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class RewardConfig:
     """Reward coefficients (module docstring); defaults = the paper.
 
@@ -58,35 +57,22 @@ class RewardConfig:
             cell seen; false: only of cells below the found threshold (module docstring).
     """
 
-    entropy_weight: float = 10.0
-    coverage_weight: float = 15.0
-    cost_weight: float = 1e-4
-    energy_weight_per_j: float = 0.0
-    target_bonus_total: float = 100.0
-    invalid_action_penalty: float = 0.0
-    coverage_counts_found: bool = True
-
-    def __post_init__(self) -> None:
-        if not isinstance(self.coverage_counts_found, bool):
-            raise ValueError(f"RewardConfig.coverage_counts_found must be true or false, "
-                             f"got {self.coverage_counts_found!r}")
-        for f in dataclasses.fields(self):
-            if f.name == "coverage_counts_found":
-                continue
-            value = getattr(self, f.name)
-            if not math.isfinite(value):
-                raise ValueError(f"RewardConfig.{f.name} must be finite, got {value!r}")
-            if f.name in ("cost_weight", "energy_weight_per_j", "invalid_action_penalty") and value < 0:
-                raise ValueError(f"RewardConfig.{f.name} is a penalty weight and must be >= 0, got {value!r}")
+    entropy_weight: Finite = 10.0
+    coverage_weight: Finite = 15.0
+    cost_weight: NonNegative = 1e-4
+    energy_weight_per_j: NonNegative = 0.0
+    target_bonus_total: Finite = 100.0
+    invalid_action_penalty: NonNegative = 0.0
+    coverage_counts_found: Flag = True
 
     @classmethod
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> RewardConfig:
         """From a mapping (parsed YAML); unknown keys raise ValueError naming the key."""
-        return config_from_dict(cls, data, where)
+        return load_config(cls, data, where)
 
     @classmethod
     def from_yaml(cls, path: Path) -> RewardConfig:
-        return cls.from_dict(load_yaml_mapping(path), where=str(path))
+        return load_config_file(cls, path)
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

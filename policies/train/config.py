@@ -45,13 +45,15 @@ the source's outputs (``policies.train.widen``).
 from __future__ import annotations
 
 import dataclasses
-import math
 import typing
-from dataclasses import dataclass, field
+from dataclasses import field
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from companion.configs import config_from_dict, load_yaml_mapping
+import pydantic.dataclasses
+from pydantic import BeforeValidator, Field, Strict, ValidationInfo, model_validator
+
+from companion.configs import CONFIG, Flag, Positive, load_config, load_yaml_mapping
 from policies.env_config import EnvConfig
 from policies.losses import LossConfig
 from policies.networks import NetworkConfig
@@ -60,7 +62,27 @@ from policies.train.schedule import SCHEDULES
 CONFIG_DIR = Path(__file__).resolve().parents[1] / "configs"
 
 
-@dataclass(frozen=True)
+Schedule = Literal["linear", "cosine", "constant"]
+assert typing.get_args(Schedule) == SCHEDULES  # the schedules policies.train.schedule knows
+Beta = Annotated[float, Strict(), Field(ge=0, lt=1)]
+AtLeastOne = Annotated[int, Strict(), Field(ge=1)]
+AtLeastZero = Annotated[int, Strict(), Field(ge=0)]
+
+
+def _env_file(value: Any, info: ValidationInfo) -> Any:
+    """``env: PATH`` (relative to the training config's folder) -> that file's EnvConfig."""
+    if not isinstance(value, str):
+        return value  # a mapping: validated here, its paths taken from the same base_dir
+    base_dir = (info.context or {}).get("base_dir")
+    path = Path(value).expanduser()
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    if not path.is_file():
+        raise ValueError(f"no environment config at {path}")
+    return EnvConfig.from_yaml(path)
+
+
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class OptimConfig:
     """Adam and the learning-rate schedule (``policies.train.schedule``).
 
@@ -74,36 +96,19 @@ class OptimConfig:
         grad_clip_norm: each worker's gradient is clipped to this global L2 norm (the reference: 50).
     """
 
-    lr: float = 2e-4
-    lr_final: float = 2e-5
-    schedule: str = "linear"
-    warmup_env_steps: int = 0
-    betas: tuple[float, float] = (0.9, 0.99)
-    eps: float = 1e-8
-    grad_clip_norm: float = 50.0
+    lr: Positive = 2e-4
+    lr_final: Positive = 2e-5
+    schedule: Schedule = "linear"
+    warmup_env_steps: Annotated[int, Strict(), Field(ge=0)] = 0
+    betas: tuple[Beta, Beta] = (0.9, 0.99)
+    eps: Positive = 1e-8
+    grad_clip_norm: Positive = 50.0
 
-    def __post_init__(self) -> None:
-        betas = self.betas
-        if not (isinstance(betas, list | tuple) and len(betas) == 2
-                and all(isinstance(b, int | float) and 0.0 <= b < 1.0 for b in betas)):
-            raise ValueError(f"OptimConfig.betas must be two numbers in [0, 1), got {betas!r}")
-        object.__setattr__(self, "betas", (float(betas[0]), float(betas[1])))
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise ValueError(f"OptimConfig.lr must be > 0, got {self.lr!r}")
-        if not (math.isfinite(self.lr_final) and 0 < self.lr_final <= self.lr):
-            raise ValueError(f"OptimConfig.lr_final must be in (0, lr = {self.lr}], got {self.lr_final!r}")
-        if self.schedule not in SCHEDULES:
-            raise ValueError(f"OptimConfig.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        if self.warmup_env_steps < 0:
-            raise ValueError(f"OptimConfig.warmup_env_steps must be >= 0, got {self.warmup_env_steps!r}")
-        for name in ("eps", "grad_clip_norm"):
-            v = getattr(self, name)
-            if not (math.isfinite(v) and v > 0):
-                raise ValueError(f"OptimConfig.{name} must be > 0, got {v!r}")
-
-    @classmethod
-    def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> OptimConfig:
-        return config_from_dict(cls, data, where)
+    @model_validator(mode="after")
+    def _final_below_peak(self) -> OptimConfig:
+        if not self.lr_final <= self.lr:
+            raise ValueError(f"lr_final must be in (0, lr = {self.lr}], got {self.lr_final!r}")
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         d = dataclasses.asdict(self)
@@ -111,10 +116,11 @@ class OptimConfig:
         return d
 
 
-ALGOS = ("a3c", "ppo")
+Algo = Literal["a3c", "ppo"]
+ALGOS: tuple[str, ...] = typing.get_args(Algo)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PPOConfig:
     """The synchronous batched PPO trainer (``policies.train.ppo``).
 
@@ -130,103 +136,65 @@ class PPOConfig:
             many pre-generated worlds (companion.worlds.world.WorldPool); 0: a new world per episode.
     """
 
-    num_envs: int = 64
-    epochs: int = 4
-    minibatches: int = 4
-    clip_eps: float = 0.2
-    validation_every_updates: int = 20
-    validation_worlds: int = 32
-    validation_seed: int = 900_000
-    scenario_every_updates: int = 4
-    world_pool_size: int = 0
+    num_envs: AtLeastOne = 64
+    epochs: AtLeastOne = 4
+    minibatches: AtLeastOne = 4
+    clip_eps: Annotated[float, Strict(), Field(gt=0, lt=1)] = 0.2
+    validation_every_updates: AtLeastOne = 20
+    validation_worlds: AtLeastOne = 32
+    validation_seed: AtLeastZero = 900_000
+    scenario_every_updates: AtLeastOne = 4
+    world_pool_size: AtLeastZero = 0
 
-    def __post_init__(self) -> None:
-        for name, low in (("num_envs", 1), ("epochs", 1), ("minibatches", 1), ("validation_every_updates", 1),
-                          ("validation_worlds", 1), ("validation_seed", 0), ("scenario_every_updates", 1),
-                          ("world_pool_size", 0)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ValueError(f"PPOConfig.{name} must be an integer >= {low}, got {v!r}")
+    @model_validator(mode="after")
+    def _minibatches_are_rows(self) -> PPOConfig:
         if self.minibatches > self.num_envs:
-            raise ValueError(f"PPOConfig.minibatches ({self.minibatches}) must not exceed num_envs "
+            raise ValueError(f"minibatches ({self.minibatches}) must not exceed num_envs "
                              f"({self.num_envs}): a minibatch is a set of rows")
-        c = self.clip_eps
-        if isinstance(c, bool) or not isinstance(c, int | float) or not (math.isfinite(c) and 0 < c < 1):
-            raise ValueError(f"PPOConfig.clip_eps must be in (0, 1), got {c!r}")
-
-    @classmethod
-    def from_dict(cls, data: typing.Mapping[str, Any], where: str = "") -> PPOConfig:
-        return config_from_dict(cls, data, where)
+        return self
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class TrainConfig:
     """One training run (module docstring for every field)."""
 
-    name: str = "train"
-    seed: int = 0
-    run_dir: str = "runs/train"
-    workers: int = 2
-    envs_per_worker: int = 16
-    rollout_steps: int = 32
-    total_env_steps: int = 3_600_000
-    max_episodes: int | None = None
-    checkpoint_every_updates: int = 500
-    keep_checkpoints: int = 3
-    log_every_s: float = 10.0
-    ray_address: str | None = None
-    init_weights: str | None = None
-    init_widen: bool = False
-    env: EnvConfig = field(default_factory=EnvConfig)
+    name: Annotated[str, Strict(), Field(min_length=1)] = "train"
+    seed: AtLeastZero = 0
+    run_dir: Annotated[str, Strict(), Field(min_length=1)] = "runs/train"
+    workers: AtLeastOne = 2
+    envs_per_worker: AtLeastOne = 16
+    rollout_steps: AtLeastOne = 32
+    total_env_steps: AtLeastOne = 3_600_000
+    max_episodes: AtLeastOne | None = None
+    checkpoint_every_updates: AtLeastOne = 500
+    keep_checkpoints: AtLeastOne = 3
+    log_every_s: Positive = 10.0
+    ray_address: Annotated[str, Strict(), Field(min_length=1)] | None = None
+    init_weights: Annotated[str, Strict(), Field(min_length=1)] | None = None
+    init_widen: Flag = False
+    env: Annotated[EnvConfig, BeforeValidator(_env_file)] = field(default_factory=EnvConfig)
     network: NetworkConfig = field(default_factory=NetworkConfig)
     loss: LossConfig = field(default_factory=LossConfig)
     optim: OptimConfig = field(default_factory=OptimConfig)
-    algo: str = "a3c"
+    algo: Algo = "a3c"
     ppo: PPOConfig = field(default_factory=PPOConfig)
 
-    def __post_init__(self) -> None:
-        if self.algo not in ALGOS:
-            raise ValueError(f"TrainConfig.algo must be one of {ALGOS}, got {self.algo!r}")
-        if self.algo != "ppo" and isinstance(self.env, EnvConfig) and self.env.scenario.enabled:
+    @model_validator(mode="after")
+    def _fields_agree(self) -> TrainConfig:
+        if self.algo != "ppo" and self.env.scenario.enabled:
             raise ValueError("env.scenario.enabled: only the PPO trainer (algo: ppo) draws scenarios; "
                              "the A3C workers would train on the fixed environment")
         if self.algo == "ppo" and self.ray_address is not None:
-            raise ValueError("TrainConfig.ray_address: the PPO trainer runs in one process "
-                             "(no Ray workers yet)")
-        if not isinstance(self.name, str) or not self.name:
-            raise ValueError(f"TrainConfig.name must be a non-empty string, got {self.name!r}")
-        if not isinstance(self.run_dir, str) or not self.run_dir:
-            raise ValueError(f"TrainConfig.run_dir must be a path, got {self.run_dir!r}")
-        for name, low in (("seed", 0), ("workers", 1), ("envs_per_worker", 1), ("rollout_steps", 1),
-                          ("total_env_steps", 1), ("checkpoint_every_updates", 1), ("keep_checkpoints", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < low:
-                raise ValueError(f"TrainConfig.{name} must be an integer >= {low}, got {v!r}")
-        m = self.max_episodes
-        if m is not None and (isinstance(m, bool) or not isinstance(m, int) or m < 1):
-            raise ValueError(f"TrainConfig.max_episodes must be null or an integer >= 1, got {m!r}")
-        if not (isinstance(self.log_every_s, int | float) and self.log_every_s > 0):
-            raise ValueError(f"TrainConfig.log_every_s must be > 0 seconds, got {self.log_every_s!r}")
-        if self.ray_address is not None and (not isinstance(self.ray_address, str) or not self.ray_address):
-            raise ValueError(f"TrainConfig.ray_address must be null or an address, got {self.ray_address!r}")
-        init = self.init_weights
-        if init is not None and (not isinstance(init, str) or not init):
-            raise ValueError("TrainConfig.init_weights must be null or a checkpoint or policy folder path, "
-                             f"got {init!r}")
-        if not isinstance(self.init_widen, bool):
-            raise ValueError(f"TrainConfig.init_widen must be true or false, got {self.init_widen!r}")
-        if self.init_widen and init is None:
-            raise ValueError("TrainConfig.init_widen needs init_weights (the narrower network to widen)")
+            raise ValueError("ray_address: the PPO trainer runs in one process (no Ray workers yet)")
+        if self.init_widen and self.init_weights is None:
+            raise ValueError("init_widen needs init_weights (the narrower network to widen)")
         if self.optim.warmup_env_steps >= self.total_env_steps:
             raise ValueError(f"optim.warmup_env_steps ({self.optim.warmup_env_steps}) must be below "
                              f"total_env_steps ({self.total_env_steps})")
-        for name, kind in _SECTIONS.items():
-            if not isinstance(getattr(self, name), kind):
-                raise ValueError(f"TrainConfig.{name} must be a {kind.__name__}, "
-                                 f"got {type(getattr(self, name)).__name__}")
+        return self
 
     @property
     def env_steps_per_update(self) -> int:
@@ -238,19 +206,7 @@ class TrainConfig:
     def from_dict(cls, data: typing.Mapping[str, Any], where: str = "",
                   base_dir: Path | None = None) -> TrainConfig:
         """From a parsed YAML mapping; ``env`` paths are resolved against base_dir."""
-        prefix = f"{where}: " if where else ""
-        if not isinstance(data, typing.Mapping):
-            raise ValueError(f"{prefix}TrainConfig config must be a mapping, got {type(data).__name__}")
-        values = dict(data)
-        if "env" in values:
-            values["env"] = _env_section(values["env"], f"{prefix}env", base_dir)
-        for name in ("network", "loss", "optim", "ppo"):
-            if name in values:
-                section = values[name]
-                if section is None:
-                    raise ValueError(f"{prefix}TrainConfig.{name} must be a mapping, got null")
-                values[name] = _SECTIONS[name].from_dict(section, f"{prefix}{name}")  # type: ignore[attr-defined]
-        return config_from_dict(cls, values, where)
+        return load_config(cls, data, where, context={"base_dir": base_dir})
 
     @classmethod
     def from_yaml(cls, path: Path | str) -> TrainConfig:
@@ -270,19 +226,6 @@ class TrainConfig:
 
 _SECTIONS: dict[str, type] = {"env": EnvConfig, "network": NetworkConfig, "loss": LossConfig,
                               "optim": OptimConfig, "ppo": PPOConfig}
-
-
-def _env_section(value: Any, where: str, base_dir: Path | None) -> EnvConfig:
-    if isinstance(value, str):
-        path = Path(value).expanduser()
-        if not path.is_absolute() and base_dir is not None:
-            path = base_dir / path
-        if not path.is_file():
-            raise ValueError(f"{where}: no environment config at {path}")
-        return EnvConfig.from_yaml(path)
-    if isinstance(value, typing.Mapping):
-        return EnvConfig.from_dict(value, where=where, base_dir=base_dir)
-    raise ValueError(f"{where}: must be an environment config mapping or a path to one, got {value!r}")
 
 
 def shipped_config_names() -> list[str]:

@@ -34,22 +34,22 @@ def test_sections_are_typed() -> None:
 
 
 @pytest.mark.parametrize(("data", "match"), [
-    ({"budget_j": 1.0}, "unknown EnvConfig key 'budget_j'"),
-    ({"search": {"budget": 1.0}}, "search: unknown SearchConfig key 'budget'"),
-    ({"search": {"altitude_m": "high"}}, "SearchConfig.altitude_m must be a number"),
-    ({"search": {"budget_j": -5.0}}, "SearchConfig.budget_j"),
-    ({"search": None}, "EnvConfig.search must be a mapping"),
-    ({"observation": {"scales": [0]}}, "ObservationConfig.scales"),
-    ({"reward": {"cost_weight": -1}}, "RewardConfig.cost_weight"),
-    ({"world": {"rows": 0}}, "WorldConfig.rows"),
-    ({"sensor": {"centre_error": -1.0}}, "SensorConfig.centre_error"),
-    ({"sensor": [1, 2]}, "must be a mapping"),
-    ({"invalid_action": "ignore"}, "EnvConfig.invalid_action"),
-    ({"max_steps": 0}, "EnvConfig.max_steps"),
-    ({"max_steps": 2.5}, "EnvConfig.max_steps"),
-    ({"sample_dt_s": 0.0}, "EnvConfig.sample_dt_s"),
-    ({"world_files": "a.npz"}, "EnvConfig.world_files"),
-    ({"lattice": 3}, "EnvConfig.lattice must be a string"),
+    ({"budget_j": 1.0}, r"env\.yaml: unknown key 'budget_j' \(known: lattice, sample_dt_s"),
+    ({"search": {"budget": 1.0}}, r"unknown key 'search\.budget' \(known in search: budget_j"),
+    ({"search": {"altitude_m": "high"}}, "search.altitude_m: must be a number, got 'high'"),
+    ({"search": {"budget_j": -5.0}}, "search.budget_j: must be > 0, got -5.0"),
+    ({"search": None}, "search: must be a mapping, got null"),
+    ({"observation": {"scales": [0]}}, r"observation\.scales\[0\]: must be >= 1"),
+    ({"reward": {"cost_weight": -1}}, "reward.cost_weight: must be >= 0"),
+    ({"world": {"rows": 0}}, "world.rows: must be > 0"),
+    ({"sensor": {"centre_error": -1.0}}, "sensor.centre_error: must be >= 0"),
+    ({"sensor": [1, 2]}, "sensor: must be a mapping, got list"),
+    ({"invalid_action": "ignore"}, "invalid_action: must be one of 'noop' or 'raise'"),
+    ({"max_steps": 0}, "max_steps: must be >= 1"),
+    ({"max_steps": 2.5}, "max_steps: must be an integer"),
+    ({"sample_dt_s": 0.0}, "sample_dt_s: must be > 0"),
+    ({"world_files": "a.npz"}, "world_files: must be a list"),
+    ({"lattice": 3}, "lattice: must be a string, got 3"),
 ])
 def test_bad_settings_are_named(data: dict, match: str) -> None:
     with pytest.raises(ValueError, match=match):
@@ -59,7 +59,7 @@ def test_bad_settings_are_named(data: dict, match: str) -> None:
 def test_yaml_errors_name_the_file(tmp_path: Path) -> None:
     path = tmp_path / "env.yaml"
     path.write_text("reward:\n  bonus: 3\n")
-    with pytest.raises(ValueError, match=f"{path}: reward: unknown RewardConfig key 'bonus'"):
+    with pytest.raises(ValueError, match=f"{path}: unknown key 'reward.bonus'"):
         EnvConfig.from_yaml(path)
 
 

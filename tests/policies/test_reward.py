@@ -78,7 +78,7 @@ def test_coverage_can_leave_out_cells_already_found() -> None:
     np.testing.assert_allclose(open_only.total - paper.total, open_only.coverage - paper.coverage)
     with pytest.raises(ValueError, match="footprint_open_mass"):
         compute_reward(RewardConfig(coverage_counts_found=False), step_result(), 900, mass, targets)
-    with pytest.raises(ValueError, match="coverage_counts_found must be true or false, got 'no'"):
+    with pytest.raises(ValueError, match="coverage_counts_found: must be true or false, got 'no'"):
         RewardConfig.from_dict({"coverage_counts_found": "no"})
 
 
@@ -122,15 +122,15 @@ def test_the_target_bonus_adds_up_to_100_for_all_targets(table: EdgeTable) -> No
                                               ("invalid_action_penalty", -1.0), ("entropy_weight", math.nan),
                                               ("target_bonus_total", math.inf)])
 def test_config_rejects_bad_values(field: str, value: float) -> None:
-    with pytest.raises(ValueError, match=f"RewardConfig.{field}"):
+    with pytest.raises(ValueError, match=field):
         RewardConfig(**{field: value})
 
 
 def test_config_from_dict() -> None:
     assert RewardConfig.from_dict({"target_bonus_total": 35}).target_bonus_total == 35.0
-    with pytest.raises(ValueError, match="unknown RewardConfig key 'bonus'"):
+    with pytest.raises(ValueError, match=r"unknown key 'bonus' \(known: entropy_weight"):
         RewardConfig.from_dict({"bonus": 1.0})
-    with pytest.raises(ValueError, match=r"RewardConfig\.cost_weight must be a number"):
+    with pytest.raises(ValueError, match="cost_weight: must be a number, got 'small'"):
         RewardConfig.from_dict({"cost_weight": "small"})
     assert RewardConfig.from_dict(RewardConfig().to_dict()) == RewardConfig()
 

@@ -70,7 +70,7 @@ def test_obs_to_tensors_names_missing_keys() -> None:
 
 
 @pytest.mark.parametrize(("data", "match"), [
-    ({"core": "transformer"}, "NetworkConfig.core"),
+    ({"core": "transformer"}, "core: must be one of 'ff'"),
     ({"map_hidden": []}, "map_hidden"),
     ({"map_hidden": [64, 0]}, "map_hidden"),
     ({"core_size": 0}, "core_size"),
