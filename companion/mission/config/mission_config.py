@@ -61,6 +61,7 @@ from companion.mission.config.sections import (
     Timeouts,
     ZenohConfig,
     ZenohTlsConfig,
+    resolve_input_file,
 )
 
 if typing.TYPE_CHECKING:
@@ -82,22 +83,13 @@ class MissionConfigError(ValueError):
 
 def _lattice_file(value: Any, info: ValidationInfo) -> Any:
     """A shipped library name (``agile``) or a lattice file (relative to the mission's folder)."""
-    if isinstance(value, Path):
-        return value
-    if not isinstance(value, str) or not value:
-        raise ValueError(f"must be a path, got {value!r}")
-    if "/" not in value and not value.endswith(".json"):
+    if isinstance(value, str) and value and "/" not in value and not value.endswith(".json"):
         p = SHIPPED_LATTICES / f"{value}.json"
         if not p.is_file():
             shipped = sorted(q.stem for q in SHIPPED_LATTICES.glob("*.json"))
             raise ValueError(f"no shipped lattice named {value!r} (shipped: {', '.join(shipped)})")
         return p
-    p = Path(value).expanduser()
-    if not p.is_absolute():
-        p = Path((info.context or {}).get("base_dir", ".")) / p
-    if not p.is_file():
-        raise ValueError(f"no such file: {p}" if not p.exists() else f"not a readable file: {p}")
-    return p
+    return resolve_input_file(value, info)
 
 
 def _vehicle_id(value: str) -> str:

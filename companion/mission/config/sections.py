@@ -22,7 +22,7 @@ YawMode = Literal["constant", "velocity"]
 YAW_MODES = ("constant", "velocity")
 
 
-def _input_file(value: Any, info: ValidationInfo) -> Any:
+def resolve_input_file(value: Any, info: ValidationInfo) -> Any:
     """A path string -> the file it names, relative to the context's base_dir; it must exist."""
     if isinstance(value, Path):
         return value
@@ -45,7 +45,7 @@ def _output_path(value: Any) -> Any:
     return Path(value).expanduser()
 
 
-InputFile = Annotated[Path, BeforeValidator(_input_file)]
+InputFile = Annotated[Path, BeforeValidator(resolve_input_file)]
 """An input file: relative to the mission file's folder, and it must exist."""
 OutputPath = Annotated[Path, BeforeValidator(_output_path)]
 Params = Section[dict[str, Any]]
@@ -266,12 +266,14 @@ class DetectionsConfig:
     max_age_s: Positive = 5.0
     max_future_s: Positive = 0.5
     queue_size: Annotated[int, Strict(), Field(ge=1)] = 256
-    camera_ids: Annotated[tuple[Text, ...], Field(min_length=1)] = ("down0",)
+    camera_ids: tuple[Text, ...] = ("down0",)
 
     @model_validator(mode="after")
     def _camera_ids_are_ids(self) -> DetectionsConfig:
         from companion.core.detections import DetectionDecodeError, _check_id
 
+        if not self.camera_ids:
+            raise ValueError("camera_ids must name at least one camera")
         for cid in self.camera_ids:
             try:
                 _check_id("camera_ids", cid)
