@@ -86,6 +86,7 @@ def _load(flag: str, path: Path | None, loader: Any) -> Any:
 
 def make_spec(args: argparse.Namespace) -> Any:
     """The BenchmarkSpec the flags describe (every flag checked)."""
+    from companion.configs import load_config
     from companion.core.sensor import SensorConfig
     from companion.core.simulate import SearchConfig
     from companion.planners.config import PlannersConfig
@@ -109,7 +110,8 @@ def make_spec(args: argparse.Namespace) -> Any:
     if not Path(lattice).is_file():
         raise UsageError(f"--lattice {lattice}: no such file")
     try:
-        search = SearchConfig() if args.budget_j is None else SearchConfig(budget_j=args.budget_j)
+        budget = {} if args.budget_j is None else {"budget_j": args.budget_j}
+        search = load_config(SearchConfig, budget)
     except ValueError as exc:
         raise UsageError(f"--budget-j: {exc}") from None
     learned = None

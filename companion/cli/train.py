@@ -18,7 +18,6 @@ checkpoint.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 from pathlib import Path
 from typing import Any
 
@@ -40,6 +39,7 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
 def load_config(ref: str, overrides: dict[str, Any]) -> Any:
     """The TrainConfig of a path or shipped name with CLI overrides (UsageError naming the problem)."""
+    from companion.configs import replace_config
     from policies.train.config import TrainConfig, shipped_config
 
     path = Path(ref)
@@ -48,7 +48,7 @@ def load_config(ref: str, overrides: dict[str, Any]) -> Any:
             path = shipped_config(ref)
         config = TrainConfig.from_yaml(path)
         changes = {k: v for k, v in overrides.items() if v is not None}
-        return dataclasses.replace(config, **changes) if changes else config
+        return replace_config(config, "overrides", **changes) if changes else config
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

@@ -24,12 +24,13 @@ from companion.configs.loader import (
     Text,
     format_validation_error,
     load_config,
+    replace_config,
 )
 
 __all__ = [
     "CONFIG", "CONFIG_DIR", "Finite", "Flag", "Integer", "NonNegative", "Number", "Positive", "Section",
     "Text", "default_config_path", "format_validation_error", "load_config", "load_config_file",
-    "load_yaml_mapping",
+    "load_yaml_mapping", "replace_config",
 ]
 
 C = TypeVar("C")

@@ -78,6 +78,12 @@ def load_config(
         raise error(format_validation_error(exc, where, cls)) from None
 
 
+def replace_config(config: C, where: str = "", **changes: Any) -> C:
+    """``dataclasses.replace`` through the loader: the changed config, or one-line ``ValueError``."""
+    values = {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.init}  # type: ignore[arg-type]
+    return load_config(type(config), {**values, **changes}, where)
+
+
 def format_validation_error(exc: ValidationError, where: str = "", root: Any = None) -> str:
     """One line: ``WHERE: KEY.PATH: problem`` of the first error (and how many more there are)."""
     errors = exc.errors(include_url=False)

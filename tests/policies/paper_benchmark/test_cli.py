@@ -63,7 +63,7 @@ def test_bad_planner_name_fails_in_a_subprocess_with_the_known_names(tmp_path: P
     (["--seed", "-1"], "--seed must be >= 0"),
     (["--workers", "0"], "--workers must be >= 1"),
     (["--maps", "3", "--trajectory-map", "7"], "--trajectory-map 7 is not among the world seeds 0..2"),
-    (["--budget-j", "-5"], "--budget-j: SearchConfig.budget_j must be positive"),
+    (["--budget-j", "-5"], "--budget-j: budget_j: must be > 0, got -5.0"),
     (["--config", "missing.yaml"], "--config missing.yaml: no such file"),
     (["--lattice", "missing.json"], "--lattice missing.json: no such file"),
     (["--planners", "learned"], "--planners learned needs --policy DIR"),
@@ -83,11 +83,11 @@ def test_bad_config_keys_are_named(tmp_path: Path, capsys: pytest.CaptureFixture
     cfg = tmp_path / "p.yaml"
     cfg.write_text("dp:\n  depht: 2\n")
     assert main(["benchmark", "--out", str(tmp_path / "o"), "--config", str(cfg)]) == 2
-    assert "unknown DPParams key 'depht'" in capsys.readouterr().err
+    assert "unknown key 'dp.depht'" in capsys.readouterr().err
     worlds = tmp_path / "w.yaml"
     worlds.write_text("rowz: 3\n")
     assert main(["benchmark", "--out", str(tmp_path / "o"), "--world-config", str(worlds)]) == 2
-    assert "unknown WorldConfig key 'rowz'" in capsys.readouterr().err
+    assert "unknown key 'rowz'" in capsys.readouterr().err
 
 
 def test_out_must_be_a_folder(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:

@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from companion.configs import load_config
 from companion.planners.learned import load_policy
 from policies.env import SearchEnv
 from policies.export import export_policy
@@ -32,8 +33,8 @@ def _with_conv(config: TrainConfig, widths: list[int], run_dir: Path) -> TrainCo
 
 @pytest.mark.parametrize("bad", [[0], [8, -1], "16", [1.5], None])
 def test_a_bad_map_conv_is_refused_naming_the_key(bad: object) -> None:
-    with pytest.raises(ValueError, match=r"NetworkConfig.map_conv must be a list of positive integers"):
-        NetworkConfig(map_conv=bad)  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match=r"^map_conv(\[\d\])?: must be (a list|an integer|> 0), got"):
+        load_config(NetworkConfig, {"map_conv": bad})
 
 
 def test_map_conv_round_trips_and_defaults_to_none() -> None:
