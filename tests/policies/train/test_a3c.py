@@ -130,7 +130,7 @@ def test_cli_errors_name_the_problem(tmp_path: Path, capsys: pytest.CaptureFixtu
     bad = tmp_path / "bad.yaml"
     bad.write_text("workers: 2\noptim: {lr: -1.0}\n")
     assert main(["train", str(bad)]) == 2
-    assert "OptimConfig.lr" in capsys.readouterr().err
+    assert "bad.yaml: optim.lr: must be > 0, got -1.0" in capsys.readouterr().err
     assert main(["export", str(tmp_path / "none.pt"), "-o", str(tmp_path / "out")]) == 2
     assert "no checkpoint" in capsys.readouterr().err
 

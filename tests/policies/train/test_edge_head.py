@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 import torch
 
+from companion.configs import load_config
 from companion.core.frames import GridSpec
 from companion.core.observation import ObservationConfig, observation_layout
 from companion.core.search import sample_cells
@@ -93,8 +94,8 @@ def test_bad_geometry_arguments_are_refused() -> None:
         PolicyNet.for_layout(NetworkConfig(action_head="edge"), no_coverage, TABLE)
     with pytest.raises(ValueError, match="edge_seen_features needs action_head 'edge'"):
         NetworkConfig(edge_seen_features=True)
-    with pytest.raises(ValueError, match="edge_seen_features must be true or false"):
-        NetworkConfig(action_head="edge", edge_seen_features="yes")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="edge_seen_features: must be true or false, got 'yes'"):
+        load_config(NetworkConfig, {"action_head": "edge", "edge_seen_features": "yes"})
 
 
 def _obs(vertex: int, seed: int = 0) -> dict[str, torch.Tensor]:

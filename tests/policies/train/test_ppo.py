@@ -133,7 +133,7 @@ def test_ppo_config_round_trips_and_rejects_bad_values() -> None:
     with pytest.raises(ValueError, match=r"env\.scenario\.enabled: only the PPO trainer"):
         TrainConfig.from_dict({"algo": "a3c", "env": {"scenario": {"enabled": True}}})
     assert TrainConfig.from_dict({"algo": "ppo", "env": {"scenario": {"enabled": True}}}).env.scenario.enabled
-    with pytest.raises(ValueError, match=r"PPOConfig\.num_envs"):
+    with pytest.raises(ValueError, match=r"ppo\.num_envs: must be >= 1, got 0"):
         TrainConfig.from_dict({"algo": "ppo", "ppo": {"num_envs": 0}})
 
 

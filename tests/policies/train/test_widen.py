@@ -10,6 +10,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from companion.configs import replace_config
 from policies.env import SearchEnv
 from policies.networks import obs_to_tensors
 from policies.train.checkpoint import (
@@ -94,8 +95,8 @@ def test_refusals_name_the_problem_and_leave_the_network_untouched(tmp_path: Pat
     assert all(torch.equal(before[k], v) for k, v in net.state_dict().items())
     with pytest.raises(ValueError, match="init_widen needs init_weights"):
         dataclasses.replace(config, init_widen=True)
-    with pytest.raises(ValueError, match="init_widen must be true or false"):
-        dataclasses.replace(config, init_weights=str(path), init_widen="yes")  # type: ignore[arg-type]
+    with pytest.raises(ValueError, match="init_widen: must be true or false, got 'yes'"):
+        replace_config(config, init_weights=str(path), init_widen="yes")
 
 
 def test_embed_keeps_each_gate_block_apart() -> None:
