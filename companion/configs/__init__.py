@@ -1,8 +1,8 @@
 """Default YAML configs (``mission.yaml``, ``sensor.yaml``, ...) and the one loader of every typed config.
 
 Every config is a frozen pydantic dataclass (``companion.configs.loader``); ``load_config`` builds
-one from a parsed YAML mapping, ``load_config_file`` from a YAML file, and a bad value is one
-line naming the file, the key path and the problem.
+one from a parsed YAML mapping, ``load_config_file`` from a YAML file, ``replace_config`` changes
+fields of one (CLI overrides); a bad value is one line naming the file, the key path and the problem.
 """
 
 from __future__ import annotations
