@@ -103,8 +103,8 @@ def _load(flag: str, path: Path | None, loader: Any) -> Any:
 
 def make_spec(args: argparse.Namespace) -> Any:
     """The BenchmarkSpec the flags describe (every flag checked)."""
+    from companion.configs import replace_config
     from companion.core.sensor import SensorConfig
-    from companion.core.simulate import SearchConfig
     from companion.planners.config import PlannersConfig
     from companion.worlds import WorldConfig
     from policies.paper_benchmark.run import DEFAULT_LATTICE, BenchmarkSpec
@@ -137,7 +137,9 @@ def make_spec(args: argparse.Namespace) -> Any:
     if not Path(lattice).is_file():
         raise UsageError(f"--lattice {lattice}: no such file")
     try:
-        search = suite.search if args.budget_j is None else SearchConfig(budget_j=args.budget_j)
+        search = suite.search
+        if args.budget_j is not None:
+            search = replace_config(search, budget_j=args.budget_j)
     except ValueError as exc:
         raise UsageError(f"--budget-j: {exc}") from None
     learned = None

@@ -30,7 +30,6 @@ beside the policy. Ctrl-C stops cleanly with a checkpoint.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import shutil
 from pathlib import Path
 from typing import Any
@@ -59,6 +58,7 @@ def build_parser(parser: argparse.ArgumentParser) -> None:
 
 def load_config(ref: str, overrides: dict[str, Any]) -> Any:
     """The TrainConfig of a path or shipped name with CLI overrides (UsageError naming the problem)."""
+    from companion.configs import replace_config
     from policies.train.config import TrainConfig, shipped_config
 
     path = Path(ref)
@@ -67,7 +67,7 @@ def load_config(ref: str, overrides: dict[str, Any]) -> Any:
             path = shipped_config(ref)
         config = TrainConfig.from_yaml(path)
         changes = {k: v for k, v in overrides.items() if v is not None}
-        return dataclasses.replace(config, **changes) if changes else config
+        return replace_config(config, "overrides", **changes) if changes else config
     except ValueError as exc:
         raise UsageError(str(exc)) from None
 

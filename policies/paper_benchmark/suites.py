@@ -32,21 +32,20 @@ Seed ranges: who may use which world seeds, so that nobody tunes on the benchmar
 
 from __future__ import annotations
 
-import math
-import typing
-from dataclasses import dataclass, field
+import dataclasses
 from pathlib import Path
-from typing import Any
+from typing import Annotated, Any
 
-import yaml
+import pydantic.dataclasses
+from pydantic import Field, model_validator
 
+from companion.configs import CONFIG, Integer, Positive, Section, Text, load_config, load_yaml_mapping
 from companion.core.simulate import SearchConfig
 from companion.worlds import WorldConfig
 
 SUITE_DIR = Path(__file__).resolve().parent / "suites"
 DEFAULT_SUITE = "paper"
 SUITE_SEED_SPAN = 5000  # world seeds each suite owns, from its seed
-SUITE_KEYS = ("name", "description", "seed", "maps", "budget_j", "world")
 
 # World seeds training plays on purpose (validation, checkpoint picks): (first, stop, who).
 TRAINING_SEED_RANGES: tuple[tuple[int, int, str], ...] = (
@@ -54,18 +53,28 @@ TRAINING_SEED_RANGES: tuple[tuple[int, int, str], ...] = (
     (900_000, 1_000_000, "the PPO trainer's validation worlds (ppo.validation_seed, default 900000)"),
 )
 
+NonEmptyText = Annotated[Text, Field(min_length=1, pattern=r"\S")]
 
-@dataclass(frozen=True)
+
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class Suite:
-    """One benchmark suite (module docstring); ``path`` is the file it came from."""
+    """One benchmark suite (module docstring); ``path`` is the file it came from (not a key)."""
 
-    name: str
-    description: str
-    seed: int
-    maps: int
-    budget_j: float
-    world: WorldConfig = field(default_factory=WorldConfig)
-    path: Path | None = None
+    name: NonEmptyText
+    description: NonEmptyText
+    seed: Annotated[Integer, Field(ge=0)]
+    maps: Annotated[Integer, Field(ge=1, le=SUITE_SEED_SPAN)]
+    budget_j: Positive
+    world: Section[WorldConfig]
+    path: Path | None = dataclasses.field(default=None, init=False, compare=False)
+
+    @model_validator(mode="after")
+    def _seeds_apart_from_training(self) -> Suite:
+        clash = training_seed_clash(self.seed_range)
+        if clash is not None:
+            raise ValueError(f"suite seeds {self.seed}-{self.seed + SUITE_SEED_SPAN - 1} meet {clash}: "
+                             "benchmark worlds must be worlds training never validates on")
+        return self
 
     @property
     def search(self) -> SearchConfig:
@@ -107,53 +116,13 @@ def suite_path(ref: str | Path) -> Path:
 def load_suite(ref: str | Path) -> Suite:
     """Read and check a suite file or a shipped suite by name (ValueError naming the problem)."""
     path = suite_path(ref)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as exc:
-        raise ValueError(f"{path}: not YAML ({exc})") from None
-    suite = suite_from_dict(data, str(path))
+    suite = suite_from_dict(load_yaml_mapping(path), str(path))
     if suite.name != path.stem:
         raise ValueError(f"{path}: name {suite.name!r} must be the file's stem {path.stem!r}")
-    return Suite(suite.name, suite.description, suite.seed, suite.maps, suite.budget_j, suite.world, path)
+    object.__setattr__(suite, "path", path)  # where it came from: not a key of the file
+    return suite
 
 
 def suite_from_dict(data: Any, where: str = "suite") -> Suite:
-    """A Suite from a parsed mapping (module docstring); ValueError naming ``where`` and the key."""
-    if not isinstance(data, typing.Mapping):
-        raise ValueError(f"{where}: a suite must be a mapping, got {type(data).__name__}")
-    unknown = sorted(str(k) for k in data if k not in SUITE_KEYS)
-    if unknown:
-        raise ValueError(f"{where}: unknown suite key(s) {unknown} (known: {list(SUITE_KEYS)})")
-    missing = [k for k in SUITE_KEYS if k not in data]
-    if missing:
-        raise ValueError(f"{where}: suite lacks {missing}")
-    name, description = data["name"], data["description"]
-    for key, value in (("name", name), ("description", description)):
-        if not isinstance(value, str) or not value.strip():
-            raise ValueError(f"{where}: suite {key} must be a non-empty string, got {value!r}")
-    seed, maps = _integer(data, "seed", 0, where), _integer(data, "maps", 1, where)
-    if maps > SUITE_SEED_SPAN:
-        raise ValueError(f"{where}: suite maps must be <= {SUITE_SEED_SPAN} (the seeds a suite owns), "
-                         f"got {maps}")
-    budget = data["budget_j"]
-    if isinstance(budget, bool) or not isinstance(budget, int | float) or not (math.isfinite(budget)
-                                                                              and budget > 0):
-        raise ValueError(f"{where}: suite budget_j must be positive joules, got {budget!r}")
-    world_data = data["world"]
-    if world_data is None:
-        world_data = {}
-    if not isinstance(world_data, typing.Mapping):
-        raise ValueError(f"{where}: suite world must be a mapping of WorldConfig keys, got {world_data!r}")
-    world = WorldConfig.from_dict(world_data, where=f"{where}: world")
-    clash = training_seed_clash(range(seed, seed + SUITE_SEED_SPAN))
-    if clash is not None:
-        raise ValueError(f"{where}: suite seeds {seed}-{seed + SUITE_SEED_SPAN - 1} meet {clash}: "
-                         "benchmark worlds must be worlds training never validates on")
-    return Suite(name, description, seed, maps, float(budget), world)
-
-
-def _integer(data: typing.Mapping[str, Any], key: str, low: int, where: str) -> int:
-    value = data[key]
-    if isinstance(value, bool) or not isinstance(value, int) or value < low:
-        raise ValueError(f"{where}: suite {key} must be an integer >= {low}, got {value!r}")
-    return value
+    """A Suite from a parsed mapping (module docstring); one-line ValueError naming ``where`` and the key."""
+    return load_config(Suite, data, where)

@@ -79,16 +79,16 @@ def test_training_seed_clash_names_the_range() -> None:
 
 
 @pytest.mark.parametrize(("change", "message"), [
-    ({"budget": 1.0}, "unknown suite key(s) ['budget']"),
-    ({"seed": None}, "suite seed must be an integer >= 0, got None"),
-    ({"seed": -1}, "suite seed must be an integer >= 0, got -1"),
-    ({"maps": 0}, "suite maps must be an integer >= 1, got 0"),
-    ({"maps": SUITE_SEED_SPAN + 1}, f"suite maps must be <= {SUITE_SEED_SPAN}"),
-    ({"budget_j": 0.0}, "suite budget_j must be positive joules, got 0.0"),
-    ({"budget_j": True}, "suite budget_j must be positive joules, got True"),
-    ({"name": ""}, "suite name must be a non-empty string"),
-    ({"world": {"rowz": 3}}, "unknown WorldConfig key 'rowz'"),
-    ({"world": [1]}, "suite world must be a mapping"),
+    ({"budget": 1.0}, "unknown key 'budget' (known: name, description, seed, maps, budget_j, world)"),
+    ({"seed": None}, "seed: must be an integer, got None"),
+    ({"seed": -1}, "seed: must be >= 0, got -1"),
+    ({"maps": 0}, "maps: must be >= 1, got 0"),
+    ({"maps": SUITE_SEED_SPAN + 1}, f"maps: must be <= {SUITE_SEED_SPAN}"),
+    ({"budget_j": 0.0}, "budget_j: must be > 0, got 0.0"),
+    ({"budget_j": True}, "budget_j: must be a number, got True"),
+    ({"name": ""}, "name: must have at least 1 character(s), got ''"),
+    ({"world": {"rowz": 3}}, "unknown key 'world.rowz'"),
+    ({"world": [1]}, "world: must be a mapping, got list"),
     ({"seed": 4000}, "suite seeds 4000-8999 meet the A3C runs' validation worlds"),
     ({"seed": 899_000}, "meet the PPO trainer's validation worlds"),
 ])
@@ -100,7 +100,7 @@ def test_bad_suites_are_refused_naming_the_key(change: dict[str, object], messag
 
 
 def test_missing_keys_and_a_name_that_is_not_the_stem_are_refused(tmp_path: Path) -> None:
-    with pytest.raises(ValueError, match=r"suite lacks \['maps'\]"):
+    with pytest.raises(ValueError, match="missing required key 'maps'"):
         suite_from_dict({k: v for k, v in GOOD.items() if k != "maps"}, "x")
     path = tmp_path / "other.yaml"
     path.write_text(yaml.safe_dump(GOOD))
