@@ -13,25 +13,20 @@ the vehicle tracks its setpoints.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-
 import numpy as np
 import numpy.typing as npt
+import pydantic.dataclasses
+
+from companion.configs import CONFIG, NonNegative
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class PowerModel:
-    """Power draw in watts; see the module docstring for the formula."""
+    """Power draw in watts (each coefficient finite and >= 0); see the module docstring for the formula."""
 
-    hover_w: float = 200.0
-    accel_w_per_m_s2: float = 20.0
-    drag_w_per_m3_s3: float = 0.5
-
-    def __post_init__(self) -> None:
-        for name in ("hover_w", "accel_w_per_m_s2", "drag_w_per_m3_s3"):
-            value = getattr(self, name)
-            if not (np.isfinite(value) and value >= 0):
-                raise ValueError(f"PowerModel.{name} must be finite and >= 0, got {value!r}")
+    hover_w: NonNegative = 200.0
+    accel_w_per_m_s2: NonNegative = 20.0
+    drag_w_per_m3_s3: NonNegative = 0.5
 
     def power_w(self, vel_m_s: npt.ArrayLike, acc_m_s2: npt.ArrayLike) -> npt.NDArray[np.float64]:
         """Power (...) for velocities and accelerations (..., dims) in m/s and m/s^2."""
