@@ -20,7 +20,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
-from companion.configs import load_config
+from companion.configs import load_config, replace_config
 from sitl_stub.autopilot import BatteryAction, LossAction
 from sitl_stub.config import DEFAULT_HOME, SitlConfig, VehicleModels, load_vehicle_file
 from sitl_stub.telemetry import DEFAULT_RATES_HZ
@@ -277,13 +277,14 @@ def build_parser() -> argparse.ArgumentParser:
 def _models(args: argparse.Namespace) -> VehicleModels:
     """The vehicle file's models (or the built-in ones) with every given model flag applied."""
     models = load_vehicle_file(args.vehicle_config) if args.vehicle_config else VehicleModels()
-    changes: dict[str, dict[str, Any]] = {}
+    sections: dict[str, Any] = {}
     for flag, section, field, kind, _, _ in _MODEL_FLAGS:
         value = getattr(args, flag[2:].replace("-", "_"))
         if value is not None:
             is_enum = isinstance(kind, type) and issubclass(kind, enum.Enum)
-            changes.setdefault(section, {})[field] = kind(value) if is_enum else value
-    sections = {name: dataclasses.replace(getattr(models, name), **kw) for name, kw in changes.items()}
+            # one flag at a time, so a refused value is one line naming its flag and field
+            current = sections.get(section, getattr(models, section))
+            sections[section] = replace_config(current, flag, **{field: kind(value) if is_enum else value})
     return dataclasses.replace(models, **sections)
 
 

@@ -3,9 +3,12 @@
 from __future__ import annotations
 
 import enum
-import math
-from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
+
+import pydantic.dataclasses
+from pydantic import Field, Strict, model_validator
+
+from companion.configs import CONFIG, Flag, NonNegative, Positive
 
 # MAV_RESULT
 ACCEPTED, TEMPORARILY_REJECTED, DENIED, UNSUPPORTED, FAILED = 0, 1, 2, 3, 4
@@ -59,21 +62,22 @@ class LandedState(enum.IntEnum):
     LANDING = 4
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class AutopilotConfig:
-    """Parameters of the mode logic (PX4 parameter names in brackets).
+    """Parameters of the mode logic (PX4 parameter names in brackets); every number finite and >= 0.
 
     Attributes:
-        takeoff_alt_m: default takeoff altitude above home, m [MIS_TAKEOFF_ALT].
-        takeoff_speed_m_s: climb speed of a takeoff, m/s [MPC_TKO_SPEED].
-        land_speed_m_s: descent speed below land_slow_alt_m, m/s [MPC_LAND_SPEED].
-        land_fast_speed_m_s: descent speed above land_slow_alt_m, m/s [MPC_Z_V_AUTO_DN].
+        takeoff_alt_m: default takeoff altitude above home, m (> 0) [MIS_TAKEOFF_ALT].
+        takeoff_speed_m_s: climb speed of a takeoff, m/s (> 0) [MPC_TKO_SPEED].
+        land_speed_m_s: descent speed below land_slow_alt_m, m/s (> 0) [MPC_LAND_SPEED].
+        land_fast_speed_m_s: descent speed above land_slow_alt_m, m/s (> 0) [MPC_Z_V_AUTO_DN].
         land_slow_alt_m: altitude below which the landing slows down, m [MPC_LAND_ALT1].
         return_alt_m: minimum altitude of the return flight, m [RTL_RETURN_ALT].
-        return_speed_m_s: horizontal speed of the return flight, m/s [MPC_XY_CRUISE].
-        offboard_loss_timeout_s: setpoint silence that triggers the failsafe, s [COM_OF_LOSS_T].
+        return_speed_m_s: horizontal speed of the return flight, m/s (> 0) [MPC_XY_CRUISE].
+        offboard_loss_timeout_s: setpoint silence that triggers the failsafe, s (> 0) [COM_OF_LOSS_T].
         offboard_loss_action: hold, land or return [COM_OBL_RC_ACT].
-        battery_low_action / battery_critical_action: see the module docstring [COM_LOW_BAT_ACT].
+        battery_low_action / battery_critical_action: see the module docstring; the critical
+            action is return or land, never warn [COM_LOW_BAT_ACT].
         disarm_after_land_s: disarm this long after touchdown, s [COM_DISARM_LAND].
         disarm_preflight_s: disarm if armed this long without taking off, s; 0 = never
             [COM_DISARM_PRFLT].
@@ -83,7 +87,7 @@ class AutopilotConfig:
             On by default on both flavours, so an uploaded fence is all it takes (real
             ArduPilot boots with FENCE_ENABLE 0; PX4 enforces any uploaded fence).
         fence_action: what a breach does [GF_ACTION, FENCE_ACTION].
-        fence_types: ArduPilot's FENCE_TYPE bits: 1 maximum altitude, 2 circle around home,
+        fence_types: ArduPilot's FENCE_TYPE bitmask (0..15): 1 maximum altitude, 2 circle around home,
             4 uploaded polygons and circles (PX4 always enforces its uploaded zones).
         fence_max_alt_m: ArduPilot FENCE_ALT_MAX, m above home (with fence_types bit 1).
         fence_radius_m: ArduPilot FENCE_RADIUS, m from home (with fence_types bit 2).
@@ -91,51 +95,34 @@ class AutopilotConfig:
             largest distance from home / altitude above home, m (0: none).
     """
 
-    takeoff_alt_m: float = 2.5
-    takeoff_speed_m_s: float = 1.5
-    land_speed_m_s: float = 0.7
-    land_fast_speed_m_s: float = 1.5
-    land_slow_alt_m: float = 5.0
-    return_alt_m: float = 30.0
-    return_speed_m_s: float = 5.0
-    offboard_loss_timeout_s: float = 1.0
+    takeoff_alt_m: Positive = 2.5
+    takeoff_speed_m_s: Positive = 1.5
+    land_speed_m_s: Positive = 0.7
+    land_fast_speed_m_s: Positive = 1.5
+    land_slow_alt_m: NonNegative = 5.0
+    return_alt_m: NonNegative = 30.0
+    return_speed_m_s: Positive = 5.0
+    offboard_loss_timeout_s: Positive = 1.0
     offboard_loss_action: LossAction = LossAction.HOLD
     battery_low_action: BatteryAction = BatteryAction.RETURN
     battery_critical_action: BatteryAction = BatteryAction.LAND
-    disarm_after_land_s: float = 2.0
-    disarm_preflight_s: float = 10.0
-    gps_ready_after_s: float = 0.0
-    land_detect_s: float = 0.5
-    fence_enabled: bool = True
+    disarm_after_land_s: NonNegative = 2.0
+    disarm_preflight_s: NonNegative = 10.0
+    gps_ready_after_s: NonNegative = 0.0
+    land_detect_s: NonNegative = 0.5
+    fence_enabled: Flag = True
     fence_action: FenceAction = FenceAction.HOLD
-    fence_types: int = 4
-    fence_max_alt_m: float = 100.0
-    fence_radius_m: float = 300.0
-    fence_max_hor_dist_m: float = 0.0
-    fence_max_ver_dist_m: float = 0.0
+    fence_types: Annotated[int, Strict(), Field(ge=0, le=15)] = 4
+    fence_max_alt_m: NonNegative = 100.0
+    fence_radius_m: NonNegative = 300.0
+    fence_max_hor_dist_m: NonNegative = 0.0
+    fence_max_ver_dist_m: NonNegative = 0.0
 
-    def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if isinstance(value, enum.Enum):
-                continue
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"AutopilotConfig.{name} must be a finite number >= 0, got {value!r}")
-        for name in (
-            "takeoff_alt_m",
-            "takeoff_speed_m_s",
-            "land_speed_m_s",
-            "land_fast_speed_m_s",
-            "return_speed_m_s",
-            "offboard_loss_timeout_s",
-        ):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"AutopilotConfig.{name} must be > 0, got {getattr(self, name)!r}")
-        if self.fence_types != int(self.fence_types) or not 0 <= self.fence_types <= 15:
-            raise ValueError(
-                f"AutopilotConfig.fence_types must be a bitmask in 0..15, got {self.fence_types!r}"
-            )
+    @model_validator(mode="after")
+    def _critical_acts(self) -> AutopilotConfig:
         if self.battery_critical_action is BatteryAction.WARN:
-            raise ValueError("AutopilotConfig.battery_critical_action must be return or land, got warn")
+            raise ValueError("battery_critical_action must be return or land, got warn")
+        return self
 
 
 class CommandResult(NamedTuple):

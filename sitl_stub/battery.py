@@ -16,10 +16,17 @@ import bisect
 import enum
 import functools
 import math
-from dataclasses import dataclass, field
-from typing import NamedTuple
+from dataclasses import field
+from typing import Annotated, NamedTuple
 
+import pydantic.dataclasses
+from pydantic import Field, Strict, model_validator
+
+from companion.configs import CONFIG, NonNegative, Positive, Section
 from companion.core.energy import PowerModel
+
+Percent = Annotated[float, Strict(), Field(ge=0, lt=100, allow_inf_nan=False)]
+"""A level threshold on remaining charge, % in [0, 100)."""
 
 # Normalized open-circuit voltage (0 = empty cell voltage, 1 = full) against state of charge.
 _SOC_POINTS = (0.0, 0.05, 0.10, 0.20, 0.30, 0.50, 0.70, 0.90, 1.0)
@@ -40,14 +47,15 @@ class BatteryLevel(enum.Enum):
     EMERGENCY = 4
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class BatteryConfig:
     """The pack and its thresholds.
 
     Attributes:
         capacity_wh: usable energy of a full pack, Wh (> 0).
         cells: cells in series (1..10).
-        cell_full_v / cell_empty_v: open-circuit cell voltage at 100 % and 0 %, V.
+        cell_full_v / cell_empty_v: open-circuit cell voltage at 100 % and 0 %, V, with
+            cell_full_v > cell_empty_v > 0.
         internal_resistance_ohm: pack resistance, ohm (>= 0).
         start_pct: charge at power-on, % (0, 100].
         low_pct / critical_pct / emergency_pct: level thresholds on remaining charge, %,
@@ -55,47 +63,29 @@ class BatteryConfig:
         power: the power model that turns kinematics into electrical power.
     """
 
-    capacity_wh: float = 75.0
-    cells: int = 4
-    cell_full_v: float = 4.2
-    cell_empty_v: float = 3.5
-    internal_resistance_ohm: float = 0.02
-    start_pct: float = 100.0
-    low_pct: float = 15.0
-    critical_pct: float = 7.0
-    emergency_pct: float = 5.0
-    power: PowerModel = field(default_factory=PowerModel)
+    capacity_wh: Positive = 75.0
+    cells: Annotated[int, Strict(), Field(ge=1, le=10)] = 4
+    cell_full_v: Positive = 4.2
+    cell_empty_v: Positive = 3.5
+    internal_resistance_ohm: NonNegative = 0.02
+    start_pct: Annotated[float, Strict(), Field(gt=0, le=100, allow_inf_nan=False)] = 100.0
+    low_pct: Percent = 15.0
+    critical_pct: Percent = 7.0
+    emergency_pct: Percent = 5.0
+    power: Section[PowerModel] = field(default_factory=PowerModel)
 
-    def __post_init__(self) -> None:
-        for name in (
-            "capacity_wh",
-            "cell_full_v",
-            "cell_empty_v",
-            "internal_resistance_ohm",
-            "start_pct",
-            "low_pct",
-            "critical_pct",
-            "emergency_pct",
-        ):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"BatteryConfig.{name} must be a finite number >= 0, got {value!r}")
-        if self.capacity_wh <= 0:
-            raise ValueError(f"BatteryConfig.capacity_wh must be > 0, got {self.capacity_wh!r}")
-        if not (isinstance(self.cells, int) and 1 <= self.cells <= 10):
-            raise ValueError(f"BatteryConfig.cells must be an integer in 1..10, got {self.cells!r}")
-        if not self.cell_full_v > self.cell_empty_v > 0:
+    @model_validator(mode="after")
+    def _levels_agree(self) -> BatteryConfig:
+        if not self.cell_full_v > self.cell_empty_v:
             raise ValueError(
-                f"BatteryConfig needs cell_full_v > cell_empty_v > 0, got "
-                f"{self.cell_full_v!r} and {self.cell_empty_v!r}"
+                f"cell_full_v must be > cell_empty_v, got {self.cell_full_v!r} and {self.cell_empty_v!r}"
             )
-        if not 0 < self.start_pct <= 100:
-            raise ValueError(f"BatteryConfig.start_pct must be in (0, 100], got {self.start_pct!r}")
-        if not self.emergency_pct <= self.critical_pct <= self.low_pct < 100:
+        if not self.emergency_pct <= self.critical_pct <= self.low_pct:
             raise ValueError(
-                "BatteryConfig thresholds need emergency_pct <= critical_pct <= low_pct < 100, "
+                "thresholds need emergency_pct <= critical_pct <= low_pct, "
                 f"got {self.emergency_pct!r}, {self.critical_pct!r}, {self.low_pct!r}"
             )
+        return self
 
     @functools.cached_property
     def capacity_j(self) -> float:

@@ -16,17 +16,20 @@ ground, during takeoff): there is nothing trustworthy to report there.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import Annotated
 
 import numpy as np
+import pydantic.dataclasses
+from pydantic import Field, Strict
 
+from companion.configs import CONFIG, Flag, NonNegative, Text
 from companion.core.detections import DetectionMessage, FloatArray, IntArray, ObjectDetection, UInt8Array
 from companion.core.sensor import SensorModel
 from companion.worlds import World
 from sitl_stub.dynamics import Vec3, VehicleState
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class CameraConfig:
     """The simulated camera.
 
@@ -35,25 +38,15 @@ class CameraConfig:
         rate_hz: frames per simulated second (> 0, <= 100).
         object_class: class name given to positive readings reported as object detections.
         report_objects: add one ObjectDetection per positive reading.
-        position_sigma_m: 1-sigma position error assumed in object covariances, m (added to the
-            cell quantisation variance cell_m^2 / 12).
+        position_sigma_m: 1-sigma position error assumed in object covariances, m (>= 0; added to
+            the cell quantisation variance cell_m^2 / 12).
     """
 
-    camera_id: str = "down0"
-    rate_hz: float = 2.0
-    object_class: str = "person"
-    report_objects: bool = True
-    position_sigma_m: float = 0.0
-
-    def __post_init__(self) -> None:
-        if not (
-            isinstance(self.rate_hz, int | float) and math.isfinite(self.rate_hz) and 0 < self.rate_hz <= 100
-        ):
-            raise ValueError(f"CameraConfig.rate_hz must be in (0, 100] frames/s, got {self.rate_hz!r}")
-        if not (math.isfinite(self.position_sigma_m) and self.position_sigma_m >= 0):
-            raise ValueError(
-                f"CameraConfig.position_sigma_m must be finite and >= 0, got {self.position_sigma_m!r}"
-            )
+    camera_id: Text = "down0"
+    rate_hz: Annotated[float, Strict(), Field(gt=0, le=100, allow_inf_nan=False)] = 2.0
+    object_class: Text = "person"
+    report_objects: Flag = True
+    position_sigma_m: NonNegative = 0.0
 
 
 def in_range(sensor: SensorModel, altitude_m: float) -> bool:

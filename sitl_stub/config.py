@@ -1,7 +1,9 @@
 """The SITL stub's whole configuration, and the vehicle YAML file that tunes its models.
 
-A vehicle file holds optional sections, each mapping to one frozen dataclass (unknown
-sections and keys are errors naming them)::
+A vehicle file holds optional sections, each mapping to one frozen pydantic dataclass whose
+field types carry the ranges; it loads through :func:`companion.configs.load_config`, so an
+unknown section or key, a bool or a string where a number goes, or a value out of range is one
+line naming the file and the key path (``vehicle.yaml: dynamics.max_speed_h_m_s: must be > 0, got 0``)::
 
     dynamics: {max_tilt_deg: 30, max_speed_h_m_s: 10, drag_per_s: 0.3}      # DynamicsConfig
     battery:  {capacity_wh: 90, start_pct: 40, low_pct: 30}                  # BatteryConfig

@@ -29,8 +29,12 @@ from __future__ import annotations
 import functools
 import math
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import Annotated, NamedTuple
 
+import pydantic.dataclasses
+from pydantic import Field, Strict
+
+from companion.configs import CONFIG, Finite, NonNegative, Positive
 from companion.core.frames import FloatArray
 
 GRAVITY_M_S2 = 9.80665
@@ -40,65 +44,43 @@ NAN3: Vec3 = (NAN, NAN, NAN)
 ZERO3: Vec3 = (0.0, 0.0, 0.0)
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class DynamicsConfig:
-    """Physical limits and controller gains of the simulated multirotor.
+    """Physical limits and controller gains of the simulated multirotor (every value finite).
 
     Attributes:
         max_tilt_deg: largest tilt of the thrust vector from vertical, degrees (0, 80].
         thrust_to_weight: maximum thrust over weight (> 1).
         min_thrust_frac: minimum thrust as a fraction of weight while armed, [0, 1).
-        max_accel_h_m_s2: horizontal acceleration command limit, m/s^2.
-        max_speed_h_m_s: horizontal speed limit of the velocity command, m/s.
-        max_climb_m_s / max_descent_m_s: vertical speed limits of the velocity command, m/s.
-        drag_per_s: linear drag coefficient k (drag acceleration = -k * air velocity), 1/s.
-        thrust_tau_s: time constant of the thrust/attitude response, s.
-        pos_gain_h_per_s / pos_gain_v_per_s: position loop gains, 1/s.
-        vel_gain_h_per_s / vel_gain_v_per_s: velocity loop gains, 1/s.
-        disturbance_tau_s: time constant of the disturbance observer, s.
-        disturbance_limit_m_s2: clamp of the disturbance estimate, m/s^2.
-        yaw_gain_per_s: heading loop gain, 1/s; max_yaw_rate_deg_s: yaw rate limit, deg/s.
+        max_accel_h_m_s2: horizontal acceleration command limit, m/s^2 (> 0).
+        max_speed_h_m_s: horizontal speed limit of the velocity command, m/s (> 0).
+        max_climb_m_s / max_descent_m_s: vertical speed limits of the velocity command, m/s (> 0).
+        drag_per_s: linear drag coefficient k (drag acceleration = -k * air velocity), 1/s (>= 0).
+        thrust_tau_s: time constant of the thrust/attitude response, s (> 0).
+        pos_gain_h_per_s / pos_gain_v_per_s: position loop gains, 1/s (>= 0).
+        vel_gain_h_per_s / vel_gain_v_per_s: velocity loop gains, 1/s (>= 0).
+        disturbance_tau_s: time constant of the disturbance observer, s (> 0).
+        disturbance_limit_m_s2: clamp of the disturbance estimate, m/s^2 (>= 0).
+        yaw_gain_per_s: heading loop gain, 1/s (>= 0); max_yaw_rate_deg_s: yaw rate limit, deg/s (> 0).
     """
 
-    max_tilt_deg: float = 35.0
-    thrust_to_weight: float = 2.0
-    min_thrust_frac: float = 0.1
-    max_accel_h_m_s2: float = 6.0
-    max_speed_h_m_s: float = 12.0
-    max_climb_m_s: float = 3.0
-    max_descent_m_s: float = 1.5
-    drag_per_s: float = 0.25
-    thrust_tau_s: float = 0.04
-    pos_gain_h_per_s: float = 1.0
-    pos_gain_v_per_s: float = 1.0
-    vel_gain_h_per_s: float = 3.0
-    vel_gain_v_per_s: float = 4.0
-    disturbance_tau_s: float = 0.5
-    disturbance_limit_m_s2: float = 5.0
-    yaw_gain_per_s: float = 2.0
-    max_yaw_rate_deg_s: float = 90.0
-
-    def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"DynamicsConfig.{name} must be a finite number >= 0, got {value!r}")
-        if not 0 < self.max_tilt_deg <= 80:
-            raise ValueError(f"DynamicsConfig.max_tilt_deg must be in (0, 80], got {self.max_tilt_deg!r}")
-        if self.thrust_to_weight <= 1:
-            raise ValueError(f"DynamicsConfig.thrust_to_weight must be > 1, got {self.thrust_to_weight!r}")
-        if self.min_thrust_frac >= 1:
-            raise ValueError(f"DynamicsConfig.min_thrust_frac must be < 1, got {self.min_thrust_frac!r}")
-        for name in (
-            "thrust_tau_s",
-            "disturbance_tau_s",
-            "max_speed_h_m_s",
-            "max_climb_m_s",
-            "max_descent_m_s",
-            "max_accel_h_m_s2",
-            "max_yaw_rate_deg_s",
-        ):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"DynamicsConfig.{name} must be > 0, got {getattr(self, name)!r}")
+    max_tilt_deg: Annotated[float, Strict(), Field(gt=0, le=80, allow_inf_nan=False)] = 35.0
+    thrust_to_weight: Annotated[float, Strict(), Field(gt=1, allow_inf_nan=False)] = 2.0
+    min_thrust_frac: Annotated[float, Strict(), Field(ge=0, lt=1, allow_inf_nan=False)] = 0.1
+    max_accel_h_m_s2: Positive = 6.0
+    max_speed_h_m_s: Positive = 12.0
+    max_climb_m_s: Positive = 3.0
+    max_descent_m_s: Positive = 1.5
+    drag_per_s: NonNegative = 0.25
+    thrust_tau_s: Positive = 0.04
+    pos_gain_h_per_s: NonNegative = 1.0
+    pos_gain_v_per_s: NonNegative = 1.0
+    vel_gain_h_per_s: NonNegative = 3.0
+    vel_gain_v_per_s: NonNegative = 4.0
+    disturbance_tau_s: Positive = 0.5
+    disturbance_limit_m_s2: NonNegative = 5.0
+    yaw_gain_per_s: NonNegative = 2.0
+    max_yaw_rate_deg_s: Positive = 90.0
 
 
 @dataclass(frozen=True)
@@ -391,31 +373,19 @@ def at_rest(position_ned_m: Vec3 = ZERO3, yaw_rad: float = 0.0, t_s: float = 0.0
     return VehicleState(t_s=t_s, pos_ned_m=pos, yaw_rad=wrap_pi(yaw_rad))
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class WindConfig:
     """Steady wind plus Ornstein-Uhlenbeck gusts (per axis), all in m/s over ground.
 
     Attributes:
-        mean_ned_m_s: steady wind velocity (where the air moves to), m/s.
-        gust_sigma_m_s: standard deviation of the gust velocity per axis, m/s (0: no gusts).
+        mean_ned_m_s: steady wind velocity (where the air moves to), m/s (three finite numbers).
+        gust_sigma_m_s: standard deviation of the gust velocity per axis, m/s (>= 0; 0: no gusts).
         gust_tau_s: correlation time of the gusts, s (> 0).
     """
 
-    mean_ned_m_s: Vec3 = ZERO3
-    gust_sigma_m_s: float = 0.0
-    gust_tau_s: float = 5.0
-
-    def __post_init__(self) -> None:
-        if len(self.mean_ned_m_s) != 3 or not all(math.isfinite(v) for v in self.mean_ned_m_s):
-            raise ValueError(
-                f"WindConfig.mean_ned_m_s must be three finite numbers, got {self.mean_ned_m_s!r}"
-            )
-        if not (math.isfinite(self.gust_sigma_m_s) and self.gust_sigma_m_s >= 0):
-            raise ValueError(
-                f"WindConfig.gust_sigma_m_s must be finite and >= 0, got {self.gust_sigma_m_s!r}"
-            )
-        if not (math.isfinite(self.gust_tau_s) and self.gust_tau_s > 0):
-            raise ValueError(f"WindConfig.gust_tau_s must be finite and > 0, got {self.gust_tau_s!r}")
+    mean_ned_m_s: tuple[Finite, Finite, Finite] = ZERO3
+    gust_sigma_m_s: NonNegative = 0.0
+    gust_tau_s: Positive = 5.0
 
 
 def gust_step(gust_ned_m_s: Vec3, config: WindConfig, dt_s: float, normals: Vec3) -> Vec3:

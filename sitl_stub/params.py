@@ -21,12 +21,12 @@ simulated vehicle (battery pack, system id) and refuse a PARAM_SET with a reason
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import struct
 from dataclasses import dataclass
 from typing import Any
 
+from companion.configs import replace_config
 from sitl_stub.autopilot_types import AutopilotConfig, BatteryAction, FenceAction, LossAction
 from sitl_stub.battery import BatteryConfig
 
@@ -255,12 +255,11 @@ class ParameterTable:
             if value not in options:
                 raise ValueError(f"{spec.name}: {value:g} is not one of {sorted(options)}")
             new: Any = options[int(value)]
+        elif spec.param_type in _INT_TYPES:
+            new = int(value)  # an integer field (FENCE_TYPE) takes an int, never 4.0
         else:
             new = value / spec.scale
-        try:
-            return dataclasses.replace(config, **{spec.field: new})
-        except ValueError as exc:
-            raise ValueError(f"{spec.name}: {exc}") from None
+        return replace_config(config, spec.name, **{spec.field: new})
 
 
 def param_id(raw: bytes | str) -> str:

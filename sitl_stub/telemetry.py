@@ -12,11 +12,12 @@ When each message is due is decided by :mod:`sitl_stub.streams`.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Any, NamedTuple
 
+import pydantic.dataclasses
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
+from companion.configs import CONFIG, NonNegative
 from companion.core.frames import ned_to_geodetic
 from sitl_stub.autopilot import Autopilot, Failsafe
 from sitl_stub.battery import BatteryConfig, BatteryState, time_remaining_s
@@ -63,23 +64,18 @@ FLIGHT_SW_VERSION = {
 FLIGHT_CUSTOM_VERSION = {"px4": b"b2ed6cc8", "ardupilot": b"2a3dc4b7"}
 
 
-@dataclass(frozen=True)
+@pydantic.dataclasses.dataclass(frozen=True, config=CONFIG)
 class NoiseConfig:
-    """White Gaussian noise on the published estimates (0 = exact).
+    """White Gaussian noise on the published estimates (0 = exact; every sigma finite and >= 0).
 
     Attributes:
         pos_sigma_m: per-axis position noise, m. vel_sigma_m_s: per-axis velocity noise, m/s.
         att_sigma_deg: roll/pitch/yaw noise, degrees.
     """
 
-    pos_sigma_m: float = 0.0
-    vel_sigma_m_s: float = 0.0
-    att_sigma_deg: float = 0.0
-
-    def __post_init__(self) -> None:
-        for name, value in vars(self).items():
-            if not (isinstance(value, int | float) and math.isfinite(value) and value >= 0):
-                raise ValueError(f"NoiseConfig.{name} must be a finite number >= 0, got {value!r}")
+    pos_sigma_m: NonNegative = 0.0
+    vel_sigma_m_s: NonNegative = 0.0
+    att_sigma_deg: NonNegative = 0.0
 
 
 class Estimate(NamedTuple):

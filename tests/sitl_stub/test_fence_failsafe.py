@@ -133,5 +133,5 @@ def test_the_vehicle_file_sets_the_fence_failsafe() -> None:
     assert m.autopilot.fence_action is FenceAction.RETURN and not m.autopilot.fence_enabled
     with pytest.raises(ValueError, match=r"autopilot\.fence_action: must be one of 'none', 'warn'"):
         models_from_mapping({"autopilot": {"fence_action": "explode"}})
-    with pytest.raises(ValueError, match="fence_types must be a bitmask"):
-        AutopilotConfig(fence_types=16)
+    with pytest.raises(ValueError, match=r"^vehicle\.yaml: autopilot\.fence_types: must be <= 15, got 16$"):
+        models_from_mapping({"autopilot": {"fence_types": 16}}, "vehicle.yaml")
