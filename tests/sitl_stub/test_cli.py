@@ -103,6 +103,61 @@ def test_the_vehicle_file_is_checked_and_flags_override_it(tmp_path: Path) -> No
             cli.config_from_args(cli.build_parser().parse_args(["--vehicle-config", str(bad)]))
 
 
+# (vehicle file body, the one line after "<file>: "); a number is never a bool or a string, ranges
+# and cross-field checks are the section classes' own, an unknown key lists the section's keys
+_BAD_VEHICLE_FILES = [
+    ("dynamics: {max_speed_h_m_s: true}", "dynamics.max_speed_h_m_s: must be a number, got True"),
+    ("dynamics: {max_speed_h_m_s: 0}", "dynamics.max_speed_h_m_s: must be > 0, got 0"),
+    ("dynamics: {max_tilt_deg: 95}", "dynamics.max_tilt_deg: must be <= 80, got 95"),
+    ("dynamics: {max_speed_m_s: 5}", "unknown key 'dynamics.max_speed_m_s' (known in dynamics: max_tilt_deg"),
+    ("battery: {capacity_wh: '90'}", "battery.capacity_wh: must be a number, got '90'"),
+    ("battery: {cells: 4.0}", "battery.cells: must be an integer, got 4.0"),
+    ("battery: {cells: 11}", "battery.cells: must be <= 10, got 11"),
+    ("battery: {low_pct: 5, critical_pct: 7}", "battery: thresholds need emergency_pct <= critical_pct"),
+    ("battery: {capacity: 3}", "unknown key 'battery.capacity' (known in battery: capacity_wh, cells,"),
+    ("power: {hover_w: false}", "power.hover_w: must be a number, got False"),
+    ("power: {hover_w: -1}", "power.hover_w: must be >= 0, got -1"),
+    ("power: {hover: 200}", "unknown key 'power.hover' (known in power: hover_w, accel_w_per_m_s2,"),
+    ("autopilot: {takeoff_alt_m: '1.5'}", "autopilot.takeoff_alt_m: must be a number, got '1.5'"),
+    ("autopilot: {takeoff_alt_m: 0}", "autopilot.takeoff_alt_m: must be > 0, got 0"),
+    ("autopilot: {fence_enabled: 1}", "autopilot.fence_enabled: must be true or false, got 1"),
+    ("autopilot: {battery_critical_action: warn}", "autopilot: battery_critical_action must be"),
+    ("autopilot: {takeoff_alt: 5}", "unknown key 'autopilot.takeoff_alt' (known in autopilot: takeoff_alt_m"),
+    ("wind: {gust_tau_s: true}", "wind.gust_tau_s: must be a number, got True"),
+    ("wind: {mean_ned_m_s: [1, '2', 0]}", "wind.mean_ned_m_s[1]: must be a number, got '2'"),
+    ("wind: {gust_sigma_m_s: -0.5}", "wind.gust_sigma_m_s: must be >= 0, got -0.5"),
+    ("wind: {gust_sigma: 1}", "unknown key 'wind.gust_sigma' (known in wind: mean_ned_m_s, gust_sigma_m_s,"),
+    ("noise: {pos_sigma_m: '0.1'}", "noise.pos_sigma_m: must be a number, got '0.1'"),
+    ("noise: {att_sigma_deg: .nan}", "noise.att_sigma_deg: must be a finite number, got nan"),
+    ("noise: {pos_sigma: 1}", "unknown key 'noise.pos_sigma' (known in noise: pos_sigma_m, vel_sigma_m_s,"),
+    ("camera: {rate_hz: false}", "camera.rate_hz: must be a number, got False"),
+    ("camera: {rate_hz: 1000}", "camera.rate_hz: must be <= 100, got 1000"),
+    ("camera: {camera_id: 3}", "camera.camera_id: must be a string, got 3"),
+    ("camera: {rate: 2}", "unknown key 'camera.rate' (known in camera: camera_id, rate_hz,"),
+]
+
+
+@pytest.mark.parametrize(("body", "line"), _BAD_VEHICLE_FILES, ids=[b for b, _ in _BAD_VEHICLE_FILES])
+def test_a_bad_vehicle_file_value_is_one_line_naming_the_file_and_key(
+    body: str, line: str, tmp_path: Path
+) -> None:
+    from sitl_stub.config import load_vehicle_file
+
+    path = tmp_path / "vehicle.yaml"
+    path.write_text(body + "\n")
+    with pytest.raises(ValueError) as err:
+        load_vehicle_file(path)
+    text = str(err.value)
+    assert "\n" not in text and text.startswith(f"{path}: {line}"), text
+
+
+def test_a_bad_model_flag_is_one_line_naming_the_flag_and_field(capsys: pytest.CaptureFixture[str]) -> None:
+    argv = ["--mavlink", "udpout:127.0.0.1:9", "--takeoff-alt-m", "3", "--offboard-loss-timeout-s", "-1"]
+    assert cli.main(argv) == 2
+    line = "--offboard-loss-timeout-s: offboard_loss_timeout_s: must be > 0, got -1.0"
+    assert capsys.readouterr().err == f"{cli.PROG}: error: {line}\n"
+
+
 @pytest.mark.integration
 def test_a_real_process_flies_in_simulated_time_and_stops_on_sigterm(gcs_port: int) -> None:
     gcs = UdpClient(gcs_port)

@@ -8,8 +8,8 @@ from typing import Any
 import pytest
 from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
-from sitl_stub.autopilot_types import LossAction
-from sitl_stub.params import INT32, REAL32
+from sitl_stub.autopilot_types import AutopilotConfig, LossAction
+from sitl_stub.params import INT32, REAL32, ParameterTable
 from tests.sitl_stub.helpers import Client, sim
 
 
@@ -74,6 +74,22 @@ def test_bad_values_are_refused_and_the_old_value_is_kept(name: str, value: floa
     assert s.autopilot.config == before
     assert out[0].get_type() == "PARAM_VALUE" and out[0].param_id == name
     assert any(m.get_type() == "STATUSTEXT" and message in m.text for m in out)
+
+
+def test_an_integer_parameter_sets_an_integer_field_and_a_refusal_is_one_line() -> None:
+    table, config = ParameterTable("ardupilot"), AutopilotConfig()
+    fence_type = table.spec("FENCE_TYPE")
+    assert fence_type is not None
+    changed = table.apply(fence_type, 3.0, config)  # PARAM_SET carries a float
+    assert changed.fence_types == 3 and type(changed.fence_types) is int
+    with pytest.raises(ValueError) as err:
+        table.apply(fence_type, 16.0, config)
+    assert str(err.value) == "FENCE_TYPE: fence_types: must be <= 15, got 16"
+    takeoff = ParameterTable("px4").spec("MIS_TAKEOFF_ALT")
+    assert takeoff is not None
+    with pytest.raises(ValueError) as err:
+        table.apply(takeoff, -1.0, config)
+    assert str(err.value) == "MIS_TAKEOFF_ALT: takeoff_alt_m: must be > 0, got -1.0"
 
 
 def test_unknown_parameters_are_answered_by_a_statustext_only() -> None:
