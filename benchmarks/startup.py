@@ -7,8 +7,10 @@ venvs of ``pip install .`` and ``pip install '.[learned]'`` and one of an older 
 runs in a fresh process started in a scratch folder (so the install's own code is imported, not
 the checkout's):
 
-* ``import``: ``import companion.cli.run`` (what ``companion run`` imports before it parses flags);
-* ``import_daemon``: that and ``companion.mission.runtime.daemon`` (what ``companion run`` imports to fly);
+* ``import``: ``import companion.cli.run`` (what ``companion run`` imports before it parses flags;
+  ``companion.run_cli`` in a tree from before the role layout);
+* ``import_daemon``: that and ``companion.mission.runtime.daemon`` (what ``companion run`` imports to
+  fly; ``companion.mission.daemon`` before the role layout);
 * ``help``: ``companion run --help``;
 * ``validate``: ``companion validate`` of the shipped mission with the ``greedy`` baseline;
 * ``daemon_load``: what the daemon's process loads before it connects for the shipped mission
@@ -31,16 +33,22 @@ from pathlib import Path
 _MISSION = "from companion.configs import default_config_path; p = default_config_path('mission')"
 _GREEDY = (_MISSION + "; import re, sys; t = p.read_text(); "
            "open(sys.argv[1], 'w').write(re.sub(r'(?m)^  name: .*$', '  name: greedy', t, count=1))")
+# the module names of the role layout, else of the flat layout before it (issue #22), so that
+# an older tree's install is measured by the same cases
+_RUN = ("import importlib, sys\ntry:\n    run = importlib.import_module('companion.cli.run')\n"
+        "except ModuleNotFoundError:\n    run = importlib.import_module('companion.run_cli')\n")
+_DAEMON = ("try:\n    importlib.import_module('companion.mission.runtime.daemon')\n"
+           "except ModuleNotFoundError:\n    importlib.import_module('companion.mission.daemon')\n")
 _CASES: dict[str, str] = {
-    "import": "import sys, companion.cli.run",
-    "import_daemon": "import sys, companion.cli.run, companion.mission.runtime.daemon",
+    "import": _RUN,
+    "import_daemon": _RUN + _DAEMON,
     "help": ("import sys; from companion.cli import main\ntry:\n    main(['run', '--help'])\n"
              "except SystemExit:\n    pass"),
     "validate": "import sys; from companion.cli import main; assert main(['validate', 'greedy.yaml']) == 0",
-    "daemon_load": (_MISSION + "\nimport inspect, sys; from companion.cli.run import load\n"
-                    "kw = {'for_flight': True} if 'for_flight' in inspect.signature(load).parameters"
+    "daemon_load": (_MISSION + "\n" + _RUN + "import inspect\n"
+                    "kw = {'for_flight': True} if 'for_flight' in inspect.signature(run.load).parameters"
                     " else {}\n"
-                    "load(p, **kw)"),
+                    "run.load(p, **kw)"),
 }
 _TORCH = "\nprint('torch' in sys.modules)"
 
