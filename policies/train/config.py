@@ -15,7 +15,8 @@ A training YAML has top-level scalars and five sections, each loaded into its ty
     keep_checkpoints: 3
     log_every_s: 10.0           # TensorBoard scalars of the losses are averaged over this period
     a3c_validation_every_updates: 0  # A3C: validate the greedy network every this many updates (0: never)
-    ray_address: null           # null: torch.multiprocessing; "local", "auto" or an address: Ray actors
+    ray_address: null           # null: torch.multiprocessing (PPO: one process); "local", "auto" or an
+                                # address: Ray actors (A3C's workers, PPO's ppo.rollout_workers)
     init_weights: null          # optional: a checkpoint (or exported policy folder) starting a new run
     init_widen: false           # true: init_weights may be a narrower network (policies.train.widen)
     env: {...}                  # policies.env_config.EnvConfig, inline, or a path to an env YAML
@@ -140,7 +141,11 @@ class PPOConfig:
         validation_seed: first validation seed (default far from the benchmark's seeds 0..).
         scenario_every_updates: with env.scenario enabled, draw a new scenario this often.
         world_pool_size: > 0: without scenarios or world files, training plays a pool of this
-            many pre-generated worlds (companion.worlds.world.WorldPool); 0: a new world per episode.
+            many pre-generated worlds (companion.worlds.world.WorldPool; one per rollout worker);
+            0: a new world per episode.
+        rollout_workers: K, the rollout workers collecting each rollout, each over num_envs / K
+            of the worlds (K must divide num_envs): 1 in this process without ray_address; with
+            ray_address set, K Ray actors (policies.ray_workers.RayRollouts).
     """
 
     num_envs: AtLeastOne = 64
@@ -152,12 +157,16 @@ class PPOConfig:
     validation_seed: AtLeastZero = 900_000
     scenario_every_updates: AtLeastOne = 4
     world_pool_size: AtLeastZero = 0
+    rollout_workers: AtLeastOne = 1
 
     @model_validator(mode="after")
-    def _minibatches_are_rows(self) -> PPOConfig:
+    def _rows_split(self) -> PPOConfig:
         if self.minibatches > self.num_envs:
             raise ValueError(f"minibatches ({self.minibatches}) must not exceed num_envs "
                              f"({self.num_envs}): a minibatch is a set of rows")
+        if self.num_envs % self.rollout_workers:
+            raise ValueError(f"rollout_workers ({self.rollout_workers}) must divide num_envs "
+                             f"({self.num_envs}): each worker steps num_envs / rollout_workers worlds")
         return self
 
     def to_dict(self) -> dict[str, Any]:
@@ -195,8 +204,10 @@ class TrainConfig:
         if self.algo != "ppo" and self.env.scenario.enabled:
             raise ValueError("env.scenario.enabled: only the PPO trainer (algo: ppo) draws scenarios; "
                              "the A3C workers would train on the fixed environment")
-        if self.algo == "ppo" and self.ray_address is not None:
-            raise ValueError("ray_address: the PPO trainer runs in one process (no Ray workers yet)")
+        if self.algo == "ppo" and self.ppo.rollout_workers > 1 and self.ray_address is None:
+            raise ValueError(f"ppo.rollout_workers: {self.ppo.rollout_workers} rollout workers are Ray "
+                             "actors: set ray_address (local, auto or HOST:PORT), or rollout_workers: 1 "
+                             "to collect in this process")
         if self.init_widen and self.init_weights is None:
             raise ValueError("init_widen needs init_weights (the narrower network to widen)")
         if self.optim.warmup_env_steps >= self.total_env_steps:

@@ -1,16 +1,23 @@
 """PPO (Schulman et al. 2017), synchronous and batched: ``companion train CONFIG`` with ``algo: ppo``.
 
-One process steps ``ppo.num_envs`` worlds at once in one ``BatchedSearchEnv`` (one batched
-forward pass of the network per decision), then learns from that rollout:
+``ppo.num_envs`` worlds are stepped at once (one batched forward pass of the network per
+decision), then the learner learns from that rollout:
 
-1. Rollout: ``rollout_steps`` decisions in all N worlds with the current network, sampling from
-   the masked policy (``policies.losses.sample_actions``); stored per step: the observation,
-   mask, action, its log-probability, V(s_t), reward, ends, and the value a truncated episode
-   bootstraps from (as ``policies.train.rollout`` does for A3C). The recurrent state of every
-   row at the rollout's start is stored too; a row's state is zeroed after its episode ends.
+1. Rollout (``policies.train.ppo_rollout.PPOCollector``): ``rollout_steps`` decisions in all N
+   worlds with the current network, sampling from the masked policy; stored per step: the
+   observation, mask, action, its log-probability, V(s_t), reward, ends, and the value a
+   truncated episode bootstraps from (as ``policies.train.rollout`` does for A3C). The recurrent
+   state of every row at the rollout's start is stored too; a row's state is zeroed after its
+   episode ends. Without ``ray_address`` one collector steps all N worlds in this process with
+   the learner's network (``ppo.rollout_workers`` is then 1); with ``ray_address`` set,
+   ``ppo.rollout_workers`` = K Ray actors (``policies.ray_workers.RayRollouts``) each run the
+   same collector over N / K worlds of their own (their own seed stream and world pool, from
+   the run's seed and the worker's index, ``policies.train.session.worker_seed``) with a copy
+   of the network: each update the learner broadcasts its weights once (``ray.put``), every
+   actor plays its rollout, and the learner concatenates their rows in worker order.
 2. Targets: the advantage is GAE(gae_lambda), the critic's target the paper's lambda-return
    (value_lambda), both from ``policies.losses`` (energy discounting included), computed once
-   with the rollout's values.
+   with the rollout's values, on the learner, over all rows.
 3. ``ppo.epochs`` passes over the rollout in ``ppo.minibatches`` minibatches of *rows*: each
    minibatch replays its rows' whole sequences from their stored start state, zeroing the state
    at the same episode boundaries, so a recurrent core sees exactly the states it acted with
@@ -21,21 +28,30 @@ forward pass of the network per decision), then learns from that rollout:
    gradient, clipped to ``optim.grad_clip_norm``, takes one Adam step
    (``policies.train.shared_adam``, the A3C's optimizer state, so checkpoints are the A3C's)
    at the schedule's learning rate for the run's environment-step count.
-4. Every ``ppo.validation_every_updates`` updates (and at the end) the greedy policy plays
-   ``ppo.validation_worlds`` worlds of seeds from ``ppo.validation_seed`` (seeds the benchmark
-   never uses, ``policies.paper_benchmark.suites``) in the run's environment with the scenario
-   randomisation off (``policies.train.validation``); its mean search efficiency is appended to
-   ``RUN_DIR/validation.csv`` (env steps, wall s, search efficiency %, coverage %), beside the
-   A3C's logs (episodes.csv, tb/, checkpoints).
+4. Every ``ppo.validation_every_updates`` updates (and at the end) the learner's greedy policy
+   plays ``ppo.validation_worlds`` worlds of seeds from ``ppo.validation_seed`` (seeds the
+   benchmark never uses, ``policies.paper_benchmark.suites``) in the run's environment with the
+   scenario randomisation off (``policies.train.validation``); its mean search efficiency is
+   appended to ``RUN_DIR/validation.csv`` (env steps, wall s, search efficiency %, coverage %),
+   beside the A3C's logs (episodes.csv, tb/, checkpoints).
 
-Scenario randomisation (``env.scenario.enabled``): all N worlds of one ``BatchedSearchEnv`` share
-an area, so every ``ppo.scenario_every_updates`` updates a new scenario is drawn
-(``policies.env_config.draw_scenario``, from the run's seed) and the batch is rebuilt on it.
-The switch falls on a rollout boundary: the episodes in flight are cut there, which the targets
-already treat as a truncation (bootstrapped from V(s_T)), and every row starts a fresh state.
+Scenario randomisation (``env.scenario.enabled``): all worlds of one ``BatchedSearchEnv`` share
+an area, so every ``ppo.scenario_every_updates`` updates the learner draws a new scenario
+(``policies.env_config.draw_scenario``, from the run's seed) and every worker rebuilds its batch
+on it. The switch falls on a rollout boundary: the episodes in flight are cut there, which the
+targets already treat as a truncation (bootstrapped from V(s_T)), and every row starts a fresh
+state.
+
+The Ray session is the A3C's (``policies.ray_workers.ray_session``: a private local instance for
+``ray_address: local``, else the cluster at the address, e.g. ``auto`` after ``ray start
+--head``); the actors are created at each start of a run (a resumed run's from the checkpoint's
+weights, broadcast before its first rollout) and released, with the session, when the run ends,
+stops on Ctrl-C or SIGTERM, or fails.
 
 One update = one rollout (``checkpoint_every_updates`` counts rollouts). The run is exactly
-reproducible from its seed (one process, one thread of sampling).
+reproducible from its seed: in one process (one thread of sampling, the learner's generator,
+which also shuffles the minibatches) and with Ray actors (each samples with its own generator;
+the learner shuffles with one seeded apart from the workers'), though the two differ.
 """
 
 from __future__ import annotations
@@ -48,21 +64,20 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from companion.worlds import WorldPool
-from policies.batched_env import BatchedSearchEnv
 from policies.env_config import draw_scenario, scenario_env
 from policies.losses import (
     gae,
     lambda_returns,
     masked_entropy,
     masked_logits,
-    sample_actions,
     step_discounts,
     valid_loss,
 )
-from policies.networks import PolicyNet, obs_to_tensors
+from policies.networks import PolicyNet
+from policies.ray_workers import RayRollouts, import_ray, ray_session
 from policies.train.config import TrainConfig
-from policies.train.rollout import EpisodeStats, UpdateStats, _episode_stats, truncation_values
+from policies.train.ppo_rollout import PPOCollector, Rollouts
+from policies.train.rollout import EpisodeStats, UpdateStats
 from policies.train.session import (
     Session,
     TrainResult,
@@ -70,15 +85,16 @@ from policies.train.session import (
     current_lr,
     resume_checkpoint,
     stop_on_sigterm,
-    worker_seed,
 )
 from policies.train.shared_adam import adam_step
 from policies.train.validation import Validation, validate
 
 __all__ = ["PPOTrainer", "train_ppo", "validate"]
 
+
 class _Rollout:
-    """One rollout of N rows x T steps (module docstring, step 1), tensors (T, N, ...)."""
+    """One rollout of N rows x T steps with its targets (module docstring, steps 1 and 2),
+    tensors (T, N, ...), ``state0`` (N, ...)."""
 
     def __init__(self, obs: dict[str, Tensor], actions: Tensor, logp: Tensor, values: Tensor,
                  resets: Tensor, state0: Tensor, advantages: Tensor, returns: Tensor) -> None:
@@ -88,15 +104,23 @@ class _Rollout:
 
 def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
               progress: bool = True) -> TrainResult:
-    """Run (or resume) a PPO run; same contract as ``policies.train.a3c.train``."""
+    """Run (or resume) a PPO run; same contract as ``policies.train.a3c.train``. With
+    ``ray_address`` set the rollout workers are Ray actors (module docstring), the Ray session
+    ended when the run ends, however it ends."""
     path = resume_checkpoint(config, resume)
+    if config.ray_address is not None:
+        import_ray()  # fails before anything is written when Ray is missing
     session = Session(config, path, progress)
-    trainer = PPOTrainer(session)
     previous = stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
     try:
-        trainer.run()
+        with ray_session(config.ray_address, config.ppo.rollout_workers) as ray:
+            trainer = PPOTrainer(session, ray)
+            try:
+                trainer.run()
+            finally:
+                checkpoint = session.save()
+                trainer.close()
     finally:
-        checkpoint = session.save()
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
     trainer.validate_and_log()
@@ -104,41 +128,43 @@ def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
 
 
 class PPOTrainer:
-    """The loop of one start of a PPO run over a Session (model, Adam state, counters, logs)."""
+    """The loop of one start of a PPO run over a Session (model, Adam state, counters, logs).
 
-    def __init__(self, session: Session) -> None:
+    ``ray``: the ray module of an initialised Ray session, to run the ``ppo.rollout_workers``
+    rollout workers as its actors; None: one worker in this process."""
+
+    def __init__(self, session: Session, ray: Any = None) -> None:
         self.session = session
         self.config = config = session.config
         self.ppo = config.ppo
-        seed = worker_seed(config, 0, session.start_index)
+        seed = session.seed_of(0)
         torch.manual_seed(seed)
-        self.generator = torch.Generator().manual_seed(seed)
-        self.env_seed = seed
         self.scenario_rng = np.random.default_rng(seed)
-        self.table = config.env.edge_table()
         self.model: PolicyNet = session.model
         self.params = list(self.model.parameters())
         self.n = self.ppo.num_envs
-        self.env = self._make_env()
-        self.returns = np.zeros(self.n)
+        self.rollouts: Rollouts
+        if ray is None:  # worker 0 samples with the learner's generator: one stream, as before workers
+            self.generator = torch.Generator().manual_seed(seed)
+            self.rollouts = PPOCollector(config, self.model, self.n, seed, self.generator)
+        else:
+            k = self.ppo.rollout_workers
+            self.generator = torch.Generator().manual_seed(session.seed_of(k))  # a seed no worker has
+            self.rollouts = RayRollouts(ray, config, self.model, [session.seed_of(i) for i in range(k)])
+        self.start_worlds()
 
     # -- environment -------------------------------------------------------------------------
-    def _make_env(self) -> BatchedSearchEnv:
-        """A fresh batch (a new scenario when randomised), reset; the rows start fresh states."""
+    def start_worlds(self) -> None:
+        """Fresh batches in every worker (a new scenario, drawn here, when randomised)."""
         env_cfg = self.config.env
-        pool = None
-        if env_cfg.scenario.enabled:
-            scenario = draw_scenario(env_cfg.scenario, env_cfg.sensor, self.scenario_rng,
-                                     env_cfg.world.cell_m)
-            env_cfg = scenario_env(env_cfg, scenario)
-        elif self.ppo.world_pool_size > 0 and not env_cfg.world_files:
-            pool = WorldPool.generate(self.ppo.world_pool_size, self.env_seed % 2**30, env_cfg.world)
-        env = BatchedSearchEnv(self.n, env_cfg, table=self.table, world_pool=pool)
-        self.obs, _ = env.reset(seed=self.env_seed % 2**30)
-        self.env_seed += self.n * 1_000_003  # the next batch plays other worlds
-        self.state = self.model.initial_state(self.n)
-        self.returns = np.zeros(self.n)
-        return env
+        if not env_cfg.scenario.enabled:
+            self.rollouts.start(None)
+            return
+        scenario = draw_scenario(env_cfg.scenario, env_cfg.sensor, self.scenario_rng, env_cfg.world.cell_m)
+        self.rollouts.start(scenario_env(env_cfg, scenario))
+
+    def close(self) -> None:
+        self.rollouts.close()
 
     # -- the loop ---------------------------------------------------------------------------
     def run(self) -> None:
@@ -146,11 +172,11 @@ class PPOTrainer:
         while not budget_reached(self.config, c.env_steps, c.episodes):
             every = self.ppo.scenario_every_updates
             if self.config.env.scenario.enabled and c.updates > 0 and c.updates % every == 0:
-                self.env = self._make_env()
+                self.start_worlds()
             lr = current_lr(self.config, c.env_steps)
             rollout, episodes = self.collect()
             stats = self.learn(rollout, lr)
-            steps = self.n * self.config.rollout_steps
+            steps = rollout.actions.numel()  # T x N: every worker's rows
             s.on_update(0, UpdateStats(steps, tuple(episodes), *stats), c.env_steps + steps, c.updates + 1,
                         c.episodes + len(episodes), lr)
             if c.updates % self.ppo.validation_every_updates == 0:
@@ -160,59 +186,19 @@ class PPOTrainer:
 
     @torch.no_grad()
     def collect(self) -> tuple[_Rollout, list[EpisodeStats]]:
-        """Play rollout_steps decisions in all rows (module docstring, steps 1 and 2)."""
-        T, n = self.config.rollout_steps, self.n
-        state0 = self.state.clone()
-        state = self.state
-        cols: dict[str, list[Any]] = {k: [] for k in ("obs", "actions", "logp", "values", "rewards", "ended",
-                                                      "cut", "trunc_value", "energy_j", "resets")}
-        resets = torch.zeros(n)
-        episodes: list[EpisodeStats] = []
-        for _ in range(T):
-            x = obs_to_tensors(self.obs)
-            out = self.model.forward_obs(x, state)
-            actions = sample_actions(out.logits, x["action_mask"], self.generator)
-            logp_all = torch.log_softmax(masked_logits(out.logits, x["action_mask"]), dim=-1)
-            obs, reward, terminated, truncated, infos = self.env.step(actions.numpy())
-            done = terminated | truncated
-            self.returns += reward
-            energy = infos["step_energy_j"]
-            if done.any():
-                energy = np.where(done, infos["final_info"]["step_energy_j"], energy)
-            cols["trunc_value"].append(truncation_values(self.model, infos, truncated, out.state))
-            for row in np.flatnonzero(done):
-                episodes.append(_episode_stats(infos["final_info"], int(row), float(self.returns[row])))
-                self.returns[row] = 0.0
-            cols["obs"].append({k: v.clone() for k, v in x.items()})
-            cols["actions"].append(actions)
-            cols["logp"].append(logp_all.gather(-1, actions.unsqueeze(-1)).squeeze(-1))
-            cols["values"].append(out.value)
-            cols["rewards"].append(torch.from_numpy(reward.astype(np.float32)))
-            cols["energy_j"].append(torch.from_numpy(np.asarray(energy, dtype=np.float32)))
-            cols["ended"].append(torch.from_numpy(terminated.copy()))
-            cols["cut"].append(torch.from_numpy(truncated.copy()))
-            cols["resets"].append(resets)
-            keep = torch.from_numpy((~done).astype(np.float32))
-            resets = 1.0 - keep
-            state = out.state * keep.unsqueeze(1)
-            self.obs = obs
-        bootstrap = self.model.forward_obs(obs_to_tensors(self.obs), state).value
-        self.state = state
-        values = torch.stack(cols["values"])
-        ended, cut = torch.stack(cols["ended"]), torch.stack(cols["cut"])
-        next_values = torch.cat([values[1:], bootstrap.unsqueeze(0)])
-        next_values = torch.where(cut, torch.stack(cols["trunc_value"]), next_values).masked_fill(ended, 0.0)
-        rewards = torch.stack(cols["rewards"])
+        """One rollout of all rows and its targets (module docstring, steps 1 and 2)."""
+        r = self.rollouts.collect()
+        next_values = torch.cat([r.values[1:], r.bootstrap.unsqueeze(0)])
+        next_values = torch.where(r.cut, r.trunc_values, next_values).masked_fill(r.ended, 0.0)
         loss_cfg = self.config.loss
-        gamma = step_discounts(loss_cfg, torch.stack(cols["energy_j"]), rewards)
-        ends = ended | cut
-        adv = gae(rewards, values, next_values, ends, gamma, loss_cfg.gae_lambda)
-        returns = lambda_returns(rewards, next_values, ends, gamma, loss_cfg.value_lambda)
+        gamma = step_discounts(loss_cfg, r.energy_j, r.rewards)
+        ends = r.ended | r.cut
+        adv = gae(r.rewards, r.values, next_values, ends, gamma, loss_cfg.gae_lambda)
+        returns = lambda_returns(r.rewards, next_values, ends, gamma, loss_cfg.value_lambda)
         if loss_cfg.normalize_advantages and adv.numel() > 1:
             adv = (adv - adv.mean()) / (adv.std() + 1e-8)
-        obs_t = {k: torch.stack([o[k] for o in cols["obs"]]) for k in cols["obs"][0]}
-        return _Rollout(obs_t, torch.stack(cols["actions"]), torch.stack(cols["logp"]), values,
-                        torch.stack(cols["resets"]), state0, adv, returns), episodes
+        targets = _Rollout(r.obs, r.actions, r.logp, r.values, r.resets, r.state0, adv, returns)
+        return targets, list(r.episodes)
 
     def learn(self, r: _Rollout, lr: float) -> tuple[float, ...]:
         """ppo.epochs x ppo.minibatches Adam steps on the rollout (module docstring, step 3);

@@ -195,7 +195,10 @@ class Session:
 
     def _actors(self) -> str:
         if self.config.algo == "ppo":
-            return f"PPO, {self.config.ppo.num_envs} worlds at once"
+            p = self.config.ppo
+            if self.config.ray_address is None:
+                return f"PPO, {p.num_envs} worlds at once"
+            return f"PPO, {p.num_envs} worlds at once in {p.rollout_workers} Ray rollout workers"
         return f"{self.config.workers} workers"
 
     def finish(self, checkpoint: Path) -> TrainResult:

@@ -115,9 +115,9 @@ def test_scenario_randomisation_rebuilds_the_batch_on_new_areas(tmp_path: Path) 
     config = dataclasses.replace(config, env=dataclasses.replace(config.env, scenario=scen),
                                  ppo=dataclasses.replace(config.ppo, scenario_every_updates=1))
     trainer = PPOTrainer(Session(config, None, progress=False))
-    shapes = {trainer.env.rows.prior.shape}
+    shapes = {trainer.rollouts.env.rows.prior.shape}
     trainer.run()
-    shapes.add(trainer.env.rows.prior.shape)
+    shapes.add(trainer.rollouts.env.rows.prior.shape)
     assert trainer.session.counters.env_steps == 192
     assert len(shapes) == 2, "a new scenario (another area) was drawn"
 
@@ -139,8 +139,7 @@ def test_ppo_config_round_trips_and_rejects_bad_values() -> None:
         PPOConfig(num_envs=4, minibatches=8)
     with pytest.raises(ValueError, match="clip_eps"):
         PPOConfig(clip_eps=1.5)
-    with pytest.raises(ValueError, match="ray_address"):
-        TrainConfig(algo="ppo", ray_address="local")
+    assert TrainConfig(algo="ppo", ray_address="local").ppo.rollout_workers == 1  # Ray actors: test_ray.py
     with pytest.raises(ValueError, match=r"env\.scenario\.enabled: only the PPO trainer"):
         TrainConfig.from_dict({"algo": "a3c", "env": {"scenario": {"enabled": True}}})
     assert TrainConfig.from_dict({"algo": "ppo", "env": {"scenario": {"enabled": True}}}).env.scenario.enabled
