@@ -101,8 +101,8 @@ def ray_session(address: str | None, num_cpus: int) -> Iterator[Any]:
     started_here = not ray.is_initialized()
     try:
         if started_here:
-            if address == "local":
-                ray.init(num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
+            if address == "local":  # always a new instance, never a cluster `ray start` runs here
+                ray.init(address="local", num_cpus=num_cpus, include_dashboard=False, log_to_driver=False)
             else:
                 ray.init(address=address, log_to_driver=False)
         yield ray
