@@ -8,6 +8,8 @@ A3C (``a3c``, the paper's, the default) or the synchronous batched PPO (``ppo``,
     companion train CONFIG --run-dir runs/try2 --total-env-steps 200000 --workers 2
     companion train CONFIG --ray-address local                    # A3C workers as Ray actors (extra 'ray')
     companion train train_ppo_30min                               # PPO over 64 worlds at once, one process
+    companion train train_ppo_ray                                 # ... its rollout over 4 Ray actors
+                                                                  #     (ray start --head first; README)
 
     companion train train_ppo_30min --dp-level 78.4                # DP's level drawn on the curve
     companion train train_ppo_30min --dp-level auto                # ... DP flown on the validation worlds

@@ -8,6 +8,7 @@ from pathlib import Path
 import pytest
 import torch
 
+from policies.train.checkpoint import differing_keys
 from policies.train.config import OptimConfig, TrainConfig, shipped_config, shipped_config_names
 from policies.train.schedule import lr_at
 from policies.train.session import current_lr, worker_seed
@@ -88,7 +89,7 @@ def test_adam_state_round_trip_and_mismatch() -> None:
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
-    feed_forward = name.startswith("train_ff") or name == "train_ppo_30min"  # the 30-min PPO config: ff
+    feed_forward = name.startswith("train_ff") or name in ("train_ppo_30min", "train_ppo_ray")  # PPO's: ff
     assert config.network.recurrent == (not feed_forward)
     assert TrainConfig.from_dict(config.to_dict()) == config
 
@@ -110,6 +111,17 @@ def test_shipped_full_configs_fit_two_cores() -> None:
         assert c.network.action_head == "edge"
         assert 1e-4 <= c.optim.lr <= 3e-4 and c.optim.lr_final < c.optim.lr
         assert c.ray_address is None and c.env.invalid_action == "raise"
+
+
+def test_the_ray_ppo_example_is_the_30_minute_run_scaled_out() -> None:
+    """policies/configs/train_ppo_ray.yaml (the README's scale-out example) stays train_ppo_30min
+    but for its name, folder and its rollout over Ray actors."""
+    ray = TrainConfig.from_yaml(shipped_config("train_ppo_ray"))
+    one = TrainConfig.from_yaml(shipped_config("train_ppo_30min"))
+    assert differing_keys(ray.to_dict(), one.to_dict()) == ["name", "ppo", "ray_address", "run_dir"]
+    assert differing_keys(ray.ppo.to_dict(), one.ppo.to_dict()) == ["rollout_workers"]
+    assert ray.ray_address == "auto" and ray.ppo.num_envs % ray.ppo.rollout_workers == 0
+    assert ray.ppo.rollout_workers > 1 and one.ppo.rollout_workers == 1 and one.ray_address is None
 
 
 def test_env_section_may_be_a_path(tmp_path: Path) -> None:
