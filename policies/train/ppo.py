@@ -114,6 +114,8 @@ def train_ppo(config: TrainConfig, resume: Path | str | bool | None = None,
     previous = stop_on_sigterm()  # SIGTERM stops like Ctrl-C: a checkpoint is saved, then it re-raises
     try:
         with ray_session(config.ray_address, config.ppo.rollout_workers) as ray:
+            if ray is not None:
+                stop_on_sigterm()  # again: ray.init sets its own SIGTERM handler (sys.exit) in the driver
             trainer = PPOTrainer(session, ray)
             try:
                 trainer.run()

@@ -6,6 +6,8 @@ from __future__ import annotations
 import csv
 import dataclasses
 import importlib.util
+import os
+import signal
 from pathlib import Path
 
 import pytest
@@ -40,9 +42,10 @@ def test_tiny_run_on_local_ray_actors(tmp_path: Path) -> None:
 @pytest.mark.integration
 @pytest.mark.skipif(not HAS_RAY, reason="ray is not installed (optional extra: pip install -e '.[ray]')")
 def test_ppo_with_two_rollout_workers_on_local_ray(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
-    """Two Ray actors of 2 worlds each: a start stopped by Ctrl-C in its second update (SIGTERM
-    takes the same path) leaves a checkpoint and no Ray session; the resumed start re-creates
-    the actors from it and trains to the budget, counting both actors' steps and validating."""
+    """Two Ray actors of 2 worlds each: a start stopped by SIGTERM in its second update stops like
+    Ctrl-C (KeyboardInterrupt, though ray.init sets a handler of its own) and leaves a checkpoint
+    and no Ray session; the resumed start re-creates the actors from it and trains to the budget,
+    counting both actors' steps and validating."""
     import ray
 
     run = tmp_path / "run"
@@ -53,13 +56,15 @@ def test_ppo_with_two_rollout_workers_on_local_ray(tmp_path: Path, monkeypatch: 
 
     def interrupted(self: PPOTrainer, rollout: object, lr: float) -> tuple[float, ...]:
         if self.session.counters.updates == 1:
-            raise KeyboardInterrupt
+            os.kill(os.getpid(), signal.SIGTERM)  # `kill PID` of the run
         return learn(self, rollout, lr)  # type: ignore[arg-type]
 
+    handler = signal.getsignal(signal.SIGTERM)
     monkeypatch.setattr(PPOTrainer, "learn", interrupted)
     with pytest.raises(KeyboardInterrupt):
         train_ppo(config, progress=False)
     assert not ray.is_initialized(), "the run's Ray instance is shut down"
+    assert signal.getsignal(signal.SIGTERM) is handler
     first = load_checkpoint(run / "checkpoints" / "latest.pt")
     assert first.counters.updates == 1 and first.counters.env_steps == per_update
     monkeypatch.undo()
