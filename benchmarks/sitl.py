@@ -105,7 +105,7 @@ class GroundStation(threading.Thread):
         self.period_s = 1.0 / setpoint_hz  # vehicle seconds
         self.clock = VehicleClock(prior_rate=speedup)
         self.vehicle: tuple[str, int] | None = None
-        self.received = 0
+        self.received = 0  # MAVLink frames (several may share a datagram)
         self.setpoints_sent = 0
         self.vehicle_time_s = 0.0  # from LOCAL_POSITION_NED.time_boot_ms, read off the raw frame
         self.stop = threading.Event()
@@ -130,14 +130,25 @@ class GroundStation(threading.Thread):
             except (BlockingIOError, InterruptedError):
                 return
             self.vehicle = addr
+            self._frames(data)
+
+    def _frames(self, data: bytes) -> None:
+        """Count the MAVLink 2 frames of a datagram (the stub batches them), reading the time of
+        LOCAL_POSITION_NED off the raw frame and handing mission replies to the upload."""
+        i, n = 0, len(data)
+        while i + 12 <= n and data[i] == 0xFD:
+            plen = data[i + 1]
+            end = i + 12 + plen + (13 if data[i + 2] & 1 else 0)  # + the signature when signed
             self.received += 1
-            if len(data) >= 12 and data[0] == 0xFD and data[7:10] == LPN_ID:
-                payload = data[10 : 10 + data[1]] + bytes(4)  # MAVLink 2 strips trailing zero bytes
+            msg_id = data[i + 7 : i + 10]
+            if msg_id == LPN_ID:
+                payload = data[i + 10 : i + 10 + plen] + bytes(4)  # MAVLink 2 strips trailing zeros
                 self.vehicle_time_s = struct.unpack_from("<I", payload)[0] / 1000.0
                 self.clock.observe(self.vehicle_time_s, time.monotonic())
-            elif len(data) >= 12 and data[0] == 0xFD and data[7:10] in MISSION_IDS:
-                for msg in self.parser.parse_buffer(data) or []:
+            elif msg_id in MISSION_IDS:
+                for msg in self.parser.parse_buffer(data[i:end]) or []:
                     self.mission_replies.put(msg)
+            i = end
 
     def run(self) -> None:
         setpoint = self.frame(

@@ -17,6 +17,11 @@ wake-ups (an incoming datagram wakes it at once), so at a high speedup the few s
 that time run together rather than one wake-up each. ``status()`` reports the speedup
 actually achieved.
 
+Datagrams: the frames of one physics step (its telemetry), and the replies to one incoming
+datagram, go out together, as many whole frames per datagram as fit ``DATAGRAM_BYTES``, as PX4
+(its network buffer, sent once per loop) and ArduPilot (whole packets per UDP write) send them;
+every MAVLink parser reads a datagram frame by frame.
+
 In-process use (tests, the demo)::
 
     with SitlServer(SitlConfig(mavlink="udpout:127.0.0.1:14540")) as server:
@@ -58,6 +63,28 @@ def open_vehicle_link(url: str) -> UdpTransport:
 # the shortest wait between physics steps, wall s (input ends it early); the steps due meanwhile
 # run on waking, so at --speedup 50 about six steps share one wake-up
 MIN_SLEEP_S = 0.0005
+# the most bytes of frames put in one datagram: the UDP payload of a 1500-byte Ethernet frame, so
+# a batch is never fragmented (a MAVLink 2 frame is at most 280 bytes)
+DATAGRAM_BYTES = 1472
+
+
+def datagrams(frames: list[bytes], limit: int = DATAGRAM_BYTES) -> list[bytes]:
+    """Whole frames joined in order into as few datagrams of at most limit bytes as they go (a
+    longer frame alone)."""
+    if len(frames) == 1:
+        return frames
+    out: list[bytes] = []
+    batch: list[bytes] = []
+    size = 0
+    for frame in frames:
+        if batch and size + len(frame) > limit:
+            out.append(b"".join(batch))
+            batch, size = [], 0
+        batch.append(frame)
+        size += len(frame)
+    if batch:
+        out.append(b"".join(batch))
+    return out
 
 
 @dataclass(frozen=True)
@@ -273,17 +300,21 @@ class SitlServer:
         for datagram, sender in link.read():
             if sender is not None:
                 link.set_peer(sender)  # udpin / udpbcast: answer whoever spoke last
-            for frame in self.sim.receive(datagram):
-                self._send(frame)
+            replies = self.sim.receive(datagram)
+            if replies:
+                self._send(replies)
 
-    def _send(self, frame: bytes) -> None:
-        if not self.link.write(frame) and self.link.peer is not None:
-            self.sim.codec.counters.send_errors += 1
+    def _send(self, frames: list[bytes]) -> None:
+        """Send frames, batched (see the module docstring); send_errors counts the writes refused."""
+        link = self.link
+        for datagram in datagrams(frames):
+            if not link.write(datagram) and link.peer is not None:
+                self.sim.codec.counters.send_errors += 1
 
     def _step_once(self) -> None:
         frames, detections = self.sim.step()
-        for frame in frames:
-            self._send(frame)
+        if frames:
+            self._send(frames)
         if detections and self.publisher is not None:
             for msg in detections:
                 self.publisher.publish(msg)

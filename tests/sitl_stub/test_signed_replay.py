@@ -30,6 +30,15 @@ def _signed_client(port: int) -> UdpClient:
     return gcs
 
 
+def _frame_count(datagram: bytes) -> int:
+    """MAVLink 2 frames in a datagram (the vehicle sends a step's telemetry in one)."""
+    i = n = 0
+    while i < len(datagram):
+        i += 12 + datagram[i + 1] + (13 if datagram[i + 2] & mavlink2.MAVLINK_IFLAG_SIGNED else 0)
+        n += 1
+    return n
+
+
 def _collect(sock: socket.socket, seconds: float) -> list[bytes]:
     out: list[bytes] = []
     deadline = time.monotonic() + seconds
@@ -59,12 +68,13 @@ def test_replayed_signed_frames_reach_nothing_and_fresh_ones_still_do(gcs_port: 
         for frame in (arm, disarm):
             gcs.sock.sendto(frame, gcs.vehicle)
             time.sleep(0.1)
-        vehicle_frames = _collect(gcs.sock, 1.0)  # the vehicle's own signed telemetry
-        assert len(vehicle_frames) > 20 and all(f[2] & mavlink2.MAVLINK_IFLAG_SIGNED for f in vehicle_frames)
+        vehicle_datagrams = _collect(gcs.sock, 1.0)  # the vehicle's own signed telemetry
+        assert len(vehicle_datagrams) > 20
+        assert all(f[2] & mavlink2.MAVLINK_IFLAG_SIGNED for f in vehicle_datagrams)
         time.sleep(0.2)
         before = server.status().link
         assert not server.status().armed
-        replays = [arm] * 50 + recorded * 5 + vehicle_frames  # commands, heartbeats and reflections
+        replays = [arm] * 50 + recorded * 5 + vehicle_datagrams  # commands, heartbeats and reflections
         for i, frame in enumerate(replays):
             attacker.sendto(frame, gcs.vehicle)
             if i % 20 == 19:
@@ -78,7 +88,7 @@ def test_replayed_signed_frames_reach_nothing_and_fresh_ones_still_do(gcs_port: 
         assert not server.status().armed  # the replayed ARM did nothing
         assert after["replayed"] - before["replayed"] == 50 + len(recorded) * 5
         reflected = after["reflected"] - before["reflected"]
-        assert reflected == len(vehicle_frames)
+        assert reflected == sum(map(_frame_count, vehicle_datagrams))  # every frame of them
         ack = gcs.command(mavlink2.MAV_CMD_COMPONENT_ARM_DISARM, 1)  # a fresh frame still works
         assert ack is not None and ack.result == mavlink2.MAV_RESULT_ACCEPTED
         assert server.status().armed

@@ -13,7 +13,7 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 from companion.mavlink.transport import LinkOpenError
 from sitl_stub.config import SitlConfig
 from sitl_stub.modes import px4_custom_mode
-from sitl_stub.server import SitlServer
+from sitl_stub.server import DATAGRAM_BYTES, SitlServer, datagrams
 from tests.conftest import free_port
 from tests.sitl_stub.helpers import NAN, Client, UdpClient
 
@@ -156,3 +156,27 @@ def test_udpbcast_broadcasts_until_answered_then_answers_the_sender() -> None:
             assert server.link.peer == ("127.0.0.1", port)  # unicast to whoever answered
         finally:
             server.stop()
+
+
+def test_datagrams_carry_whole_frames_in_order_within_the_limit() -> None:
+    client = Client()
+    frames = [client.pack(mavlink2.MAVLink_statustext_message(6, b"x" * (i % 50), 0, 0)) for i in range(80)]
+    out = datagrams(frames)
+    assert b"".join(out) == b"".join(frames)  # nothing lost, reordered or split...
+    assert all(len(d) <= DATAGRAM_BYTES for d in out) and len(out) < len(frames)
+    # ...and cut at frame boundaries
+    assert [m.text for m in client.parse(out)] == [m.text for m in client.parse(frames)]
+    assert datagrams([frames[0]]) == [frames[0]] and datagrams([]) == []
+    assert datagrams([frames[5], frames[6]], limit=1) == [frames[5], frames[6]]  # a longer frame goes alone
+
+
+def test_one_step_of_telemetry_arrives_in_one_datagram(vehicle: SitlServer, gcs: UdpClient) -> None:
+    """LOCAL_POSITION_NED, GLOBAL_POSITION_INT and ATTITUDE fall due in the same physics steps."""
+    gcs.sock.settimeout(2.0)
+    for _ in range(200):
+        data = gcs.sock.recvfrom(65535)[0]
+        kinds = [m.get_type() for m in gcs.codec.parse([data])]
+        if "LOCAL_POSITION_NED" in kinds:
+            assert {"GLOBAL_POSITION_INT", "ATTITUDE"} <= set(kinds), kinds
+            return
+    raise AssertionError("no LOCAL_POSITION_NED")
