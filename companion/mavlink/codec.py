@@ -20,12 +20,22 @@ CRC and signatures; :class:`MavlinkCodec` adds what a link needs around it:
   signing's replay rules (:class:`companion.mavlink.signing.SigningStreams`): rejections
   counted by reason (``bad_signature``, ``replayed``, ``stale_stream``, ``reflected``,
   ``unsigned_rejected``).
+
+Outgoing frames are packed by :func:`pack_frame`: the bytes of pymavlink's ``msg.pack(mav)``
+(the payload from the message class's own ``unpacker`` in wire order, trailing zeros stripped,
+header, CRC with the class's CRC extra, signature) without the intermediate header and buffer
+objects pymavlink builds per frame, a third of its cost; the SITL stub packs ~100 telemetry
+frames per vehicle second.
 """
 
 from __future__ import annotations
 
+import hashlib
+import operator
 import os
-from typing import Any
+import struct
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 os.environ.setdefault("MAVLINK20", "1")
 
@@ -42,8 +52,81 @@ from companion.mavlink.signing import (
 from companion.mavlink.signing import reset_parser as reset_mavlink_parser
 from companion.mavlink.values import LinkCounters
 
-__all__ = ["SIGNING_EPOCH_UNIX_S", "MavlinkCodec", "mavlink2", "signing_timestamp_now"]
+__all__ = ["SIGNING_EPOCH_UNIX_S", "MavlinkCodec", "mavlink2", "pack_frame", "signing_timestamp_now"]
 ALWAYS_UNSIGNED_OK = frozenset({mavlink2.MAVLINK_MSG_ID_RADIO_STATUS})
+
+_HEADER = struct.Struct("<BBBBBBBHB")  # magic, len, incompat, compat, seq, sys, comp, id & 0xFFFF, id >> 16
+_SIGNATURE_HEAD = struct.Struct("<BQ")  # link id, 48-bit timestamp (the first 7 bytes of this)
+_MCRF4XX = getattr(mavlink2, "mcrf4xx", None)  # pymavlink's CRC: fastcrc's when installed
+
+
+def _crc16(data: bytes) -> int:
+    """X.25 CRC (CRC-16/MCRF4XX) of data, as pymavlink's x25crc computes it."""
+    if _MCRF4XX is not None:
+        return int(_MCRF4XX(data, 0xFFFF))
+    return int(mavlink2.x25crc(data).crc)
+
+
+class _Layout(NamedTuple):
+    """How a message class goes on the wire, from pymavlink's generated class tables."""
+
+    values: Callable[[Any], tuple[Any, ...]]  # a message's payload values in wire order, arrays flat
+    unpacker: struct.Struct
+    id_low: int  # msg id & 0xFFFF
+    id_high: int  # msg id >> 16
+    crc_extra: bytes
+
+
+def _layout(cls: type) -> _Layout:
+    """The layout of a pymavlink message class: its fields in wire order (``ordered_fieldnames``),
+    char arrays as the raw bytes pymavlink keeps (``_NAME_raw``), numeric arrays flattened to
+    ``array_lengths`` items."""
+    types = dict(zip(cls.fieldnames, cls.fieldtypes, strict=True))  # type: ignore[attr-defined]
+    attrs: list[tuple[str, int]] = []  # (attribute, items to flatten, 0 = a scalar or a char array)
+    for name, n in zip(cls.ordered_fieldnames, cls.array_lengths, strict=True):  # type: ignore[attr-defined]
+        char_array = types[name] == "char" and n > 0
+        attrs.append((f"_{name}_raw" if char_array else name, 0 if char_array else n))
+    if not any(n for _, n in attrs):
+        get = operator.attrgetter(*(a for a, _ in attrs))
+        values = get if len(attrs) > 1 else lambda msg: (get(msg),)
+    else:
+        def values(msg: Any) -> tuple[Any, ...]:
+            out: list[Any] = []
+            for attr, n in attrs:
+                v = getattr(msg, attr)
+                if n:
+                    out.extend(v[:n])
+                else:
+                    out.append(v)
+            return tuple(out)
+    msg_id = int(cls.id)  # type: ignore[attr-defined]
+    return _Layout(values, cls.unpacker, msg_id & 0xFFFF, msg_id >> 16,  # type: ignore[attr-defined]
+                   bytes([cls.crc_extra]))  # type: ignore[attr-defined]
+
+
+_LAYOUTS: dict[type, _Layout] = {}
+
+
+def pack_frame(mav: Any, msg: Any) -> bytes:
+    """The MAVLink 2 frame of msg from mav's ids, sequence number and signing state: the bytes
+    ``msg.pack(mav)`` gives, signed when ``mav.signing.sign_outgoing`` (the signing timestamp then
+    steps by one, as pymavlink's). Raises what pymavlink's pack raises for a field that does not fit
+    its type (struct.error, or an IndexError for a short array). mav.seq is left to the caller."""
+    layout = _LAYOUTS.get(type(msg))
+    if layout is None:
+        layout = _LAYOUTS[type(msg)] = _layout(type(msg))
+    payload = layout.unpacker.pack(*layout.values(msg))
+    body = payload.rstrip(b"\0") or payload[:1]  # MAVLink 2 strips trailing zeros, keeps one byte
+    sig = mav.signing
+    signed = bool(sig.sign_outgoing)
+    frame = _HEADER.pack(0xFD, len(body), 1 if signed else 0, 0, mav.seq, mav.srcSystem, mav.srcComponent,
+                         layout.id_low, layout.id_high) + body
+    frame += _crc16(frame[1:] + layout.crc_extra).to_bytes(2, "little")
+    if signed:
+        frame += _SIGNATURE_HEAD.pack(sig.link_id, sig.timestamp)[:7]
+        frame += hashlib.sha256(sig.secret_key + frame).digest()[:6]
+        sig.timestamp += 1
+    return frame
 
 
 class MavlinkCodec:
@@ -154,11 +237,11 @@ class MavlinkCodec:
             lead = self._leader._mav.signing.timestamp if self._leader is not None else 0
             sig.timestamp = outgoing_timestamp(max(sig.timestamp, lead), signing_timestamp_now())
         try:
-            buf = msg.pack(self._mav)
+            buf = pack_frame(self._mav, msg)
         except Exception as exc:
             self.counters.encode_errors += 1
             raise ValueError(f"cannot encode {msg.get_type()}: {exc}") from None
         self._mav.seq = (self._mav.seq + 1) % 256
         self.counters.sent += 1
         self.counters.bytes_out += len(buf)
-        return bytes(buf)
+        return buf
