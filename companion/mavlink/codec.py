@@ -25,7 +25,10 @@ Outgoing frames are packed by :func:`pack_frame`: the bytes of pymavlink's ``msg
 (the payload from the message class's own ``unpacker`` in wire order, trailing zeros stripped,
 header, CRC with the class's CRC extra, signature) without the intermediate header and buffer
 objects pymavlink builds per frame, a third of its cost; the SITL stub packs ~100 telemetry
-frames per vehicle second.
+frames per vehicle second. A datagram of nothing but whole MAVLink 2 frames (the usual one) is
+cut at the frame lengths and each frame handed to pymavlink's own ``decode``, as its byte parser
+would hand it, without that parser's per-datagram buffer work; anything else (garbage, MAVLink 1,
+a truncated frame) goes through the byte parser.
 """
 
 from __future__ import annotations
@@ -105,6 +108,24 @@ def _layout(cls: type) -> _Layout:
 
 
 _LAYOUTS: dict[type, _Layout] = {}
+
+
+def _whole_frames(data: bytes) -> list[bytearray] | None:
+    """A datagram cut into its frames when it is nothing but whole MAVLink 2 frames (marker, known
+    incompat flags, lengths that end exactly at its end), else None: pymavlink's byte parser then
+    reads it (garbage, MAVLink 1, truncation). Cut where that parser cuts them: 10-byte header,
+    payload, CRC, the 13-byte signature block when the signed flag is set."""
+    frames: list[bytearray] = []
+    i, n = 0, len(data)
+    while i < n:
+        if n - i < 12 or data[i] != 0xFD or data[i + 2] & ~1:
+            return None
+        end = i + 12 + data[i + 1] + (13 if data[i + 2] & 1 else 0)
+        if end > n:
+            return None
+        frames.append(bytearray(data[i:end]))
+        i = end
+    return frames or None
 
 
 def pack_frame(mav: Any, msg: Any) -> bytes:
@@ -195,15 +216,23 @@ class MavlinkCodec:
     def decode(self, data: bytes, datagram: bool = True) -> list[Any]:
         """The messages in data (one UDP datagram, or the next chunk of a stream); rejects counted."""
         c = self.counters
-        if datagram:
-            self.reset_parser()
-            c.datagrams_in += 1
         c.bytes_in += len(data)
-        sig = self._mav.signing
+        mav = self._mav
+        sig = mav.signing
         badsig_before, reject_before = sig.badsig_count, sig.reject_count
-        rejected_before = dict(self.streams.rejected)
+        rejected_before = dict(self.streams.rejected) if sig.secret_key is not None else {}
+        frames = _whole_frames(data) if datagram else None
         try:
-            msgs = self._mav.parse_buffer(data) or []
+            if frames is not None:  # the usual datagram: pymavlink's decode of each frame, no byte parser
+                c.datagrams_in += 1
+                msgs = [self._decode_frame(f) for f in frames]
+                mav.total_bytes_received += len(data)
+                mav.total_packets_received += len(msgs)
+            else:
+                if datagram:
+                    self.reset_parser()
+                    c.datagrams_in += 1
+                msgs = mav.parse_buffer(data) or []
         except Exception:  # pymavlink raises more than MAVError on hostile bytes
             msgs = []
             c.bad_data += 1
@@ -218,7 +247,7 @@ class MavlinkCodec:
                 c.unknown_message += 1  # a valid frame of a message this dialect does not know
             else:
                 out.append(m)
-        if datagram and self._mav.buf_len() > 0:
+        if datagram and frames is None and mav.buf_len() > 0:
             c.truncated += 1  # the datagram ended inside a frame
         badsig = sig.badsig_count - badsig_before
         if badsig:
@@ -228,6 +257,14 @@ class MavlinkCodec:
         c.unsigned_rejected += max(sig.reject_count - reject_before - badsig, 0)
         c.received += len(out)
         return out
+
+    def _decode_frame(self, frame: bytearray) -> Any:
+        """One whole frame as pymavlink's robust parser hands it on: the message, or BAD_DATA."""
+        try:
+            return self._mav.decode(frame)
+        except mavlink2.MAVError as reason:
+            self._mav.total_receive_errors += 1
+            return mavlink2.MAVLink_bad_data(frame, reason.message)
 
     def encode(self, msg: Any) -> bytes:
         """The (signed, when a key is set) frame of one message; ValueError naming the message if a
