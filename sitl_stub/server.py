@@ -277,6 +277,7 @@ class SitlServer:
         self.clock = SimClock(self.config.speedup, self.config.max_catchup_s, self._wall_start, self.sim.t_s)
         next_tick = self._wall_start + every_wall_s
         sim, stopped, poll_input, step_once = self.sim, self._stop.is_set, self._poll_input, self._step_once
+        pending = self.link.pending
         while not stopped() and sim.t_s < until_sim_s:
             now = time.monotonic()
             if on_tick is not None and now >= next_tick:
@@ -284,7 +285,8 @@ class SitlServer:
                 next_tick = max(next_tick + every_wall_s, now)
             target = min(self.clock.target(now, sim.t_s), until_sim_s) + 1e-9
             while sim.t_s + dt <= target and not stopped():  # (names bound once: per physics step)
-                poll_input()
+                if pending():
+                    poll_input()
                 step_once()
             wait_s = self.clock.wall_due(sim.t_s + dt) - time.monotonic()
             if wait_s > 0:

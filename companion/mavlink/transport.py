@@ -277,6 +277,10 @@ class UdpTransport:
         if self.url.kind != "udpout":
             self.peer = addr
 
+    def pending(self) -> bool:
+        """Whether a datagram is waiting (the SITL stub asks before every physics step)."""
+        return bool(self._poll.poll(0))
+
     def read(self, max_items: int = 256) -> list[tuple[bytes, Address | None]]:
         """(datagram, sender) pairs waiting now; never blocks."""
         out: list[tuple[bytes, Address | None]] = []
