@@ -180,3 +180,26 @@ def test_one_step_of_telemetry_arrives_in_one_datagram(vehicle: SitlServer, gcs:
             assert {"GLOBAL_POSITION_INT", "ATTITUDE"} <= set(kinds), kinds
             return
     raise AssertionError("no LOCAL_POSITION_NED")
+
+
+def test_pymavlinks_mavutil_reads_every_frame_of_a_batched_datagram(gcs_port: int) -> None:
+    """mavutil (MAVProxy's reader) parses a datagram frame by frame: all three 30 Hz streams come."""
+    import os
+
+    from pymavlink import mavutil
+
+    os.environ.setdefault("MAVLINK20", "1")
+    conn = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="ardupilotmega")
+    server = SitlServer(SitlConfig(mavlink=f"udpout:127.0.0.1:{gcs_port}", speedup=5.0)).start()
+    try:
+        counts = dict.fromkeys(("LOCAL_POSITION_NED", "GLOBAL_POSITION_INT", "ATTITUDE"), 0)
+        deadline = time.monotonic() + 5.0
+        while min(counts.values()) < 30 and time.monotonic() < deadline:
+            m = conn.recv_match(type=list(counts), blocking=True, timeout=0.5)
+            if m is not None:
+                counts[m.get_type()] += 1
+        assert min(counts.values()) >= 30 and max(counts.values()) - min(counts.values()) <= 2, counts
+    finally:
+        server.stop()
+        conn.close()
+    assert server.error is None
