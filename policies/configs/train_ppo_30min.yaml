@@ -1,16 +1,18 @@
 # "Beat DP in 30 minutes from scratch" (issue #20, item 4): PPO over 64 worlds at once in one
 # process, the feed-forward network with the edge action head, from random weights, in one stage:
 #   companion train train_ppo_30min
-# A best guess of hyper-parameters, not yet tuned by a full run: total_env_steps is sized for
-# ~30 min at the throughput measured on the loaded 2-core machine (see the README's training
-# section); validation.csv in the run dir gives the greedy policy's search efficiency on 32
-# validation worlds (seeds 900000-900031, never benchmarked) against env steps and wall time.
+# Measured (one run, seed 0, on the shared 2-core machine with other work beside it): 1.5 M env
+# steps in 1561 s of training; the final greedy policy finds 87.4 % on the 32 validation worlds
+# (seeds 900000-900031, never benchmarked) where DP finds 77.0 %, and 85.2 +/- 11.4 % on the
+# paper suite's 100 benchmark worlds where DP finds 80.4 +/- 12.1 (paired +4.8 +/- 1.4).
+# validation.csv and training_curve.png in the run dir give the curve against env steps and
+# wall time; 0.6 M steps (the first size tried) stopped at 79.7 %, still climbing.
 name: train_ppo_30min
 algo: ppo
 seed: 0
 run_dir: runs/train_ppo_30min
 rollout_steps: 32           # 64 x 32 = 2048 env steps per update
-total_env_steps: 600000     # 11-37 min at the 270-900 env steps/s measured on the 2 shared cores
+total_env_steps: 1500000    # ~26 min at the ~960 env steps/s (validation included) measured here
 checkpoint_every_updates: 50
 keep_checkpoints: 3
 log_every_s: 30.0

@@ -15,7 +15,7 @@ seed: 0
 run_dir: runs/train_ppo_ray
 ray_address: auto           # the cluster `ray start --head` started on this machine
 rollout_steps: 32           # 64 x 32 = 2048 env steps per update
-total_env_steps: 600000     # train_ppo_30min's budget
+total_env_steps: 1500000    # as train_ppo_30min
 checkpoint_every_updates: 50
 keep_checkpoints: 3
 log_every_s: 30.0
