@@ -233,10 +233,18 @@ class _Child:
 
     def send_at(self, deadline_s: float, expiry_s: float, slot: int, addr: tuple[str, int],
                 frame: bytes) -> None:
-        os.write(self._in, timed_send.encode_send(deadline_s, expiry_s, slot, addr, frame))
+        self._write(timed_send.encode_send(deadline_s, expiry_s, slot, addr, frame))
 
     def revoke(self, from_slot: int) -> None:
-        os.write(self._in, timed_send.encode_revoke(from_slot))
+        self._write(timed_send.encode_revoke(from_slot))
+
+    def _write(self, command: bytes) -> None:
+        """One command down the pipe; a process that died before its pipe's end was read (EPIPE)
+        has ended: the thread then sends what it was handed, as for any other end."""
+        try:
+            os.write(self._in, command)
+        except OSError:
+            self.ended = True
 
     def reports(self) -> list[tuple[bytes, int, float, bool]]:
         """(b"S", slot, monotonic s it went out, ok) per send, (b"D", slot, ...) per frame dropped as
@@ -401,7 +409,7 @@ class ProcessSender(SetpointSender):
                 ahead.yaw_rad = kept[-1].setpoint.yaw_rad if kept else None
         period_wall = self.period_s / rate
         horizon = min(HORIZON_S, HORIZON_PERIODS * period_wall)
-        while ahead.next_wall is None or ahead.next_wall < wall + horizon:
+        while (ahead.next_wall is None or ahead.next_wall < wall + horizon) and not child.ended:
             overrun = False
             clock_says = wall + (schedule.next_s - now) / rate
             if ahead.next_wall is None or abs(ahead.next_wall - clock_says) > RESYNC_S:

@@ -247,3 +247,22 @@ def test_when_the_process_dies_the_thread_sends_on() -> None:
     assert len(channel.booked) == len(records) - len(link.direct)  # every send booked once
     vehicle.close()
     channel.socket.close()
+
+
+def test_a_command_to_a_sender_process_that_died_ends_it_instead_of_raising() -> None:
+    # the race behind a BrokenPipeError seen once under load: the process is killed, and the thread
+    # hands it the next slot before it has read the end of its report pipe
+    from companion.mission.flight.stream_task import _Child
+
+    sock = _sock()
+    child = _Child(sock)
+    try:
+        child.proc.kill()
+        child.proc.wait()
+        assert not child.ended  # nothing read yet: the thread does not know
+        child.send_at(time.monotonic(), time.monotonic() + 0.02, 0, ("127.0.0.1", 9), b"frame")
+        assert child.ended  # EPIPE: the thread falls back to sending by itself
+        child.revoke(0)  # and a revoke after it is no error either
+    finally:
+        child.close(1.0)
+        sock.close()
