@@ -139,17 +139,19 @@ def test_battery_critical_aborts_to_land(tmp_path: Path) -> None:
         assert any(e["event"] == "battery" and e["critical"] for e in events)
 
 
-def _freeze_through_the_failsafe(tmp_path: Path, before_freeze: Callable[[Any, StatusWatcher], None]
+def _freeze_through_the_failsafe(tmp_path: Path,
+                                 before_freeze: Callable[[Any, StatusWatcher, MissionRig], None],
+                                 budget_j: float = 16_000.0
                                  ) -> tuple[MissionRig, dict[str, Any], list[str], int]:
-    """Fly a PX4 mission, call before_freeze(daemon, watcher) once it searches, then freeze the
+    """Fly a PX4 mission, call before_freeze(daemon, watcher, rig) once it searches, then freeze the
     daemon (SIGSTOP) long enough for the offboard-loss failsafe to hold the vehicle but not for a
     link loss; returns the rig, the report, its transition targets and the offboard loss's index."""
-    with MissionRig(tmp_path, budget_j=16_000.0) as rig:
+    with MissionRig(tmp_path, budget_j=budget_j) as rig:
         watcher = StatusWatcher(rig.zenoh_port)
         try:
             proc = rig.start_daemon()
             watcher.wait_for(lambda s: s.state == "searching" and s.decisions >= 2, 120, "searching")
-            before_freeze(proc, watcher)
+            before_freeze(proc, watcher, rig)
             proc.send_signal(signal.SIGSTOP)
             time.sleep(0.8)  # 3.2 s of vehicle time at 4x: beyond the 1 s failsafe, within the 3 s heartbeat
             proc.send_signal(signal.SIGCONT)
@@ -159,13 +161,15 @@ def _freeze_through_the_failsafe(tmp_path: Path, before_freeze: Callable[[Any, S
         assert proc.returncode == 0, stdout[-3000:]
         report = json.loads((rig.log_dir / "report.json").read_text())
         targets = [t["to"] for t in report["transitions"]]
+        assert "offboard_lost" in targets, ([(x["t_vehicle_s"], x["to"]) for x in report["transitions"]],
+                                            stdout[-3000:])
         return rig, report, targets, targets.index("offboard_lost")
 
 
 def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Path) -> None:
     """The daemon process is frozen (SIGSTOP) long enough for PX4's offboard-loss failsafe to hold the
     vehicle, but not for a link loss: once thawed it must notice, take control back and finish."""
-    _, report, targets, i = _freeze_through_the_failsafe(tmp_path, lambda proc, watcher: None)
+    _, report, targets, i = _freeze_through_the_failsafe(tmp_path, lambda proc, watcher, rig: None)
     assert targets[i - 1] == "searching" and targets[i + 1 : i + 4] == [
         "starting_offboard",
         "transit",
@@ -178,17 +182,26 @@ def test_a_stalled_daemon_takes_the_vehicle_back_from_the_failsafe(tmp_path: Pat
     assert "link_lost" not in targets
 
 
+RETURN_FROM_M = 10.0  # the search area is 30 m x 30 m, home 5 m in from a corner
+
+
 def test_a_failsafe_during_the_return_is_taken_back_and_the_vehicle_still_flies_home(tmp_path: Path) -> None:
     """The operator ends the search; while the vehicle flies home the daemon freezes long enough for
     PX4's offboard-loss failsafe to hold it. Taken back, the stream holds where the vehicle was,
     open-ended, and the line home must start from there (it used to fail: "cannot schedule after a
     segment that never ends", leaving the vehicle loitering in the air)."""
 
-    def stop_then_wait_for_the_return(proc: Any, watcher: StatusWatcher) -> None:
+    def stop_then_wait_for_the_return(proc: Any, watcher: StatusWatcher, rig: MissionRig) -> None:
+        # far enough out that the line home (4 m/s) outlasts the sender's queued frames plus PX4's 1 s
+        # offboard-loss timeout: from closer in, a late freeze could find the vehicle home already
+        while float(np.hypot(*rig.server.status().vehicle.pos_ned_m[:2])) < RETURN_FROM_M:
+            assert proc.poll() is None, f"the mission ended before it went {RETURN_FROM_M} m from home"
+            time.sleep(0.02)
         proc.send_signal(signal.SIGTERM)
         watcher.wait_for(lambda s: s.state == "returning", 60, "returning")
 
-    rig, report, targets, i = _freeze_through_the_failsafe(tmp_path, stop_then_wait_for_the_return)
+    rig, report, targets, i = _freeze_through_the_failsafe(tmp_path, stop_then_wait_for_the_return,
+                                                         budget_j=24_000.0)  # time to go that far
     assert targets[i - 1] == "returning" and targets[i + 1 : i + 3] == ["starting_offboard", "returning"]
     assert report["transitions"][i + 1]["reason"].endswith(": return")
     assert report["outcome"] == "aborted_by_operator", report["reason"]
