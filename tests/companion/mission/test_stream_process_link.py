@@ -10,7 +10,6 @@ import asyncio
 import contextlib
 import math
 import os
-import socket
 import threading
 import time
 from pathlib import Path
@@ -26,25 +25,8 @@ from companion.mission.core.trajectory import HoldSegment, LineSegment
 from companion.mission.flight import timed_send
 from companion.mission.flight.stream_task import HORIZON_PERIODS, stream_setpoints
 from companion.mission.flight.streamer import GapStats, Geofence, SetpointStreamer
+from tests.companion.mission.loopback_vehicle import LoopbackVehicle, drain, loopback_socket
 from tests.conftest import free_port
-
-PX4_OFFBOARD = 6 << 16
-
-
-def _sock() -> socket.socket:
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    s.setblocking(False)
-    s.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-    return s
-
-
-def _frames(sock: socket.socket) -> list[bytes]:
-    out = []
-    with contextlib.suppress(BlockingIOError):
-        while True:
-            out.append(sock.recvfrom(65535)[0])
-    return out
 
 
 # ---------------------------------------------------------------------- the protocol, in this process
@@ -62,7 +44,7 @@ def test_commands_round_trip_in_pieces() -> None:
 
 
 def test_serve_sends_in_deadline_order_drops_expired_and_revoked_and_the_rest_on_quit() -> None:
-    out, into = _sock(), _sock()
+    out, into = loopback_socket(), loopback_socket()
     cmd_r, cmd_w = os.pipe()
     rep_r, rep_w = os.pipe()
     result: list[int] = []
@@ -80,11 +62,11 @@ def test_serve_sends_in_deadline_order_drops_expired_and_revoked_and_the_rest_on
     got: list[bytes] = []
     while len(got) < 5 and time.monotonic() < deadline:
         time.sleep(0.01)
-        got += _frames(into)
+        got += drain(into)
     os.write(cmd_w, timed_send.encode_quit())
     server.join(10.0)
     assert not server.is_alive() and result == [1]  # the far-off frame was dropped, not sent
-    assert got == [bytes([k]) * 3 for k in range(5)] and _frames(into) == []
+    assert got == [bytes([k]) * 3 for k in range(5)] and drain(into) == []
     os.close(rep_w)
     reports = b""
     while chunk := os.read(rep_r, 4096):
@@ -106,22 +88,9 @@ async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink
     port = free_port()
     link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", tlog_path=tlog, heartbeat_timeout_s=5.0,
                                   signing_key_path=key_path)
-    vehicle_sock = _sock()
-    vehicle = MavlinkCodec(1, 1, LinkCounters(), key)
-    t0 = time.monotonic()
-
-    def tell(msg: object) -> None:
-        vehicle_sock.sendto(vehicle.encode(msg), ("127.0.0.1", port))
-
-    def stamp_ms() -> int:
-        return 100_000 + int((time.monotonic() - t0) * 1e3)
-
+    vehicle = LoopbackVehicle(port, key)
     try:
-        tell(mavlink2.MAVLink_heartbeat_message(2, 12, 129, PX4_OFFBOARD, 4, 3))
-        await link.wait_vehicle(3.0)
-        for _ in range(20):
-            tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
-            await asyncio.sleep(0.02)
+        await vehicle.introduce(link)
         streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
         streamer.push(LineSegment((0.0, 0.0), (20.0, 0.0), -5.0, 3.0, 2.0), start_s=link.vehicle_time_s())
         gaps = GapStats()
@@ -134,19 +103,19 @@ async def _scenario(tlog: Path, key_path: Path, key: bytes) -> tuple[MavlinkLink
                 streamer.push(HoldSegment((5.0, 5.0), -5.0), start_s=hold_from)
             link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
             if k % 3 == 0:
-                tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
+                vehicle.tell(mavlink2.MAVLink_attitude_message(vehicle.stamp_ms(), 0, 0, 0, 0, 0, 0))
             await asyncio.sleep(0.002 if k % 2 else 0)
         while gaps.sent < 40:
             await asyncio.sleep(0.01)
         task.cancel()
         with contextlib.suppress(asyncio.CancelledError):
             await task
-        frames = _frames(vehicle_sock)
+        frames = vehicle.frames()
         await asyncio.sleep(0.1)
-        return link, gaps, frames, _frames(vehicle_sock), hold_from
+        return link, gaps, frames, vehicle.frames(), hold_from
     finally:
         await link.close()
-        vehicle_sock.close()
+        vehicle.close()
 
 
 @pytest.mark.integration
@@ -210,7 +179,7 @@ class _Channel:
     """A socket and peer of its own; frames are the slot's vehicle time; books what was reported sent."""
 
     def __init__(self, peer: tuple[str, int]) -> None:
-        self.socket = _sock()
+        self.socket = loopback_socket()
         self.peer = peer
         self.booked: list[bytes] = []
 
@@ -225,7 +194,7 @@ class _Channel:
 def test_when_the_process_dies_the_thread_sends_on() -> None:
     from companion.mission.flight.stream_task import ProcessSender
 
-    vehicle = _sock()
+    vehicle = loopback_socket()
     link, channel = _WallLink(), _Channel(vehicle.getsockname())
     streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
     streamer.push(HoldSegment((0.0, 0.0), -5.0), start_s=time.monotonic())
@@ -233,7 +202,7 @@ def test_when_the_process_dies_the_thread_sends_on() -> None:
     sender.start()
     try:
         deadline = time.monotonic() + 20.0
-        while len(_frames(vehicle)) == 0 and time.monotonic() < deadline:  # the process is sending
+        while len(drain(vehicle)) == 0 and time.monotonic() < deadline:  # the process is sending
             time.sleep(0.02)
         assert sender.process_pid is not None
         os.kill(sender.process_pid, 9)
@@ -254,7 +223,7 @@ def test_a_command_to_a_sender_process_that_died_ends_it_instead_of_raising() ->
     # hands it the next slot before it has read the end of its report pipe
     from companion.mission.flight.stream_task import _Child
 
-    sock = _sock()
+    sock = loopback_socket()
     child = _Child(sock)
     try:
         child.proc.kill()

@@ -5,8 +5,6 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
-import socket
-import time
 from pathlib import Path
 
 import numpy as np
@@ -18,42 +16,18 @@ from companion.mavlink.values import LinkCounters
 from companion.mission.core.trajectory import LineSegment
 from companion.mission.flight.stream_task import stream_setpoints
 from companion.mission.flight.streamer import GapStats, Geofence, SetpointStreamer
+from tests.companion.mission.loopback_vehicle import LoopbackVehicle
 from tests.conftest import free_port
 
 pytestmark = pytest.mark.integration
-PX4_OFFBOARD = 6 << 16
-
-
-def _frames(sock: socket.socket) -> list[bytes]:
-    out = []
-    with contextlib.suppress(BlockingIOError):
-        while True:
-            out.append(sock.recvfrom(65535)[0])
-    return out
 
 
 async def _scenario(tlog: Path) -> tuple[MavlinkLink, GapStats, list[bytes]]:
     port = free_port()
     link = await MavlinkLink.open(f"udpin:127.0.0.1:{port}", tlog_path=tlog, heartbeat_timeout_s=5.0)
-    vehicle_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    vehicle_sock.bind(("127.0.0.1", 0))
-    vehicle_sock.setblocking(False)
-    vehicle_sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, 1 << 20)
-    vehicle = MavlinkCodec(1, 1, LinkCounters())
-    t0 = time.monotonic()
-
-    def tell(msg: object) -> None:
-        vehicle_sock.sendto(vehicle.encode(msg), ("127.0.0.1", port))
-
-    def stamp_ms() -> int:
-        return 100_000 + int((time.monotonic() - t0) * 1e3)
-
+    vehicle = LoopbackVehicle(port)
     try:
-        tell(mavlink2.MAVLink_heartbeat_message(2, 12, 129, PX4_OFFBOARD, 4, 3))
-        await link.wait_vehicle(3.0)
-        for _ in range(20):  # the clock gets stamps (and a rate) before the stream starts
-            tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
-            await asyncio.sleep(0.02)
+        await vehicle.introduce(link)
         streamer = SetpointStreamer(Geofence((-1e3, -1e3), (1e3, 1e3)))
         streamer.push(LineSegment((0.0, 0.0), (20.0, 0.0), -5.0, 3.0, 2.0), start_s=link.vehicle_time_s())
         gaps = GapStats()
@@ -61,7 +35,7 @@ async def _scenario(tlog: Path) -> tuple[MavlinkLink, GapStats, list[bytes]]:
         for k in range(300):  # meanwhile the loop sends and receives too
             link.send(mavlink2.MAVLink_heartbeat_message(18, 8, 0, 0, 4, 3))
             if k % 3 == 0:
-                tell(mavlink2.MAVLink_attitude_message(stamp_ms(), 0, 0, 0, 0, 0, 0))
+                vehicle.tell(mavlink2.MAVLink_attitude_message(vehicle.stamp_ms(), 0, 0, 0, 0, 0, 0))
             await asyncio.sleep(0.002 if k % 2 else 0)
         while gaps.sent < 10:
             await asyncio.sleep(0.01)
@@ -69,10 +43,10 @@ async def _scenario(tlog: Path) -> tuple[MavlinkLink, GapStats, list[bytes]]:
         with contextlib.suppress(asyncio.CancelledError):
             await task
         await asyncio.sleep(0.05)
-        return link, gaps, _frames(vehicle_sock)
+        return link, gaps, vehicle.frames()
     finally:
         await link.close()
-        vehicle_sock.close()
+        vehicle.close()
 
 
 def test_thread_and_loop_share_the_link_frame_by_frame(tmp_path: Path) -> None:
