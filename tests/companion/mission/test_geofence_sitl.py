@@ -6,6 +6,7 @@ rogue or confused ground station) then pushes the vehicle out of the area in off
 
 from __future__ import annotations
 
+import errno
 import json
 import signal
 import time
@@ -23,6 +24,21 @@ MARGIN_M = 12.0
 TOLERANCE_M = 3.0  # the stop-point prediction and the hold controller's settling
 PX4_OFFBOARD = 6  # PX4 custom main mode
 OUR_SYSID, OUR_COMPID = 77, 190
+
+
+def _listen_once_free(port: int, timeout_s: float = 10.0) -> mavutil.mavfile:
+    """A ground station listening on the dead daemon's port. The daemon's sender process shares its
+    socket and quits only once it reads the end of its command pipe (tens of ms, more under load):
+    until then the port is still bound."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            return mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=250,
+                                              source_component=190)
+        except OSError as exc:
+            if exc.errno != errno.EADDRINUSE or time.monotonic() > deadline:
+                raise
+            time.sleep(0.05)
 
 
 def test_fence_holds_vehicle_inside_after_sigkill(tmp_path: Path) -> None:
@@ -57,8 +73,7 @@ def test_fence_holds_vehicle_inside_after_sigkill(tmp_path: Path) -> None:
         assert {"HEARTBEAT", "COMMAND_LONG", "PARAM_SET", "MISSION_COUNT", "MISSION_ITEM_INT"} <= kinds, kinds
         assert ids == {(OUR_SYSID, OUR_COMPID)}, ids
 
-        gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{rig.mav_port}", source_system=250,
-                                         source_component=190)
+        gcs = _listen_once_free(rig.mav_port)
         try:
             assert gcs.wait_heartbeat(timeout=10) is not None
             far_north_m = 400.0
