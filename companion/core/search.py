@@ -144,23 +144,42 @@ def _brake_table(lattice: Lattice) -> IntArray:
 
 
 def _clear(table: EdgeTable, grid: GridSpec, edges: IntArray, start_ne_m: FloatArray,
-           blk_flat: BoolArray) -> BoolArray:
+           blk_flat: BoolArray, blocked_sat: IntArray | None = None) -> BoolArray:
     """(N, ...) edges (N, ...) flown from starts (N, ..., 2) stay inside and out of blocked cells
-    (blk_flat (N, H*W)). The inside test uses the edges' sample bounding boxes (exact for a
-    rectangular area); sample cells are only looked at for worlds that have blocked cells."""
+    (blk_flat (N, H*W); ``blocked_sat``, its ``blocked_table``, when the caller has it). The inside
+    test uses the edges' sample bounding boxes (exact for a rectangular area); sample cells are
+    only looked at for the edges whose bounding box holds a blocked cell (every sample lies in
+    its edge's box, so the others cannot hit one), found with a summed-area table."""
     safe = np.maximum(edges, 0)
     box = np.asarray(start_ne_m)[..., None, :] + table.bbox_m[safe]  # (..., 2 corners, 2)
-    inside = np.all(grid.contains_cells(grid.cell_of(box)), axis=-1) & (edges >= 0)
-    has_blocked = blk_flat.any(axis=1)
-    if not has_blocked.any():
+    box_cells = grid.cell_of(box)
+    inside = np.all(grid.contains_cells(box_cells), axis=-1) & (edges >= 0)
+    if not blk_flat.any():
         return np.asarray(inside)
-    rows_b = np.flatnonzero(has_blocked)
-    flat, _ = _samples(table, grid, edges[rows_b], np.broadcast_to(start_ne_m, (*edges.shape, 2))[rows_b])
-    rows = np.arange(rows_b.shape[0]).reshape((-1,) + (1,) * (flat.ndim - 1))
-    hits = np.any(np.where(flat >= 0, blk_flat[rows_b][rows, np.maximum(flat, 0)], False), axis=-1)
+    sat = blocked_table(grid, blk_flat) if blocked_sat is None else blocked_sat
+    rows = np.arange(edges.shape[0]).reshape((-1,) + (1,) * (edges.ndim - 1))
+    lo = np.clip(box_cells[..., 0, :], 0, np.asarray(grid.shape) - 1)
+    hi = np.clip(box_cells[..., 1, :], 0, np.asarray(grid.shape) - 1) + 1
+    in_box = (sat[rows, hi[..., 0], hi[..., 1]] - sat[rows, lo[..., 0], hi[..., 1]]
+              - sat[rows, hi[..., 0], lo[..., 1]] + sat[rows, lo[..., 0], lo[..., 1]])
+    idx = np.nonzero(inside & (in_box > 0))  # only these can hit a blocked cell
+    if idx[0].size == 0:
+        return np.asarray(inside)
+    starts = np.broadcast_to(start_ne_m, (*edges.shape, 2))[idx]
+    flat, _ = _samples(table, grid, edges[idx], starts)
+    hits = np.any(np.where(flat >= 0, blk_flat[idx[0][:, None], np.maximum(flat, 0)], False), axis=-1)
     out = inside.copy()
-    out[rows_b] &= ~hits
+    out[idx] &= ~hits
     return np.asarray(out)
+
+
+def blocked_table(grid: GridSpec, blk_flat: BoolArray) -> IntArray:
+    """Summed-area table (N, H+1, W+1) of blocked cells (N, H*W): entry [n, i, j] counts world n's
+    blocked cells in rows < i and columns < j."""
+    n = blk_flat.shape[0]
+    sat = np.zeros((n, grid.shape[0] + 1, grid.shape[1] + 1), dtype=np.int32)
+    sat[:, 1:, 1:] = blk_flat.reshape(n, *grid.shape).cumsum(axis=1, dtype=np.int32).cumsum(axis=2)
+    return sat.astype(np.int64)
 
 
 def _samples(table: EdgeTable, grid: GridSpec, edge_ids: IntArray,
@@ -238,13 +257,15 @@ def clear_actions(table: EdgeTable, grid: GridSpec, vertices: npt.ArrayLike, pos
     edges = table.edges_at(v)
     blk = np.asarray(blocked, dtype=bool)
     blk_flat = np.broadcast_to(blk, (v.shape[0], *grid.shape)).reshape(v.shape[0], -1)
-    clear = _clear(table, grid, edges, pos[:, None, :], blk_flat)
+    sat = blocked_table(grid, blk_flat) if blk_flat.any() else None
+    clear = _clear(table, grid, edges, pos[:, None, :], blk_flat, sat)
     # Braking check from each candidate's end node: (N, A, B) brake edges.
     safe = np.maximum(edges, 0)
     end_pos = pos[:, None, :] + table.displacement_m[safe]
     end_vertex = np.asarray(table.lattice.edge_to, dtype=np.int64)[safe]
     brakes = table.brake_table[end_vertex]
-    can_brake = np.any(_clear(table, grid, brakes, end_pos[:, :, None, :], blk_flat) & (brakes >= 0), axis=-1)
+    can_brake = np.any(_clear(table, grid, brakes, end_pos[:, :, None, :], blk_flat, sat) & (brakes >= 0),
+                       axis=-1)
     return np.asarray((edges >= 0) & clear & can_brake)
 
 

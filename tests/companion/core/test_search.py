@@ -9,7 +9,7 @@ import pytest
 
 from companion.core.energy import PowerModel
 from companion.core.frames import GridSpec
-from companion.core.search import EdgeTable, build_edge_table, sample_cells, valid_actions
+from companion.core.search import EdgeTable, build_edge_table, clear_actions, sample_cells, valid_actions
 from companion.core.sensor import SensorConfig, SensorModel
 from companion.core.simulate import SearchBatch, SearchConfig
 from companion.worlds import WorldConfig, generate_world
@@ -74,6 +74,49 @@ def test_valid_actions_respect_area_no_fly_and_budget(table: EdgeTable) -> None:
     assert not valid_actions(table, grid, [0], centre, [0.0], free).any()
     extra = np.full((1, table.n_actions), 1e9)
     assert not valid_actions(table, grid, [0], centre, [1e9], free, extra).any()
+
+
+def _clear_by_every_sample(table: EdgeTable, grid: GridSpec, vertex: int, pos: np.ndarray,
+                           blocked: np.ndarray) -> np.ndarray:
+    """clear_actions for one node the slow way: every sample of every edge and of its brakes."""
+    def clear(edge: int, start: np.ndarray) -> bool:
+        flat, inside = sample_cells(table, grid, np.array([edge]), start[None, :])
+        return bool(inside[0]) and not blocked.ravel()[flat[0][flat[0] >= 0]].any()
+    out = np.zeros(table.n_actions, dtype=bool)
+    for a, e in enumerate(table.action_table[vertex]):
+        if e < 0 or not clear(int(e), pos):
+            continue
+        end = pos + table.displacement_m[e]
+        brakes = table.brake_table[int(table.lattice.edge_to[e])]
+        out[a] = any(clear(int(b), end) for b in brakes if b >= 0)
+    return out
+
+
+def test_clear_actions_among_no_fly_zones_match_every_sample(table: EdgeTable) -> None:
+    # the bounding-box prune (a summed-area table of blocked cells) must decide exactly as looking
+    # at every sample does: near, beside and far from no-fly zones, worlds with and without any
+    rng = np.random.default_rng(5)
+    grid = GridSpec((40, 25))
+    n = 12
+    blocked = np.zeros((n, *grid.shape), dtype=bool)
+    for k in range(n - 2):  # the last two worlds have no blocked cells
+        for _ in range(rng.integers(1, 5)):
+            r, c = rng.integers(0, 36), rng.integers(0, 21)
+            blocked[k, r:r + rng.integers(1, 6), c:c + rng.integers(1, 6)] = True
+    vertex = rng.integers(0, table.lattice.n_vertices, n)
+    pos = np.empty((n, 2))
+    for k in range(n):  # a free cell within a few metres of a blocked one (anywhere without any)
+        near = np.argwhere(blocked[k]) if blocked[k].any() else rng.uniform([0, 0], [40, 25], (1, 2))
+        while True:
+            pos[k] = np.clip(near[rng.integers(len(near))] + rng.uniform(-4.0, 5.0, 2), 0.5, [39.5, 24.5])
+            if not blocked[k][tuple(grid.cell_of(pos[k]))]:
+                break
+    got = clear_actions(table, grid, vertex, pos, blocked)
+    for k in range(n):
+        want = _clear_by_every_sample(table, grid, int(vertex[k]), pos[k], blocked[k])
+        assert np.array_equal(got[k], want), k
+    refused_by_zones = clear_actions(table, grid, vertex, pos, np.zeros_like(blocked)) & ~got
+    assert refused_by_zones[: n - 2].any(axis=1).sum() >= (n - 2) // 2  # the zones were in the way
 
 
 def _random_search(worlds: list, table: EdgeTable, seed: int) -> tuple[SearchBatch, int]:
