@@ -9,7 +9,9 @@ One network class, two variants, chosen by ``NetworkConfig.core``:
   ``y = ReLU(fc(x)); h' = GRU(y, h); out = y + proj(h')``, ``proj`` initialised to zero. Its
   parameter names include the feed-forward core's, so it can start from a trained ``ff``
   network (``TrainConfig.init_weights``) and compute exactly that network's outputs until the
-  memory has learned something worth adding.
+  memory has learned something worth adding;
+* ``"ff_lstm"`` (Ours-LSTM): the same with an LSTM memory, ``h', c' = LSTM(y, (h, c)); out = y +
+  proj(h')``, ``proj`` initialised to zero; state = [h, c].
 
 Encoders (the reference implementation's sizes by default, ~0.75 M parameters)::
 
@@ -79,7 +81,7 @@ from companion.core.observation import ObservationLayout
 from companion.core.search import EdgeTable
 from policies.action_features import CELLS_SCALE, DYNAMIC_FEATURES, EdgeGeometry, edge_geometry
 
-Core = Literal["ff", "gru", "lstm", "ff_gru"]
+Core = Literal["ff", "gru", "lstm", "ff_gru", "ff_lstm"]
 CORES: tuple[str, ...] = typing.get_args(Core)
 SEEN_FEATURES = ("seen_entropy_bits", "seen_belief_x_entropy",  # under the sweep
                  "reach_seen_entropy_bits", "reach_seen_belief_x_entropy",  # around the end
@@ -96,7 +98,7 @@ class NetworkConfig:
     """Sizes of the actor-critic network.
 
     Attributes:
-        core: "ff" (feed-forward, Ours-noLSTM), "gru", "lstm" or "ff_gru" (recurrent, Ours-LSTM).
+        core: "ff" (feed-forward, Ours-noLSTM), "gru", "lstm", "ff_gru" or "ff_lstm" (recurrent).
         map_hidden: widths of the map encoder's dense layers (at least one).
         aux_hidden: width of the position, vertex and previous-action encoders.
         core_size: width of the fused features and of the core (the recurrent hidden size).
@@ -142,9 +144,9 @@ class NetworkConfig:
 
     @property
     def state_size(self) -> int:
-        """Width of the carried state: 0 (ff), core_size (gru, ff_gru), 2 * core_size (lstm)."""
+        """Width of the carried state: 0 (ff), core_size (gru, ff_gru), 2 * core_size (lstm, ff_lstm)."""
         size = self.core_size
-        return {"ff": 0, "gru": size, "lstm": 2 * size, "ff_gru": size}[self.core]
+        return {"ff": 0, "gru": size, "lstm": 2 * size, "ff_gru": size, "ff_lstm": 2 * size}[self.core]
 
 
 class NetOutput(NamedTuple):
@@ -205,6 +207,22 @@ class FFGRUCore(nn.Module):
         y = torch.relu(self.fc(x))
         h = self.cell(y, state)
         return y + self.proj(h), h
+
+
+class FFLSTMCore(nn.Module):
+    """FFCore's layer plus a residual LSTM memory (module docstring); state = [h, c] (B, 2 * size)."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+        self.fc = nn.Linear(size, size)
+        self.cell = nn.LSTMCell(size, size)
+        self.proj = nn.Linear(size, size)
+
+    def forward(self, x: Tensor, state: Tensor) -> tuple[Tensor, Tensor]:
+        y = torch.relu(self.fc(x))
+        h, c = self.cell(y, (state[:, : self.size], state[:, self.size:]))
+        return y + self.proj(h), torch.cat([h, c], dim=1)
 
 
 class BudgetPath(nn.Module):
@@ -390,7 +408,7 @@ class PolicyNet(nn.Module):
         self.conv_path: nn.Module = (MapConvPath((c, h, w), config.map_conv, config.core_size)
                                      if config.map_conv else NoMapConvPath())
         cores: dict[str, type[nn.Module]] = {"ff": FFCore, "gru": GRUCore, "lstm": LSTMCore,
-                                             "ff_gru": FFGRUCore}
+                                             "ff_gru": FFGRUCore, "ff_lstm": FFLSTMCore}
         self.core = cores[config.core](config.core_size)
         self.policy_head = nn.Linear(config.core_size, self.n_actions)
         self.valid_head = nn.Linear(config.core_size, self.n_actions)
@@ -434,7 +452,7 @@ class PolicyNet(nn.Module):
     def _init_weights(self) -> None:
         """Orthogonal dense weights (gain sqrt 2 for ReLU layers; convolutions keep torch's default
         init), zero biases; a near-uniform initial policy (gain 0.01) and a unit-gain value head,
-        the usual actor-critic start; the ff_gru core's memory projection, the budget and
+        the usual actor-critic start; the ff_gru and ff_lstm cores' memory projection, the budget and
         convolutional paths' outputs and the edge head's seen-feature weights start at zero (the
         network then computes what the one without them does)."""
         for module in self.modules():
@@ -446,7 +464,7 @@ class PolicyNet(nn.Module):
         nn.init.orthogonal_(self.value_head.weight, gain=1.0)
         if isinstance(self.edge_head, EdgeHead):
             nn.init.orthogonal_(self.edge_head.policy_out.weight, gain=0.01)
-        if isinstance(self.core, FFGRUCore):
+        if isinstance(self.core, (FFGRUCore, FFLSTMCore)):
             nn.init.zeros_(self.core.proj.weight)
         if isinstance(self.budget_path, BudgetPath):
             nn.init.zeros_(self.budget_path.out.weight)

@@ -42,7 +42,7 @@ TRAINERS = ("a3c", "ppo")
 # A learned row is named after the network it flies (the manifest's ``core``), not the planner
 # name that loaded it: the shipped ``ours-lstm`` folder flies an ``ff_gru`` core, row ``ours-gru``.
 CORE_ROW_LABELS: dict[str, str] = {"ff": "ours-nolstm", "lstm": "ours-lstm", "gru": "ours-gru",
-                                   "ff_gru": "ours-gru"}
+                                   "ff_gru": "ours-gru", "ff_lstm": "ours-lstm"}
 LEARNED_ROW_DISPLAY: dict[str, str] = {"ours-nolstm": "Ours-noLSTM", "ours-lstm": "Ours-LSTM",
                                        "ours-gru": "Ours-GRU"}
 

@@ -125,8 +125,9 @@ def test_shipped_learned_rows_are_named_after_the_core_they_fly() -> None:
     assert learned_row_labels(("ours-lstm", "ours-nolstm", "dp", "learned")) == {
         "ours-lstm": "ours-gru", "ours-nolstm": "ours-nolstm"}
     labels = {core: PolicyManifest(Path("m.json"), {"variant": "recurrent", "core": core}).row_label
-              for core in ("lstm", "gru", "ff_gru", "transformer")}
-    assert labels == {"lstm": "ours-lstm", "gru": "ours-gru", "ff_gru": "ours-gru", "transformer": None}
+              for core in ("lstm", "gru", "ff_gru", "ff_lstm", "transformer")}
+    assert labels == {"lstm": "ours-lstm", "gru": "ours-gru", "ff_gru": "ours-gru", "ff_lstm": "ours-lstm",
+                      "transformer": None}
     assert CORE_ROW_LABELS["ff"] == "ours-nolstm"
 
 

@@ -29,10 +29,11 @@ def _snapshot(model: torch.nn.Module) -> dict[str, torch.Tensor]:
     return {k: v.clone() for k, v in model.state_dict().items()}
 
 
-def test_ff_gru_from_ff_weights_is_the_ff_network_over_an_episode(ff_checkpoint: Path) -> None:
+@pytest.mark.parametrize("core", ["ff_gru", "ff_lstm"])
+def test_ff_memory_from_ff_weights_is_the_ff_network_over_an_episode(ff_checkpoint: Path, core: str) -> None:
     ckpt = load_checkpoint(ff_checkpoint)
     ff = model_from_checkpoint(ckpt).eval()
-    config = _with_core(ckpt.config, "ff_gru")
+    config = _with_core(ckpt.config, core)
     torch.manual_seed(5)
     rec = build_model(config).eval()
     copied, fresh = init_from_checkpoint(rec, config, ff_checkpoint)

@@ -18,7 +18,8 @@ def _batch(b: int) -> dict[str, torch.Tensor]:
             "previous_action": torch.zeros(b, 80), "vertex": torch.zeros(b, 20)}
 
 
-@pytest.mark.parametrize(("core", "state_size"), [("ff", 0), ("gru", 128), ("lstm", 256)])
+@pytest.mark.parametrize(("core", "state_size"), [("ff", 0), ("gru", 128), ("lstm", 256), ("ff_gru", 128),
+                                                   ("ff_lstm", 256)])
 def test_output_shapes_of_every_variant(core: str, state_size: int) -> None:
     net = PolicyNet.for_layout(NetworkConfig(core=core), LAYOUT)
     state = net.initial_state(5)
