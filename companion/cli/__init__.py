@@ -22,7 +22,7 @@ from companion import __version__
 SUBCOMMANDS: dict[str, tuple[str, str]] = {
     "demo": ("companion.cli.demo", "run the best end-to-end job that exists (the README's main job)"),
     "worlds": ("companion.cli.worlds", "generate seeded world suites (KL histogram) and inspect world files"),
-    "train": ("companion.cli.train", "train the learned planner with A3C (companion train CONFIG.yaml)"),
+    "train": ("companion.cli.train", "train the learned planner (PPO or A3C, as the config says)"),
     "export": ("companion.cli.export", "export a checkpoint as a flyable policy (export CKPT -o DIR)"),
     "benchmark": ("companion.cli.benchmark", "fly planners over a seeded world suite: Table 1, Fig. 3-4"),
     "run": ("companion.cli.run", "fly a search mission (--connection URL --config mission.yaml)"),
