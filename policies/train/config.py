@@ -139,7 +139,9 @@ class PPOConfig:
         validation_every_updates: validate the greedy policy every this many updates.
         validation_worlds: validation worlds (seeds validation_seed, validation_seed + 1, ...).
         validation_seed: first validation seed (default far from the benchmark's seeds 0..).
-        scenario_every_updates: with env.scenario enabled, draw a new scenario this often.
+        scenario_every_updates: with env.scenario enabled, draw a new scenario this often (an
+            episode running at the change is cut: keep this x rollout_steps above the longest
+            episodes, README "Scenario randomisation").
         world_pool_size: > 0: without scenarios or world files, training plays a pool of this
             many pre-generated worlds (companion.worlds.world.WorldPool; one per rollout worker);
             0: a new world per episode.
@@ -155,7 +157,7 @@ class PPOConfig:
     validation_every_updates: AtLeastOne = 20
     validation_worlds: AtLeastOne = 32
     validation_seed: AtLeastZero = 900_000
-    scenario_every_updates: AtLeastOne = 4
+    scenario_every_updates: AtLeastOne = 8
     world_pool_size: AtLeastZero = 0
     rollout_workers: AtLeastOne = 1
 
