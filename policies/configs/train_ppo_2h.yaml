@@ -11,7 +11,7 @@ algo: ppo
 seed: 0
 run_dir: runs/train_ppo_2h
 rollout_steps: 32           # 64 x 32 = 2048 env steps per update
-total_env_steps: 4500000
+total_env_steps: 3000000
 checkpoint_every_updates: 50
 keep_checkpoints: 3
 log_every_s: 60.0
