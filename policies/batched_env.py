@@ -39,7 +39,7 @@ from companion.core.search import EdgeTable
 from companion.worlds import World, WorldPool
 from policies.env import WorldRef, _forced_world, check_int, observation_space, world_source
 from policies.env_config import EnvConfig
-from policies.env_core import ClearMemo, SearchRows
+from policies.env_core import ClearMemo, SearchRows, offers_a_start
 
 BoolArray = npt.NDArray[np.bool_]
 FloatArray = npt.NDArray[np.float64]
@@ -105,7 +105,7 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
                 self._cursors[i] = s
             else:
                 self._cursors[i] += self.world_stride
-        worlds, rngs = zip(*(self.source.draw(self._rngs[i], int(self._cursors[i]))
+        worlds, rngs = zip(*(self.source.draw(self._rngs[i], int(self._cursors[i]), self._playable)
                              for i in range(self.num_envs)), strict=True)
         first: list[World] = [forced or w for w in worlds]
         self._rows = SearchRows(self.config, self.table, self.source, first, list(rngs), self._memo)
@@ -140,7 +140,7 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
         worlds, rngs = [], []
         for i in idx:
             self._cursors[i] += self.world_stride
-            w, r = self.source.draw(self._rngs[i], int(self._cursors[i]))
+            w, r = self.source.draw(self._rngs[i], int(self._cursors[i]), self._playable)
             worlds.append(w)
             rngs.append(r)
         rows.restart(idx, worlds, rngs)
@@ -154,6 +154,10 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
         infos.update({"final_obs": final_obs, "_final_obs": done.copy(), "final_info": final_info,
                       "_final_info": done.copy()})
         return obs, reward, terminated, truncated, infos
+
+    def _playable(self, world: World) -> bool:
+        """A generated world is played only if its start offers a first primitive (else redrawn)."""
+        return offers_a_start(self.table, world, self.config)
 
     def action_masks(self) -> BoolArray:
         """(N, A) bool valid actions of every world."""

@@ -52,7 +52,7 @@ from companion.core.observation import ObservationLayout, observation_layout
 from companion.core.search import EdgeTable
 from companion.worlds import World, WorldPool, load_world
 from policies.env_config import EnvConfig
-from policies.env_core import ClearMemo, SearchRows, WorldSource, row_info
+from policies.env_core import ClearMemo, SearchRows, WorldSource, offers_a_start, row_info
 
 ObsDict = dict[str, npt.NDArray[np.float32]]
 WorldRef = World | str | Path
@@ -144,7 +144,7 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
             self._cursor = self.world_offset
         else:
             self._cursor += self.world_stride
-        world, rng = self.source.draw(self.np_random, self._cursor)
+        world, rng = self.source.draw(self.np_random, self._cursor, self._playable)
         self._rows = SearchRows(self.config, self.table, self.source, [forced or world], [rng], self._memo)
         self._memo = self._rows.batch.memo
         return self._observe()
@@ -158,6 +158,10 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
         reward, terminated, truncated = rows.step(a.reshape(1))
         obs, info = self._observe()
         return obs, float(reward[0]), bool(terminated[0]), bool(truncated[0]), info
+
+    def _playable(self, world: World) -> bool:
+        """A generated world is played only if its start offers a first primitive (else redrawn)."""
+        return offers_a_start(self.table, world, self.config)
 
     def action_masks(self) -> npt.NDArray[np.bool_]:
         """(A,) bool valid actions at the current node."""

@@ -36,7 +36,7 @@ worlds), or cycles through a list.
 from __future__ import annotations
 
 import typing
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -277,6 +277,16 @@ def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig,
     return mask
 
 
+def offers_a_start(table: EdgeTable, world: World, config: EnvConfig) -> bool:
+    """Whether a search in ``world`` has a valid first primitive (``start_masks`` without the error)."""
+    start = world.grid.center_of(np.array([world.start_cell], dtype=np.int64))
+    return bool(valid_actions(table, world.grid, np.zeros(1, dtype=np.int64), start,
+                              np.array([config.search.budget_j]), world.no_fly[None]).any())
+
+
+REDRAWS = 100  # WorldSource.draw: generated worlds tried per episode before giving up
+
+
 @dataclass(frozen=True)
 class WorldSource:
     """Where episodes' worlds come from: generated under ``config`` (taken from ``pool`` by their
@@ -291,13 +301,20 @@ class WorldSource:
             raise ValueError("the world pool was generated under another world config than the "
                              "environment's: generate it with the environment's config.world")
 
-    def draw(self, rng: np.random.Generator, cursor: int) -> tuple[World, np.random.Generator]:
-        """The world of the next episode and the generator of its camera readings."""
+    def draw(self, rng: np.random.Generator, cursor: int,
+             playable: Callable[[World], bool] | None = None) -> tuple[World, np.random.Generator]:
+        """The world of the next episode and the generator of its camera readings. A generated
+        world that is not ``playable`` (its start cell offers no valid first primitive: boxed in by
+        no-fly zones and the border, say) is drawn again, up to ``REDRAWS`` times, after which
+        the last one is returned and ``start_masks`` names it; given worlds are never replaced."""
         if self.worlds:
             world = self.worlds[cursor % len(self.worlds)]
         else:
-            seed = int(rng.integers(0, _WORLD_SEED_HIGH))
-            world = self.pool.pick(seed) if self.pool is not None else generate_world(seed, self.config)
+            for _ in range(REDRAWS):
+                seed = int(rng.integers(0, _WORLD_SEED_HIGH))
+                world = self.pool.pick(seed) if self.pool is not None else generate_world(seed, self.config)
+                if playable is None or playable(world):
+                    break
         return world, np.random.default_rng(int(rng.integers(0, _RNG_SEED_HIGH)))
 
 

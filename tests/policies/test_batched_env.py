@@ -143,3 +143,39 @@ def test_gymnasium_make_vec_gives_the_batched_env(short_config: EnvConfig) -> No
     obs, _ = env.reset(seed=0)
     assert obs["maps"].shape == (3, 9, 16, 16) and env.single_action_space.n == 80
     env.close()
+
+
+def _comb_config() -> EnvConfig:
+    """30 x 30 worlds whose rows 0-10 are no-fly but for 15 single free cells (row 5, odd columns),
+    each walled in: a start drawn there offers no valid first primitive; rows 11-29 are free."""
+    rects = [(0, 0, 5, 30), (6, 0, 11, 30)] + [(5, c, 6, c + 1) for c in range(0, 30, 2)]
+    world = WorldConfig(no_fly_rects=tuple(rects))
+    return EnvConfig(invalid_action="raise", world=world, search=SearchConfig(budget_j=3000.0))
+
+
+def test_generated_worlds_with_a_walled_in_start_are_drawn_again(table: EdgeTable) -> None:
+    import dataclasses
+
+    from policies.env_core import WorldSource, offers_a_start
+
+    config = _comb_config()
+    world = generate_world(0, config.world)
+    assert not offers_a_start(table, dataclasses.replace(world, start_cell=(5, 7)), config)  # the premise
+    source = WorldSource(config.world)
+    rng_seed = next(s for s in range(2000)  # a stream whose first world starts in a walled-in cell
+                    if source.draw(np.random.default_rng(s), 0)[0].start_cell[0] == 5)
+    redrawn, _ = source.draw(np.random.default_rng(rng_seed), 0, lambda w: offers_a_start(table, w, config))
+    assert redrawn.start_cell[0] > 10
+    env = BatchedSearchEnv(16, config)  # ~3 primitives per episode: hundreds of draws, none refused
+    _, info = env.reset(seed=rng_seed)
+    rng = np.random.default_rng(0)
+    episodes = 0
+    for _ in range(150):
+        mask = info["action_mask"]
+        assert mask.any(axis=1).all()
+        _, _, terminated, truncated, info = env.step((rng.random(mask.shape) * mask).argmax(axis=1))
+        episodes += int((terminated | truncated).sum())
+    assert episodes > 300
+    given = dataclasses.replace(world, start_cell=(5, 7))  # a world given by the user is never replaced
+    with pytest.raises(ValueError, match=r"offers no valid primitive at its start cell \(5, 7\)"):
+        BatchedSearchEnv(1, config, worlds=[given]).reset(seed=0)
