@@ -1,11 +1,17 @@
-# The shipped recurrent policy from scratch (issue #20, item 4's second config): PPO over 64 worlds at
-# once in one process, from random weights, in one stage, on scenarios drawn from the training
+# A recurrent policy for any area from scratch (issue #20, item 4's second config): PPO over 64 worlds
+# at once in one process, from random weights, in one stage, on scenarios drawn from the training
 # distribution (env.scenario below) instead of the paper's one scenario:
 #   companion train train_ppo_2h
 # The network is the 30-minute config's with an LSTM memory beside the feed-forward layer (core
 # ff_lstm: out = y + proj(LSTM(y)), proj zero at the start), so the run starts as the feed-forward
 # network does and learns what memory adds on top. Validation (the training curve) stays on the
 # paper's scenario (seeds 900000-900031); the other suites are judged after the run.
+# Measured (one run, seed 0, 2 cores): 3.0 M env steps in 4206 s of training (~710 steps/s; the run
+# was stopped once and resumed, and a world-draw bug it met was fixed before the resume). Its final
+# checkpoint, on validation worlds never benchmarked (40 each; best baseline in brackets): paper
+# 84.1 % (DP 83.7), nofly60 76.5 % (DP 59.0), wide40x80 67.3 % (CMA-ES 48.7). On the suites'
+# benchmark worlds: 84.7 / 77.8 / 62.6 %. Not shipped: the shipped ours-lstm (a GRU) holds more on
+# the paper suite (policies/SHIPPED.md, "A policy for any area").
 name: train_ppo_2h
 algo: ppo
 seed: 0
