@@ -157,7 +157,7 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
 
     def _playable(self, world: World) -> bool:
         """A generated world is played only if its start offers a first primitive (else redrawn)."""
-        return offers_a_start(self.table, world, self.config)
+        return offers_a_start(self.table, world, self.config, self._memo)
 
     def action_masks(self) -> BoolArray:
         """(N, A) bool valid actions of every world."""

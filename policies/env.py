@@ -161,7 +161,7 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
 
     def _playable(self, world: World) -> bool:
         """A generated world is played only if its start offers a first primitive (else redrawn)."""
-        return offers_a_start(self.table, world, self.config)
+        return offers_a_start(self.table, world, self.config, self._memo)
 
     def action_masks(self) -> npt.NDArray[np.bool_]:
         """(A,) bool valid actions at the current node."""

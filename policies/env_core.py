@@ -253,6 +253,23 @@ def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig,
     """(k, A) valid first actions of searches in k worlds of one grid (hovering at the start cell
     with the full budget); ValueError naming the world if one has none. ``memo`` (of this table
     and grid) answers for the worlds without blocked cells."""
+    mask = _first_actions(table, worlds, config, memo)
+    for k in np.flatnonzero(~mask.any(axis=1)):
+        w = worlds[int(k)]
+        raise ValueError(f"world (seed {w.seed}) offers no valid primitive at its start cell "
+                         f"{w.start_cell} with a budget of {config.search.budget_j} J: raise the "
+                         "budget or move the no-fly zones")
+    return mask
+
+
+def offers_a_start(table: EdgeTable, world: World, config: EnvConfig, memo: ClearMemo | None = None) -> bool:
+    """Whether a search in ``world`` has a valid first primitive (``start_masks`` without the error)."""
+    return bool(_first_actions(table, [world], config, memo).any())
+
+
+def _first_actions(table: EdgeTable, worlds: Sequence[World], config: EnvConfig,
+                   memo: ClearMemo | None) -> BoolArray:
+    """(k, A) valid first actions (``start_masks``), possibly with rows of none."""
     grid = worlds[0].grid
     starts = grid.center_of(np.array([w.start_cell for w in worlds], dtype=np.int64))
     budget = np.full(len(worlds), config.search.budget_j)
@@ -269,19 +286,7 @@ def start_masks(table: EdgeTable, worlds: Sequence[World], config: EnvConfig,
         if blk.size:
             clear[blk] = clear_actions(table, grid, vertex[blk], starts[blk], blocked[blk])
         mask = clear & affordable_actions(table, vertex, budget)
-    for k in np.flatnonzero(~mask.any(axis=1)):
-        w = worlds[int(k)]
-        raise ValueError(f"world (seed {w.seed}) offers no valid primitive at its start cell "
-                         f"{w.start_cell} with a budget of {config.search.budget_j} J: raise the "
-                         "budget or move the no-fly zones")
     return mask
-
-
-def offers_a_start(table: EdgeTable, world: World, config: EnvConfig) -> bool:
-    """Whether a search in ``world`` has a valid first primitive (``start_masks`` without the error)."""
-    start = world.grid.center_of(np.array([world.start_cell], dtype=np.int64))
-    return bool(valid_actions(table, world.grid, np.zeros(1, dtype=np.int64), start,
-                              np.array([config.search.budget_j]), world.no_fly[None]).any())
 
 
 REDRAWS = 100  # WorldSource.draw: generated worlds tried per episode before giving up
