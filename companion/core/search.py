@@ -144,9 +144,9 @@ def _brake_table(lattice: Lattice) -> IntArray:
 
 
 def _clear(table: EdgeTable, grid: GridSpec, edges: IntArray, start_ne_m: FloatArray,
-           blk_flat: BoolArray, blocked_sat: IntArray | None = None) -> BoolArray:
+           blk_flat: BoolArray, sat: IntArray | None) -> BoolArray:
     """(N, ...) edges (N, ...) flown from starts (N, ..., 2) stay inside and out of blocked cells
-    (blk_flat (N, H*W); ``blocked_sat``, its ``blocked_table``, when the caller has it). The inside
+    (blk_flat (N, H*W); ``sat``, its ``blocked_table``, None when no cell is blocked). The inside
     test uses the edges' sample bounding boxes (exact for a rectangular area); sample cells are
     only looked at for the edges whose bounding box holds a blocked cell (every sample lies in
     its edge's box, so the others cannot hit one), found with a summed-area table."""
@@ -154,9 +154,8 @@ def _clear(table: EdgeTable, grid: GridSpec, edges: IntArray, start_ne_m: FloatA
     box = np.asarray(start_ne_m)[..., None, :] + table.bbox_m[safe]  # (..., 2 corners, 2)
     box_cells = grid.cell_of(box)
     inside = np.all(grid.contains_cells(box_cells), axis=-1) & (edges >= 0)
-    if not blk_flat.any():
+    if sat is None:
         return np.asarray(inside)
-    sat = blocked_table(grid, blk_flat) if blocked_sat is None else blocked_sat
     rows = np.arange(edges.shape[0]).reshape((-1,) + (1,) * (edges.ndim - 1))
     lo = np.clip(box_cells[..., 0, :], 0, np.asarray(grid.shape) - 1)
     hi = np.clip(box_cells[..., 1, :], 0, np.asarray(grid.shape) - 1) + 1
@@ -177,9 +176,9 @@ def blocked_table(grid: GridSpec, blk_flat: BoolArray) -> IntArray:
     """Summed-area table (N, H+1, W+1) of blocked cells (N, H*W): entry [n, i, j] counts world n's
     blocked cells in rows < i and columns < j."""
     n = blk_flat.shape[0]
-    sat = np.zeros((n, grid.shape[0] + 1, grid.shape[1] + 1), dtype=np.int32)
-    sat[:, 1:, 1:] = blk_flat.reshape(n, *grid.shape).cumsum(axis=1, dtype=np.int32).cumsum(axis=2)
-    return sat.astype(np.int64)
+    sat = np.zeros((n, grid.shape[0] + 1, grid.shape[1] + 1), dtype=np.int64)
+    sat[:, 1:, 1:] = blk_flat.reshape(n, *grid.shape).cumsum(axis=1, dtype=np.int64).cumsum(axis=2)
+    return sat
 
 
 def _samples(table: EdgeTable, grid: GridSpec, edge_ids: IntArray,
