@@ -38,6 +38,11 @@ through ``scenario_env`` (an EnvConfig of that scenario). One draw:
   paper's prior perturbations (GMM noise, discrete noise, the ``world`` section's knobs) and a
   start cell uniform over the cells outside no-fly zones.
 
+* base share: with probability ``base_share`` (default 0) a draw is instead the environment
+  config's own scenario, as configured (its area, no-fly zones, budget and altitude), so that a
+  run stays anchored on the area its user flies while it learns to hold on others
+  (``draw_env``; with 0 no extra random number is drawn, so earlier runs' draws are unchanged).
+
 The paper's scenario (30 x 30, no no-fly zone, 10 m, c = 0.81 -> 40 kJ) is one point of the
 default distribution. Observations do not depend on the area (egocentric windows of fixed size,
 the position normalised by the area's size, companion.core.observation), so one network plays every
@@ -114,6 +119,7 @@ class ScenarioConfig:
     coverage_min: Fraction = 0.5
     coverage_max: Fraction = 0.9
     lawnmower_j_per_cell: Positive = PAPER_LAWNMOWER_J_PER_CELL
+    base_share: Annotated[float, Strict(), Field(ge=0, le=1)] = 0.0
 
     @model_validator(mode="after")
     def _ranges_are_ordered(self) -> ScenarioConfig:
@@ -258,6 +264,15 @@ def scenario_env(config: EnvConfig, scenario: Scenario) -> EnvConfig:
     search = dataclasses.replace(config.search, budget_j=scenario.budget_j, altitude_m=scenario.altitude_m)
     return dataclasses.replace(config, world=world, search=search,
                                scenario=dataclasses.replace(config.scenario, enabled=False))
+
+
+def draw_env(config: EnvConfig, rng: np.random.Generator) -> EnvConfig:
+    """One training scenario's environment config (module docstring): the config's own scenario
+    with probability ``scenario.base_share``, else a drawn one; a pure function of ``rng``."""
+    sc = config.scenario
+    if sc.base_share > 0 and rng.random() < sc.base_share:
+        return dataclasses.replace(config, scenario=dataclasses.replace(sc, enabled=False))
+    return scenario_env(config, draw_scenario(sc, config.sensor, rng, config.world.cell_m))
 
 
 def _is_path(ref: str) -> bool:

@@ -36,6 +36,9 @@ ppo:
 env:
   lattice: paper
   invalid_action: raise
+  observation:
+    budget_scale_j: 320000.0      # the network sees the search energy left / 320 kJ (capped at 1): the
+                                  # budgets drawn below reach 316 kJ (80 x 80 at 90 % coverage)
   reward:
     energy_weight_per_j: 6.0e-4   # the shipped policies' energy price (policies/SHIPPED.md)
   # The training distribution (policies/env_config.py, ScenarioConfig): areas of 20-80 cells per
@@ -53,8 +56,10 @@ env:
     no_fly_max: 6
     altitude_min_m: 8.0
     altitude_max_m: 11.9
-    coverage_min: 0.5
+    coverage_min: 0.4             # 0.4: the 40 x 80 suite's 80 kJ is a 46 % lawnmower
     coverage_max: 0.9
+    base_share: 0.3               # 30 % of the draws are env.yaml's own scenario (the paper's), as a
+                                  # user would anchor the run on the area they fly
 
 network:
   core: ff_lstm

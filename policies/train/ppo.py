@@ -37,7 +37,7 @@ decision), then the learner learns from that rollout:
 
 Scenario randomisation (``env.scenario.enabled``): all worlds of one ``BatchedSearchEnv`` share
 an area, so every ``ppo.scenario_every_updates`` updates the learner draws a new scenario
-(``policies.env_config.draw_scenario``, from the run's seed) and every worker rebuilds its batch
+(``policies.env_config.draw_env``, from the run's seed) and every worker rebuilds its batch
 on it. The switch falls on a rollout boundary: the episodes in flight are cut there, which the
 targets already treat as a truncation (bootstrapped from V(s_T)), and every row starts a fresh
 state.
@@ -64,7 +64,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from policies.env_config import draw_scenario, scenario_env
+from policies.env_config import draw_env
 from policies.losses import (
     gae,
     lambda_returns,
@@ -162,8 +162,7 @@ class PPOTrainer:
         if not env_cfg.scenario.enabled:
             self.rollouts.start(None)
             return
-        scenario = draw_scenario(env_cfg.scenario, env_cfg.sensor, self.scenario_rng, env_cfg.world.cell_m)
-        self.rollouts.start(scenario_env(env_cfg, scenario))
+        self.rollouts.start(draw_env(env_cfg, self.scenario_rng))
 
     def close(self) -> None:
         self.rollouts.close()

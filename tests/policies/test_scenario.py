@@ -9,7 +9,14 @@ import pytest
 
 from companion.core.sensor import SensorConfig
 from policies.batched_env import BatchedSearchEnv
-from policies.env_config import EnvConfig, ScenarioConfig, draw_scenario, scenario_budget_j, scenario_env
+from policies.env_config import (
+    EnvConfig,
+    ScenarioConfig,
+    draw_env,
+    draw_scenario,
+    scenario_budget_j,
+    scenario_env,
+)
 
 
 def _draws(n: int, seed: int = 0) -> list:
@@ -72,7 +79,8 @@ def test_budget_scales_with_area_and_footprint() -> None:
 
 @pytest.mark.parametrize("bad", [{"rows_min": 90}, {"no_fly_max": -1}, {"coverage_min": 0.0},
                                  {"coverage_min": 0.9, "coverage_max": 0.5}, {"altitude_min_m": -2.0},
-                                 {"enabled": "yes"}, {"lawnmower_j_per_cell": 0}])
+                                 {"enabled": "yes"}, {"lawnmower_j_per_cell": 0}, {"base_share": 1.5},
+                                 {"base_share": -0.1}])
 def test_bad_scenario_configs_are_rejected(bad: dict) -> None:
     with pytest.raises(ValueError, match="ScenarioConfig"):
         ScenarioConfig(**bad)
@@ -102,3 +110,23 @@ def test_a_drawn_scenario_plays_in_the_batched_env() -> None:
         acts = np.array([rng.choice(np.flatnonzero(m)) for m in mask])
         obs, reward, *_ = env.step(acts)
         assert np.isfinite(reward).all()
+
+
+def test_base_share_mixes_the_configured_scenario_into_the_draws() -> None:
+    base = dataclasses.replace(EnvConfig(), scenario=ScenarioConfig(enabled=True, base_share=0.3))
+    rng = np.random.default_rng(7)
+    envs = [draw_env(base, rng) for _ in range(400)]
+    paper = [e for e in envs if e.world == base.world]
+    assert all(not e.scenario.enabled for e in envs)
+    assert 0.22 < len(paper) / len(envs) < 0.38  # binomial(400, 0.3): +-4 sigma
+    assert all(e.search == base.search for e in paper)
+    assert len({(e.world.rows, e.world.cols) for e in envs}) > 50  # the others are drawn areas
+    again = np.random.default_rng(7)
+    assert [draw_env(base, again) for _ in range(400)] == envs
+
+
+def test_without_a_base_share_draw_env_is_the_plain_draw() -> None:
+    cfg = dataclasses.replace(EnvConfig(), scenario=ScenarioConfig(enabled=True))
+    a, b = np.random.default_rng(3), np.random.default_rng(3)
+    for _ in range(10):
+        assert draw_env(cfg, a) == scenario_env(cfg, draw_scenario(cfg.scenario, cfg.sensor, b))
