@@ -58,7 +58,7 @@ env:
     altitude_max_m: 11.9
     coverage_min: 0.4             # 0.4: the 40 x 80 suite's 80 kJ is a 46 % lawnmower
     coverage_max: 0.9
-    base_share: 0.3               # 30 % of the draws are env.yaml's own scenario (the paper's), as a
+    base_share: 0.5               # 50 % of the draws are env.yaml's own scenario (the paper's), as a
                                   # user would anchor the run on the area they fly
 
 network:
