@@ -6,12 +6,12 @@
 # ff_lstm: out = y + proj(LSTM(y)), proj zero at the start), so the run starts as the feed-forward
 # network does and learns what memory adds on top. Validation (the training curve) stays on the
 # paper's scenario (seeds 900000-900031); the other suites are judged after the run.
-# Measured (one run, seed 0, 2 cores): 3.0 M env steps in 4206 s of training (~710 steps/s; the run
-# was stopped once and resumed, and a world-draw bug it met was fixed before the resume). Its final
-# checkpoint, on validation worlds never benchmarked (40 each; best baseline in brackets): paper
-# 84.1 % (DP 83.7), nofly60 76.5 % (DP 59.0), wide40x80 67.3 % (CMA-ES 48.7). On the suites'
-# benchmark worlds: 84.7 / 77.8 / 62.6 %. Not shipped: the shipped ours-lstm (a GRU) holds more on
-# the paper suite (policies/SHIPPED.md, "A policy for any area").
+# Measured (this config, one run, seed 0, 2 cores): 3.0 M env steps in 3518 s of training (~850
+# steps/s). Its final checkpoint, on validation worlds never benchmarked (40 each; best baseline in
+# brackets): paper 87.2 % (DP 83.7), nofly60 71.2 % (DP 59.0), wide40x80 68.6 % (CMA-ES 48.7); on
+# the suites' benchmark worlds 87.5 / 77.6 / 65.3 % (DP 80.4 / 60.5, Coverage 45.9). Not shipped:
+# on the paper validation worlds its margin (+3.5) is below the shipped ours-lstm's (a GRU) smallest
+# margin (+3.9, on nofly60); policies/SHIPPED.md, "A policy for any area", has all three runs.
 name: train_ppo_2h
 algo: ppo
 seed: 0
@@ -58,8 +58,9 @@ env:
     altitude_max_m: 11.9
     coverage_min: 0.4             # 0.4: the 40 x 80 suite's 80 kJ is a 46 % lawnmower
     coverage_max: 0.9
-    base_share: 0.5               # 50 % of the draws are env.yaml's own scenario (the paper's), as a
-                                  # user would anchor the run on the area they fly
+    base_share: 0.3               # 30 % of the draws are env.yaml's own scenario (the paper's), as a
+                                  # user would anchor the run on the area they fly (0.5 measured: no
+                                  # better on the paper area, policies/SHIPPED.md)
 
 network:
   core: ff_lstm
