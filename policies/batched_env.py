@@ -105,7 +105,8 @@ class BatchedSearchEnv(VectorEnv[dict[str, Any], npt.NDArray[np.int64], Any]):
                 self._cursors[i] = s
             else:
                 self._cursors[i] += self.world_stride
-        worlds, rngs = zip(*(self.source.draw(self._rngs[i], int(self._cursors[i]), self._playable)
+        playable = None if forced else self._playable  # a forced world is played whatever is drawn
+        worlds, rngs = zip(*(self.source.draw(self._rngs[i], int(self._cursors[i]), playable)
                              for i in range(self.num_envs)), strict=True)
         first: list[World] = [forced or w for w in worlds]
         self._rows = SearchRows(self.config, self.table, self.source, first, list(rngs), self._memo)

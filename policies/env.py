@@ -144,7 +144,8 @@ class SearchEnv(gymnasium.Env[dict[str, Any], np.int64]):
             self._cursor = self.world_offset
         else:
             self._cursor += self.world_stride
-        world, rng = self.source.draw(self.np_random, self._cursor, self._playable)
+        # a forced world is played whatever is drawn: the drawn one is not checked
+        world, rng = self.source.draw(self.np_random, self._cursor, None if forced else self._playable)
         self._rows = SearchRows(self.config, self.table, self.source, [forced or world], [rng], self._memo)
         self._memo = self._rows.batch.memo
         return self._observe()
