@@ -56,7 +56,8 @@ log = logging.getLogger(__name__)
 MAX_WAIT_SLICE_S = 0.25  # the thread re-reads the clock (and its rate) at least this often (wall s)
 THREAD_NAME = "setpoint-stream"
 HORIZON_S = 0.2          # ProcessSender: frames are handed to the sender process this long ahead (wall s)
-HORIZON_PERIODS = 10     # ... and at most this many periods ahead
+HORIZON_PERIODS = 20     # ... and at most this many periods ahead: the whole HORIZON_S up to 2x vehicle
+                         # time (a sim at speedup; 10 periods at 50 Hz on a real vehicle), bounded beyond
 REVOKE_MARGIN_S = 0.005  # ... and revoked on a change of the streamer unless due within this (wall s)
 SLEW = 0.1               # ProcessSender: wall deadlines drawn towards the vehicle clock this much per slot,
 SLEW_MAX_S = 0.0002      # ... by at most this (wall s),
