@@ -20,8 +20,9 @@ budget, first seed and number of worlds. ``--world-config``, ``--budget-j``, ``-
 training validates on (``policies.paper_benchmark.suites`` lists the ranges): a warning says so.
 
 A shipped learned row is named after the network it flies (``row_label`` of its manifest's
-core: ``ours-lstm`` flying a GRU core is the row Ours-GRU, ``ours-gru`` in table.csv's ``row``
-column and results.json's ``row_labels``); the planner names users pass stay what they were.
+core: a policy folder flying a GRU core is the row Ours-GRU, ``ours-gru`` in table.csv's ``row``
+column and results.json's ``row_labels``; the shipped ``ours-lstm`` flies an LSTM core, row
+Ours-LSTM); the planner names users pass stay what they were.
 """
 
 from __future__ import annotations

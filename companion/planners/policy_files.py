@@ -40,7 +40,7 @@ LEARNED_EXTRA_HINT = "pip install '.[learned]'"  # the extra that brings torch
 UNKNOWN = "unknown"  # a training record's field an older export did not write
 TRAINERS = ("a3c", "ppo")
 # A learned row is named after the network it flies (the manifest's ``core``), not the planner
-# name that loaded it: the shipped ``ours-lstm`` folder flies an ``ff_gru`` core, row ``ours-gru``.
+# name that loaded it: a folder flying an ``ff_gru`` core is row ``ours-gru`` whatever its planner name.
 CORE_ROW_LABELS: dict[str, str] = {"ff": "ours-nolstm", "lstm": "ours-lstm", "gru": "ours-gru",
                                    "ff_gru": "ours-gru", "ff_lstm": "ours-lstm"}
 LEARNED_ROW_DISPLAY: dict[str, str] = {"ours-nolstm": "Ours-noLSTM", "ours-lstm": "Ours-LSTM",

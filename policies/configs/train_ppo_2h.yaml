@@ -6,18 +6,18 @@
 # ff_lstm: out = y + proj(LSTM(y)), proj zero at the start), so the run starts as the feed-forward
 # network does and learns what memory adds on top. Validation (the training curve) stays on the
 # paper's scenario (seeds 900000-900031); the other suites are judged after the run.
-# Measured (this config, one run, seed 0, 2 cores): 3.0 M env steps in 3518 s of training (~850
-# steps/s). Its final checkpoint, on validation worlds never benchmarked (40 each; best baseline in
-# brackets): paper 87.2 % (DP 83.7), nofly60 71.2 % (DP 59.0), wide40x80 68.6 % (CMA-ES 48.7); on
-# the suites' benchmark worlds 87.5 / 77.6 / 65.3 % (DP 80.4 / 60.5, Coverage 45.9). Not shipped:
-# on the paper validation worlds its margin (+3.5) is below the shipped ours-lstm's (a GRU) smallest
-# margin (+3.9, on nofly60); policies/SHIPPED.md, "A policy for any area", has all three runs.
+# Measured (this config, one run, seed 0, 2 cores, git 534ce41): 5.0 M env steps in 6142 s of
+# training (~810 steps/s); its final checkpoint is the shipped policies/ours-lstm. On validation
+# worlds never benchmarked (40 each; best baseline in brackets): paper 89.2 % (DP 83.7), nofly60
+# 74.8 % (DP 59.0), wide40x80 70.6 % (CMA-ES 48.7); on the suites' benchmark worlds 87.1 / 75.0 /
+# 63.9 % (DP 80.4 / 60.5, Coverage 45.9). The same config at 3.0 M steps (3518 s) reached 87.2 /
+# 71.2 / 68.6 on validation: policies/SHIPPED.md, "A policy for any area", has every run.
 name: train_ppo_2h
 algo: ppo
 seed: 0
 run_dir: runs/train_ppo_2h
 rollout_steps: 32           # 64 x 32 = 2048 env steps per update
-total_env_steps: 3000000
+total_env_steps: 5000000
 checkpoint_every_updates: 50
 keep_checkpoints: 3
 log_every_s: 60.0

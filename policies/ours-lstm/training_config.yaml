@@ -1,23 +1,24 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/wide4 on the dev
-# machine, one worker beside a twin; the policy is its final checkpoint, 7032 updates, 3.6 M
-# steps). Its init_weights was the final checkpoint of stage 8 (run as /tmp/exp/wide2 =
-# policies/configs/train_lstm_wide.yaml), which started from the previous ours-lstm (stage 6,
-# git show 60182d0:policies/ours-lstm) widened by a throwaway script doing what init_widen does
-# (policies.train.widen; the widened network scored stage 6's 89.4 % on validation worlds
-# 5000-5099 before any training).
-name: wide4
-seed: 104
-run_dir: /tmp/exp/wide4
-workers: 1
+# The exact config of the run this policy was exported from: `companion train train_ppo_2h
+# --dp-level auto --total-env-steps 5000000 --run-dir runs/train_ppo_2h_v4 --export ...` at git
+# 534ce41 (clean), from random weights, in one stage, on this project's 2-core machine; the policy
+# is its final checkpoint (2442 updates, 5,001,216 env steps, 6,142 s of training).
+# policies/configs/train_ppo_2h.yaml is this config but for run_dir.
+name: train_ppo_2h
+seed: 0
+run_dir: runs/train_ppo_2h_v4
+workers: 2
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 3600000
+total_env_steps: 5000000
 max_episodes: null
-checkpoint_every_updates: 250
-keep_checkpoints: 30
-log_every_s: 30.0
+checkpoint_every_updates: 50
+keep_checkpoints: 3
+log_every_s: 60.0
+a3c_validation_every_updates: 0
 ray_address: null
-init_weights: /tmp/exp/wide2/checkpoints/ckpt_000006836.pt
+init_weights: null
+init_widen: false
+algo: ppo
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -41,6 +42,7 @@ env:
     coverage_mode: seen
     coverage_count_max: 4
     pool: max
+    budget_scale_j: 320000.0
   reward:
     entropy_weight: 10.0
     coverage_weight: 15.0
@@ -92,36 +94,63 @@ env:
     min_altitude_m: 2.0
     max_altitude_m: 60.0
   true_sensor: null
+  scenario:
+    enabled: true
+    rows_min: 20
+    rows_max: 80
+    cols_min: 20
+    cols_max: 80
+    no_fly_min: 0
+    no_fly_max: 6
+    no_fly_side_min: 3
+    no_fly_side_max: 8
+    altitude_min_m: 8.0
+    altitude_max_m: 11.9
+    coverage_min: 0.4
+    coverage_max: 0.9
+    lawnmower_j_per_cell: 54.869684499314126
+    base_share: 0.3
 network:
-  core: ff_gru
+  core: ff_lstm
   map_hidden:
   - 256
   - 128
   - 64
   - 64
   aux_hidden: 32
-  core_size: 256
+  core_size: 128
   action_head: edge
-  action_hidden: 128
+  action_hidden: 64
   edge_seen_features: false
   map_conv: []
 loss:
-  gamma: 0.95
+  gamma: 0.9
   value_lambda: 0.8
   gae_lambda: 0.95
   entropy_coef: 0.01
   value_coef: 0.5
   valid_invalid_weight: 0.1
   valid_valid_weight: 0.001
-  normalize_advantages: false
+  normalize_advantages: true
   discount_energy_j: 730.0
 optim:
-  lr: 0.00015
-  lr_final: 1.0e-05
+  lr: 0.0003
+  lr_final: 3.0e-05
   schedule: linear
   warmup_env_steps: 20000
   betas:
   - 0.9
   - 0.99
   eps: 1.0e-08
-  grad_clip_norm: 50.0
+  grad_clip_norm: 1.0
+ppo:
+  num_envs: 64
+  epochs: 3
+  minibatches: 4
+  clip_eps: 0.2
+  validation_every_updates: 50
+  validation_worlds: 32
+  validation_seed: 900000
+  scenario_every_updates: 8
+  world_pool_size: 0
+  rollout_workers: 1

@@ -121,9 +121,9 @@ def test_shipped_learned_rows_are_named_after_the_core_they_fly() -> None:
     from companion.cli.benchmark import learned_row_labels
     from companion.planners.policy_files import CORE_ROW_LABELS, PolicyManifest
 
-    # policies/ours-lstm flies an ff_gru core, policies/ours-nolstm a feed-forward one
+    # policies/ours-lstm flies an ff_lstm core, policies/ours-nolstm a feed-forward one
     assert learned_row_labels(("ours-lstm", "ours-nolstm", "dp", "learned")) == {
-        "ours-lstm": "ours-gru", "ours-nolstm": "ours-nolstm"}
+        "ours-lstm": "ours-lstm", "ours-nolstm": "ours-nolstm"}
     labels = {core: PolicyManifest(Path("m.json"), {"variant": "recurrent", "core": core}).row_label
               for core in ("lstm", "gru", "ff_gru", "ff_lstm", "transformer")}
     assert labels == {"lstm": "ours-lstm", "gru": "ours-gru", "ff_gru": "ours-gru", "ff_lstm": "ours-lstm",
@@ -131,16 +131,15 @@ def test_shipped_learned_rows_are_named_after_the_core_they_fly() -> None:
     assert CORE_ROW_LABELS["ff"] == "ours-nolstm"
 
 
-def test_the_ours_lstm_planner_name_still_flies_and_its_row_says_gru(tmp_path: Path,
-                                                                     worlds_yaml: Path) -> None:
+def test_the_ours_lstm_planner_flies_and_its_row_says_lstm(tmp_path: Path, worlds_yaml: Path) -> None:
     out = tmp_path / "out"
     args = ["benchmark", "--planners", "ours-lstm,greedy", "--maps", "1", "--workers", "1",
             "--world-config", str(worlds_yaml), "--budget-j", "8000", "--out", str(out), "--no-progress"]
     assert main(args) == 0
     table = (out / "table.md").read_text()
-    assert "| Ours-GRU |" in table and "Ours-LSTM" not in table  # not beside the paper's LSTM row either
+    assert "| Ours-LSTM |" in table and "Ours-GRU" not in table
     doc = json.loads((out / "results.json").read_text())
-    assert doc["row_labels"] == {"ours-lstm": "ours-gru", "greedy": "greedy"}
+    assert doc["row_labels"] == {"ours-lstm": "ours-lstm", "greedy": "greedy"}
     assert {r["planner"] for r in doc["results"]} == {"ours-lstm", "greedy"}
     rows = (out / "table.csv").read_text().splitlines()
-    assert rows[1].startswith("ours-lstm,") and rows[1].endswith(",ours-gru")
+    assert rows[1].startswith("ours-lstm,") and rows[1].endswith(",ours-lstm")

@@ -60,10 +60,14 @@ def load_checkpoint_counters(policy: Path) -> Counters:
 
 
 @pytest.mark.parametrize("name", ["ours-lstm", "ours-nolstm"])
-def test_older_manifests_stay_readable_with_unknown_training_fields(name: str) -> None:
-    manifest = read_manifest(resolve_policy_path(name))  # exported before the training record grew
+def test_shipped_manifests_old_and_new_are_readable(name: str) -> None:
+    manifest = read_manifest(resolve_policy_path(name))
     t = manifest.training
-    assert (t.trainer, t.git_commit, t.machine_cores, t.config) == ("unknown",) * 4
+    if name == "ours-nolstm":  # exported before the training record grew: those fields unknown
+        assert (t.trainer, t.git_commit, t.machine_cores, t.config) == ("unknown",) * 4
+    else:  # exported by `companion train train_ppo_2h --export`: the whole record
+        assert (t.trainer, t.machine_cores, len(t.git_commit)) == ("ppo", 2, 40)
+        assert isinstance(t.config, dict) and t.config["name"] == "train_ppo_2h"
     assert isinstance(t.env_steps, int) and t.env_steps > 0 and isinstance(t.wall_time_s, float)
     stripped = PolicyManifest(manifest.path, {k: v for k, v in manifest.data.items()
                                               if k not in ("training", "core")})

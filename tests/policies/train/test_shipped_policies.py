@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import pytest
@@ -27,53 +28,38 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
     assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
 
 
-@pytest.mark.parametrize(("name", "config"),
-                         [("ours-lstm", "train_lstm_wide2"), ("ours-nolstm", "train_ff_long")])
-def test_shipped_policy_was_trained_with_the_repo_config(name: str, config: str) -> None:
-    """policies/configs/train_*.yaml reproduce the shipped runs: same config but the run's name and
-    folder, and where the warm start's checkpoint lay (the second wide run starts from the first,
-    which widens the long-horizon run's network, which starts from the semi-MDP run's, which
-    starts from the energy-priced run's, which starts from the recurrent run's, which starts from
-    the ff run's; the ff long-horizon run from the ff semi-MDP run's, which starts from the ff
-    run's: policies/SHIPPED.md).
+def test_shipped_recurrent_policy_was_trained_from_scratch_in_one_stage_by_its_config() -> None:
+    """policies/ours-lstm is the final checkpoint of `companion train train_ppo_2h`: the run's
+    config is the repo's but for the folder it ran in, from random weights (no warm start), and
+    its manifest records how it was trained (trainer, git commit, env steps, wall time, cores).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
-    repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
-    ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / name / "training_config.yaml").to_dict()
+    repo = TrainConfig.from_yaml(shipped_config("train_ppo_2h")).to_dict()
+    folder = Path(SHIPPED_POLICIES) / "ours-lstm"
+    ran = TrainConfig.from_yaml(folder / "training_config.yaml").to_dict()
+    assert differing_keys(repo, ran) == ["run_dir"]
+    assert ran["init_weights"] is None and ran["algo"] == "ppo"
+    assert ran["network"]["core"] == "ff_lstm"
+    training = json.loads((folder / "manifest.json").read_text())["training"]
+    assert training["trainer"] == "ppo" and training["run"] == "train_ppo_2h"
+    assert training["env_steps"] >= repo["total_env_steps"]
+    assert training["wall_time_s"] > 0 and training["machine_cores"] == 2
+    assert len(training["git_commit"]) == 40
+
+
+def test_shipped_ff_policy_was_trained_with_the_repo_config() -> None:
+    """policies/configs/train_ff_long.yaml reproduces the shipped ff run: same config but the run's
+    name and folder, and where the warm start's checkpoint lay (the ff long-horizon run starts from
+    the ff semi-MDP run's, which starts from the ff run's: policies/SHIPPED.md).
+    The run's config is read by today's code, so an option added since it ran counts at its default."""
+    repo = TrainConfig.from_yaml(shipped_config("train_ff_long")).to_dict()
+    ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / "ours-nolstm" / "training_config.yaml").to_dict()
     differ = differing_keys(repo, ran)
-    if name == "ours-lstm":
-        assert differ == ["init_weights", "name", "run_dir"]
-        assert ran["init_weights"]
-        assert repo["init_weights"] == "runs/train_lstm_wide/checkpoints/ckpt_000006836.pt"
-        assert not repo["init_widen"] and repo["network"]["core_size"] == 256
-        wide = TrainConfig.from_yaml(shipped_config("train_lstm_wide")).to_dict()
-        assert wide["init_widen"]
-        assert wide["init_weights"] == "runs/train_lstm_long/checkpoints/ckpt_000011719.pt"
-        assert differing_keys(repo, wide) == sorted([
-            "init_weights", "init_widen", "name", "run_dir", "seed", "total_env_steps"])
-        long = TrainConfig.from_yaml(shipped_config("train_lstm_long")).to_dict()
-        assert differing_keys(long, wide) == sorted([
-            "init_weights", "init_widen", "name", "run_dir", "seed", "workers", "total_env_steps", "network",
-            "optim"])
-        assert differing_keys(long["network"], wide["network"]) == ["action_hidden", "core_size"]
-        assert long["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
-        smdp = TrainConfig.from_yaml(shipped_config("train_lstm_smdp")).to_dict()
-        assert long["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
-        assert differing_keys(long, smdp) == sorted([
-            "init_weights", "name", "run_dir", "seed", "workers", "loss"])
-        assert smdp["init_weights"] == "runs/train_lstm_energy/checkpoints/ckpt_000002000.pt"
-        priced = TrainConfig.from_yaml(shipped_config("train_lstm_energy")).to_dict()
-        assert priced["init_weights"] == "runs/train_lstm/checkpoints/latest.pt"
-        assert priced["loss"]["discount_energy_j"] is None and smdp["loss"]["discount_energy_j"] == 730.0
-        first = TrainConfig.from_yaml(shipped_config("train_lstm")).to_dict()
-        assert first["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
-        assert set(differing_keys(priced, first)) >= {"init_weights", "env"}
-    else:
-        assert differ == ["init_weights", "name", "run_dir"]
-        assert ran["init_weights"]
-        assert repo["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
-        smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
-        assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
-        assert smdp["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
-        assert smdp["loss"]["discount_energy_j"] == 730.0 and smdp["env"]["reward"]["energy_weight_per_j"] > 0
-        first = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
-        assert first["init_weights"] is None and first["loss"]["discount_energy_j"] is None
+    assert differ == ["init_weights", "name", "run_dir"]
+    assert ran["init_weights"]
+    assert repo["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
+    smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
+    assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
+    assert smdp["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+    assert smdp["loss"]["discount_energy_j"] == 730.0 and smdp["env"]["reward"]["energy_weight_per_j"] > 0
+    first = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
+    assert first["init_weights"] is None and first["loss"]["discount_energy_j"] is None
