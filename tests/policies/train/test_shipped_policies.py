@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import pytest
 
 from companion.core.frames import GridSpec
 from companion.planners.learned import SHIPPED_POLICIES, load_policy
+from companion.planners.policy_files import read_manifest
 from policies.train.checkpoint import differing_keys
 from policies.train.config import TrainConfig, shipped_config
 from primitives.lattice import Lattice
@@ -39,11 +39,12 @@ def test_shipped_recurrent_policy_was_trained_from_scratch_in_one_stage_by_its_c
     assert differing_keys(repo, ran) == ["run_dir"]
     assert ran["init_weights"] is None and ran["algo"] == "ppo"
     assert ran["network"]["core"] == "ff_lstm"
-    training = json.loads((folder / "manifest.json").read_text())["training"]
-    assert training["trainer"] == "ppo" and training["run"] == "train_ppo_2h"
-    assert training["env_steps"] >= repo["total_env_steps"]
-    assert training["wall_time_s"] > 0 and training["machine_cores"] == 2
-    assert len(training["git_commit"]) == 40
+    # the record's trainer, commit and cores: tests/policies/train/test_export.py
+    training = read_manifest(folder).training
+    assert isinstance(training.config, dict)
+    assert differing_keys(TrainConfig.from_dict(training.config).to_dict(), ran) == []
+    assert isinstance(training.env_steps, int) and training.env_steps >= repo["total_env_steps"]
+    assert isinstance(training.wall_time_s, float) and training.wall_time_s > 0
 
 
 def test_shipped_ff_policy_was_trained_with_the_repo_config() -> None:
