@@ -249,8 +249,8 @@ CONFIGS_FOR_RAW = [*CONFIGS, ObservationConfig(window_cells=1, scales=(1, 2, 5),
                    ObservationConfig(window_cells=7, scales=(3, 2), pool="max")]
 
 
-# The observation builder as it was before it stacked the channels and pooled max rows first (kept
-# as the reference of bit-for-bit equality): copy each world's extent x extent window, then pool it.
+# A reference builder written the plain way: copy each world's extent x extent window, then pool it
+# with numpy's reductions (the builder stacks the channels and pools in strided passes instead).
 def _raw_windows(config: ObservationConfig, sources: list[np.ndarray],
              cells: npt.NDArray[np.int64]) -> Float32Array:
     """(N, C, E, E) raw windows (E = extent_cells) of the C source maps (each (N, H, W)) around cells."""
@@ -270,44 +270,22 @@ def _raw_windows(config: ObservationConfig, sources: list[np.ndarray],
     return out
 
 
-def _raw_reduce_blocks(x: Float32Array, s: int, axis: int, op: str) -> Float32Array:
-    """Pool axis ``axis`` (length w*s) of x in blocks of s: (..., w*s, ...) -> (..., w, ...).
-
-    Written as s - 1 elementwise maximum / add passes over strided views: numpy's own
-    ``max(axis=...)`` over short block axes is ~15x slower."""
-    shape = x.shape
-    blocks = x.reshape(*shape[:axis], shape[axis] // s, s, *shape[axis + 1:])
-    index: list[Any] = [slice(None)] * blocks.ndim
-    index[axis + 1] = 0
-    acc = np.array(blocks[tuple(index)], dtype=np.float32)
-    for k in range(1, s):
-        index[axis + 1] = k
-        if op == "max":
-            np.maximum(acc, blocks[tuple(index)], out=acc)
-        else:
-            np.add(acc, blocks[tuple(index)], out=acc)
-    if op == "mean":
-        acc /= np.float32(s)
-    return acc
-
-
-def _raw_pool(config: ObservationConfig, raw: Float32Array) -> Float32Array:
-    """(N, len(scales) * C, w, w) pooled maps from raw windows (N, C, E, E)."""
+def _raw_pool(config: ObservationConfig, raw: Float32Array) -> np.ndarray:
+    """(N, len(scales) * C, w, w) pooled maps from raw windows (N, C, E, E), in float64: each scale's
+    centred crop of w*s cells cut into s x s blocks by a reshape and reduced by numpy's own max or mean
+    (written independently of the builder's strided passes)."""
     n, c = raw.shape[:2]
     w, smax = config.window_cells, max(config.scales)
-    out = np.empty((n, len(config.scales), c, w, w), dtype=np.float32)
+    out = np.empty((n, len(config.scales), c, w, w), dtype=np.float64)
     for k, s in enumerate(config.scales):
         off = (w // 2) * (smax - s)
-        crop = raw[:, :, off:off + w * s, off:off + w * s]
-        if s == 1:
-            out[:, k] = crop
-        else:
-            out[:, k] = _raw_reduce_blocks(_raw_reduce_blocks(crop, s, 3, config.pool), s, 2, config.pool)
+        blocks = raw[:, :, off:off + w * s, off:off + w * s].astype(np.float64).reshape(n, c, w, s, w, s)
+        out[:, k] = blocks.max(axis=(3, 5)) if config.pool == "max" else blocks.mean(axis=(3, 5))
     return out.reshape(n, len(config.scales) * c, w, w)
 
 
 @pytest.mark.parametrize("cfg", CONFIGS_FOR_RAW, ids=["paper", "odd-mean", "count", "w1-mean", "w7-max"])
-def test_maps_equal_the_reference_builder_bit_for_bit(cfg: ObservationConfig) -> None:
+def test_maps_equal_the_reference_builder(cfg: ObservationConfig) -> None:
     rng = np.random.default_rng(9)
     grid = GridSpec((23, 37))  # not square, not a multiple of any scale
     st = random_state(rng, 40, grid)
@@ -319,4 +297,8 @@ def test_maps_equal_the_reference_builder_bit_for_bit(cfg: ObservationConfig) ->
     by_name = {"belief": st["belief"], "obstacle": st["obstacles"], "coverage": cov}
     cells = np.clip(np.floor(st["position_ne_m"]).astype(np.int64), 0, np.asarray(grid.shape) - 1)
     raw = _raw_windows(cfg, [by_name[c] for c in cfg.channels], cells)
-    np.testing.assert_array_equal(obs["maps"], _raw_pool(cfg, raw))
+    want = _raw_pool(cfg, raw)
+    if cfg.pool == "max":  # a maximum is one of the values: exact
+        np.testing.assert_array_equal(obs["maps"], want.astype(np.float32))
+    else:  # a float32 mean of mean: within its rounding of the exact mean
+        np.testing.assert_allclose(obs["maps"], want, rtol=1e-6, atol=1e-7)
