@@ -1,12 +1,14 @@
-# Ours-noLSTM, stage 3 (the shipped feed-forward policy): stage 2's pick (train_ff_smdp.yaml)
-# fine-tuned with the recurrent policy's stage 6 horizon, gamma 0.95 per 730 J flown instead of
-# 0.9 (policies/SHIPPED.md, "The feed-forward policy, a longer horizon (step 7)").
+# Ours-noLSTM, stage 3 (the feed-forward policy shipped until stop 28; ours-nolstm is now
+# train_ppo_2h_ff.yaml's): stage 2's pick (train_ff_smdp.yaml) fine-tuned with the recurrent
+# policy's stage 6 horizon, gamma 0.95 per 730 J flown instead of 0.9 (policies/SHIPPED.md,
+# "The feed-forward policy, a longer horizon (step 7)").
 # Train train_ff.yaml, train_ff_smdp.yaml, then this:
 #                                          companion train policies/configs/train_ff_long.yaml
 # Resume after a stop:                     companion train policies/configs/train_ff_long.yaml --resume
-# Export for flight:                       companion export runs/train_ff_long/checkpoints/ckpt_000003125.pt -o policies/ours-nolstm
-# The shipped policy is this run's final checkpoint (3125 updates, 1.6 M steps), chosen before it
-# was scored. One worker process x 16 worlds beside other work on the 2-core machine.
+# Export for flight:                       companion export runs/train_ff_long/checkpoints/ckpt_000003125.pt -o runs/ours-ff-a3c
+# The policy shipped until stop 28 is this run's final checkpoint (3125 updates, 1.6 M steps),
+# chosen before it was scored. One worker process x 16 worlds beside other work on the 2-core
+# machine.
 name: train_ff_long
 seed: 81
 run_dir: runs/train_ff_long

@@ -1,21 +1,24 @@
-# The exact config of the run this policy was exported from (run as /tmp/exp/ffg on the dev
-# machine; the policy is its final checkpoint, 3125 updates, 1.6 M steps). Its init_weights was
-# the previous ours-nolstm export (policies/configs/train_ff_smdp.yaml's checkpoint after 1250
-# updates: git show 2689448:policies/ours-nolstm). policies/configs/train_ff_long.yaml is this
-# config with the repo's name, run_dir and init_weights.
-name: ffg
-seed: 81
-run_dir: /tmp/exp/ffg
-workers: 1
+# The exact config of the run this policy was exported from: `companion train
+# /work/eval/train_ppo_2h_ff.yaml --dp-level 77.0 --run-dir runs/train_ppo_2h_ff --export ...` at git
+# f7fbeec (clean), from random weights, in one stage, on this project's 2-core machine; the policy
+# is its final checkpoint (2442 updates, 5,001,216 env steps, 4,157 s of training).
+# policies/configs/train_ppo_2h_ff.yaml is this config.
+name: train_ppo_2h_ff
+seed: 0
+run_dir: runs/train_ppo_2h_ff
+workers: 2
 envs_per_worker: 16
 rollout_steps: 32
-total_env_steps: 1600000
+total_env_steps: 5000000
 max_episodes: null
-checkpoint_every_updates: 250
-keep_checkpoints: 40
-log_every_s: 30.0
+checkpoint_every_updates: 50
+keep_checkpoints: 3
+log_every_s: 60.0
+a3c_validation_every_updates: 0
 ray_address: null
-init_weights: /work/main/policies/ours-nolstm
+init_weights: null
+init_widen: false
+algo: ppo
 env:
   lattice: paper
   sample_dt_s: 0.1
@@ -39,6 +42,7 @@ env:
     coverage_mode: seen
     coverage_count_max: 4
     pool: max
+    budget_scale_j: 320000.0
   reward:
     entropy_weight: 10.0
     coverage_weight: 15.0
@@ -90,6 +94,22 @@ env:
     min_altitude_m: 2.0
     max_altitude_m: 60.0
   true_sensor: null
+  scenario:
+    enabled: true
+    rows_min: 20
+    rows_max: 80
+    cols_min: 20
+    cols_max: 80
+    no_fly_min: 0
+    no_fly_max: 6
+    no_fly_side_min: 3
+    no_fly_side_max: 8
+    altitude_min_m: 8.0
+    altitude_max_m: 11.9
+    coverage_min: 0.4
+    coverage_max: 0.9
+    lawnmower_j_per_cell: 54.869684499314126
+    base_share: 0.3
 network:
   core: ff
   map_hidden:
@@ -104,22 +124,33 @@ network:
   edge_seen_features: false
   map_conv: []
 loss:
-  gamma: 0.95
+  gamma: 0.9
   value_lambda: 0.8
   gae_lambda: 0.95
   entropy_coef: 0.01
   value_coef: 0.5
   valid_invalid_weight: 0.1
   valid_valid_weight: 0.001
-  normalize_advantages: false
+  normalize_advantages: true
   discount_energy_j: 730.0
 optim:
-  lr: 5.0e-05
-  lr_final: 1.0e-05
+  lr: 0.0003
+  lr_final: 3.0e-05
   schedule: linear
   warmup_env_steps: 20000
   betas:
   - 0.9
   - 0.99
   eps: 1.0e-08
-  grad_clip_norm: 50.0
+  grad_clip_norm: 1.0
+ppo:
+  num_envs: 64
+  epochs: 3
+  minibatches: 4
+  clip_eps: 0.2
+  validation_every_updates: 50
+  validation_worlds: 32
+  validation_seed: 900000
+  scenario_every_updates: 8
+  world_pool_size: 0
+  rollout_workers: 1

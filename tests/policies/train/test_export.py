@@ -12,7 +12,7 @@ import torch
 
 from companion.core.frames import GridSpec
 from companion.planners.learned import PolicyError, load_policy, sha256_file
-from companion.planners.policy_files import PolicyManifest, TrainingRecord, read_manifest, resolve_policy_path
+from companion.planners.policy_files import TrainingRecord, read_manifest, resolve_policy_path
 from policies.env import SearchEnv
 from policies.export import export_policy
 from policies.losses import greedy_actions
@@ -60,19 +60,36 @@ def load_checkpoint_counters(policy: Path) -> Counters:
 
 
 @pytest.mark.parametrize("name", ["ours-lstm", "ours-nolstm"])
-def test_shipped_manifests_old_and_new_are_readable(name: str) -> None:
-    manifest = read_manifest(resolve_policy_path(name))
-    t = manifest.training
-    if name == "ours-nolstm":  # exported before the training record grew: those fields unknown
-        assert (t.trainer, t.git_commit, t.machine_cores, t.config) == ("unknown",) * 4
-    else:  # exported by `companion train train_ppo_2h --export`: the whole record
-        assert (t.trainer, t.machine_cores, len(t.git_commit)) == ("ppo", 2, 40)
-        assert isinstance(t.config, dict) and t.config["name"] == "train_ppo_2h"
+def test_shipped_manifests_record_how_they_were_trained(name: str) -> None:
+    t = read_manifest(resolve_policy_path(name)).training
+    # exported by `companion train train_ppo_2h[_ff] --export` / `companion export`: the whole record
+    assert (t.trainer, t.machine_cores, len(t.git_commit)) == ("ppo", 2, 40)
+    assert isinstance(t.config, dict) and t.config["name"] == {"ours-lstm": "train_ppo_2h",
+                                                               "ours-nolstm": "train_ppo_2h_ff"}[name]
     assert isinstance(t.env_steps, int) and t.env_steps > 0 and isinstance(t.wall_time_s, float)
-    stripped = PolicyManifest(manifest.path, {k: v for k, v in manifest.data.items()
-                                              if k not in ("training", "core")})
-    assert stripped.training == TrainingRecord()  # no training record at all: every field unknown
-    assert stripped.core == ("ff" if name == "ours-nolstm" else "unknown")
+
+
+# the training record of the feed-forward policy shipped until stop 28, exported before the record grew
+OLD_TRAINING = {"run": "ffg", "checkpoint": "/tmp/exp/ffg/checkpoints/ckpt_000003125.pt", "seed": 81,
+                "env_steps": 1600000, "updates": 3125, "episodes": 26105, "wall_time_s": 3256.7,
+                "network": {"core": "ff", "map_hidden": [256, 128, 64, 64], "aux_hidden": 32,
+                            "core_size": 128, "action_head": "edge", "action_hidden": 64}}
+
+
+@pytest.mark.parametrize("variant", ["ff", "gru"])
+def test_older_manifests_are_readable(variant: str, request: pytest.FixtureRequest, tmp_path: Path) -> None:
+    """A manifest written before the training record grew (no trainer, commit, cores, config) or
+    before ``core`` was recorded still loads, with those fields "unknown"."""
+    folder = _copy(request.getfixturevalue(f"{variant}_policy"), tmp_path)
+    _edit_manifest(folder, lambda d: d.update(training=dict(OLD_TRAINING)))
+    t = read_manifest(folder).training
+    assert (t.trainer, t.git_commit, t.machine_cores, t.config) == ("unknown",) * 4
+    assert (t.env_steps, t.wall_time_s) == (1600000, 3256.7)
+    load_policy(folder)  # and it flies: checksum, layout and golden check
+    _edit_manifest(folder, lambda d: [d.pop("training"), d.pop("core")])
+    manifest = read_manifest(folder)
+    assert manifest.training == TrainingRecord()  # no training record at all: every field unknown
+    assert manifest.core == ("ff" if variant == "ff" else "unknown")
 
 
 @pytest.mark.parametrize("variant", ["gru", "ff", "ff_gru"])

@@ -28,35 +28,32 @@ def test_shipped_policy_loads_and_fits_both_lattices(name: str) -> None:
     assert policy.check_compatible(agile, GridSpec((30, 30), 10.0 / 3.0)) == pytest.approx(10.0 / 3.0)
 
 
-def test_shipped_recurrent_policy_was_trained_from_scratch_in_one_stage_by_its_config() -> None:
-    """policies/ours-lstm is the final checkpoint of `companion train train_ppo_2h`: the run's
-    config is the repo's but for the folder it ran in, from random weights (no warm start), and
-    its manifest records how it was trained (trainer, git commit, env steps, wall time, cores).
+@pytest.mark.parametrize(("name", "config", "core"), [("ours-lstm", "train_ppo_2h", "ff_lstm"),
+                                                      ("ours-nolstm", "train_ppo_2h_ff", "ff")])
+def test_shipped_policy_was_trained_from_scratch_in_one_stage_by_its_config(name: str, config: str,
+                                                                           core: str) -> None:
+    """Each shipped policy is the final checkpoint of `companion train CONFIG`: the run's config is
+    the repo's but for the folder it ran in, from random weights (no warm start), and its manifest
+    records how it was trained (trainer, git commit, env steps, wall time, cores).
     The run's config is read by today's code, so an option added since it ran counts at its default."""
-    repo = TrainConfig.from_yaml(shipped_config("train_ppo_2h")).to_dict()
-    folder = Path(SHIPPED_POLICIES) / "ours-lstm"
+    repo = TrainConfig.from_yaml(shipped_config(config)).to_dict()
+    folder = Path(SHIPPED_POLICIES) / name
     ran = TrainConfig.from_yaml(folder / "training_config.yaml").to_dict()
-    assert differing_keys(repo, ran) == ["run_dir"]
-    assert ran["init_weights"] is None and ran["algo"] == "ppo"
-    assert ran["network"]["core"] == "ff_lstm"
+    assert set(differing_keys(repo, ran)) <= {"run_dir"}
+    assert ran["init_weights"] is None and ran["algo"] == "ppo" and ran["env"]["scenario"]["enabled"]
+    assert ran["network"]["core"] == core and read_manifest(folder).core == core
     # the record's trainer, commit and cores: tests/policies/train/test_export.py
     training = read_manifest(folder).training
     assert isinstance(training.config, dict)
     assert differing_keys(TrainConfig.from_dict(training.config).to_dict(), ran) == []
     assert isinstance(training.env_steps, int) and training.env_steps >= repo["total_env_steps"]
-    assert isinstance(training.wall_time_s, float) and training.wall_time_s > 0
+    assert isinstance(training.wall_time_s, float) and 0 < training.wall_time_s <= 7200  # the 2-hour bound
 
 
-def test_shipped_ff_policy_was_trained_with_the_repo_config() -> None:
-    """policies/configs/train_ff_long.yaml reproduces the shipped ff run: same config but the run's
-    name and folder, and where the warm start's checkpoint lay (the ff long-horizon run starts from
-    the ff semi-MDP run's, which starts from the ff run's: policies/SHIPPED.md).
-    The run's config is read by today's code, so an option added since it ran counts at its default."""
+def test_a3c_chain_configs_link_their_warm_starts() -> None:
+    """The A3C chain kept to rebuild the earlier feed-forward policy (README, policies/SHIPPED.md):
+    the long-horizon run starts from the semi-MDP run's checkpoint, which starts from train_ff's."""
     repo = TrainConfig.from_yaml(shipped_config("train_ff_long")).to_dict()
-    ran = TrainConfig.from_yaml(Path(SHIPPED_POLICIES) / "ours-nolstm" / "training_config.yaml").to_dict()
-    differ = differing_keys(repo, ran)
-    assert differ == ["init_weights", "name", "run_dir"]
-    assert ran["init_weights"]
     assert repo["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
     smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
     assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9

@@ -89,7 +89,8 @@ def test_adam_state_round_trip_and_mismatch() -> None:
 def test_shipped_configs_load(name: str) -> None:
     config = TrainConfig.from_yaml(shipped_config(name))
     assert config.name == name
-    feed_forward = name.startswith("train_ff") or name in ("train_ppo_30min", "train_ppo_ray")  # PPO's: ff
+    feed_forward = name.startswith("train_ff") or name in ("train_ppo_30min", "train_ppo_ray",
+                                                           "train_ppo_2h_ff")  # PPO's: ff
     assert config.network.recurrent == (not feed_forward)
     assert TrainConfig.from_dict(config.to_dict()) == config
 
