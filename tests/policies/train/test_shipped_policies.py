@@ -41,9 +41,10 @@ def test_shipped_policy_was_trained_from_scratch_in_one_stage_by_its_config(name
     ran = TrainConfig.from_yaml(folder / "training_config.yaml").to_dict()
     assert set(differing_keys(repo, ran)) <= {"run_dir"}
     assert ran["init_weights"] is None and ran["algo"] == "ppo" and ran["env"]["scenario"]["enabled"]
-    assert ran["network"]["core"] == core and read_manifest(folder).core == core
+    manifest = read_manifest(folder)
+    assert ran["network"]["core"] == core and manifest.core == core
     # the record's trainer, commit and cores: tests/policies/train/test_export.py
-    training = read_manifest(folder).training
+    training = manifest.training
     assert isinstance(training.config, dict)
     assert differing_keys(TrainConfig.from_dict(training.config).to_dict(), ran) == []
     assert isinstance(training.env_steps, int) and training.env_steps >= repo["total_env_steps"]
@@ -51,13 +52,43 @@ def test_shipped_policy_was_trained_from_scratch_in_one_stage_by_its_config(name
 
 
 def test_a3c_chain_configs_link_their_warm_starts() -> None:
-    """The A3C chain kept to rebuild the earlier feed-forward policy (README, policies/SHIPPED.md):
-    the long-horizon run starts from the semi-MDP run's checkpoint, which starts from train_ff's."""
-    repo = TrainConfig.from_yaml(shipped_config("train_ff_long")).to_dict()
-    assert repo["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
-    smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
-    assert repo["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
-    assert smdp["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
-    assert smdp["loss"]["discount_energy_j"] == 730.0 and smdp["env"]["reward"]["energy_weight_per_j"] > 0
-    first = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
-    assert first["init_weights"] is None and first["loss"]["discount_energy_j"] is None
+    """The A3C chain kept to rebuild the policies shipped before the one-stage runs (README,
+    policies/SHIPPED.md): the second wide run starts from the first, which widens the long-horizon
+    run's network, which starts from the semi-MDP run's, which starts from the energy-priced run's,
+    which starts from the recurrent run's, which starts from the ff run's; the ff long-horizon run
+    starts from the ff semi-MDP run's, which starts from the ff run's."""
+    wide2 = TrainConfig.from_yaml(shipped_config("train_lstm_wide2")).to_dict()
+    assert wide2["init_weights"] == "runs/train_lstm_wide/checkpoints/ckpt_000006836.pt"
+    assert not wide2["init_widen"] and wide2["network"]["core_size"] == 256
+    wide = TrainConfig.from_yaml(shipped_config("train_lstm_wide")).to_dict()
+    assert wide["init_widen"]
+    assert wide["init_weights"] == "runs/train_lstm_long/checkpoints/ckpt_000011719.pt"
+    assert differing_keys(wide2, wide) == sorted([
+        "init_weights", "init_widen", "name", "run_dir", "seed", "total_env_steps"])
+    long = TrainConfig.from_yaml(shipped_config("train_lstm_long")).to_dict()
+    assert differing_keys(long, wide) == sorted([
+        "init_weights", "init_widen", "name", "run_dir", "seed", "workers", "total_env_steps", "network",
+        "optim"])
+    assert differing_keys(long["network"], wide["network"]) == ["action_hidden", "core_size"]
+    assert long["init_weights"] == "runs/train_lstm_smdp/checkpoints/ckpt_000002000.pt"
+    smdp = TrainConfig.from_yaml(shipped_config("train_lstm_smdp")).to_dict()
+    assert long["loss"]["gamma"] == 0.95 and smdp["loss"]["gamma"] == 0.9
+    assert differing_keys(long, smdp) == sorted([
+        "init_weights", "name", "run_dir", "seed", "workers", "loss"])
+    assert smdp["init_weights"] == "runs/train_lstm_energy/checkpoints/ckpt_000002000.pt"
+    priced = TrainConfig.from_yaml(shipped_config("train_lstm_energy")).to_dict()
+    assert priced["init_weights"] == "runs/train_lstm/checkpoints/latest.pt"
+    assert priced["loss"]["discount_energy_j"] is None and smdp["loss"]["discount_energy_j"] == 730.0
+    first = TrainConfig.from_yaml(shipped_config("train_lstm")).to_dict()
+    assert first["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+    assert set(differing_keys(priced, first)) >= {"init_weights", "env"}
+
+    ff_long = TrainConfig.from_yaml(shipped_config("train_ff_long")).to_dict()
+    assert ff_long["init_weights"] == "runs/train_ff_smdp/checkpoints/ckpt_000001250.pt"
+    ff_smdp = TrainConfig.from_yaml(shipped_config("train_ff_smdp")).to_dict()
+    assert ff_long["loss"]["gamma"] == 0.95 and ff_smdp["loss"]["gamma"] == 0.9
+    assert ff_smdp["init_weights"] == "runs/train_ff/checkpoints/latest.pt"
+    assert ff_smdp["loss"]["discount_energy_j"] == 730.0
+    assert ff_smdp["env"]["reward"]["energy_weight_per_j"] > 0
+    ff = TrainConfig.from_yaml(shipped_config("train_ff")).to_dict()
+    assert ff["init_weights"] is None and ff["loss"]["discount_energy_j"] is None
